@@ -1,0 +1,21 @@
+"""``pfmocap bench``: benchmarks that print tables and ratios against a baseline timed in the same run."""
+
+from __future__ import annotations
+
+
+import click
+
+from pfmocap.cli import LazyGroup
+
+BENCHMARKS = {
+    "likelihood": ("pfmocap.bench.likelihood:command", "Silhouette likelihood: reference vs naive vs fast path."),
+    "strategies": ("pfmocap.bench.strategies:command", "Sampling strategies at equal evaluation budgets (paper Fig. 3)."),
+}
+
+
+@click.group(cls=LazyGroup, lazy=BENCHMARKS)
+def bench() -> None:
+    """Benchmarks (never timed assertions: the numbers are printed, medians quoted)."""
+
+
+__all__ = ["bench"]
