@@ -1,0 +1,42 @@
+"""Calibrated cameras, rigs and calibration file formats.
+
+``Camera`` / ``CameraRig`` follow OpenCV's pinhole + 5-term distortion model with
+``X_c = R X_w + t`` (see :mod:`pfmocap.cameras.camera` for the conventions);
+:mod:`pfmocap.cameras.calibration` reads and writes anipose/Pose2Sim toml, HumanEva .cal,
+Qualisys .qca.txt and OpenCV/EasyMocap yml.
+"""
+
+from pfmocap.cameras.calibration import (
+    FORMATS,
+    detect_format,
+    read_calibration,
+    read_calibration_toml,
+    read_humaneva_cal,
+    read_humaneva_folder,
+    read_opencv_yml,
+    read_qualisys,
+    write_calibration,
+    write_calibration_toml,
+    write_humaneva_cal,
+    write_opencv_yml,
+)
+from pfmocap.cameras.camera import Camera, CameraRig, rodrigues, rodrigues_to_matrix
+
+__all__ = [
+    "Camera",
+    "CameraRig",
+    "FORMATS",
+    "detect_format",
+    "read_calibration",
+    "read_calibration_toml",
+    "read_humaneva_cal",
+    "read_humaneva_folder",
+    "read_opencv_yml",
+    "read_qualisys",
+    "rodrigues",
+    "rodrigues_to_matrix",
+    "write_calibration",
+    "write_calibration_toml",
+    "write_humaneva_cal",
+    "write_opencv_yml",
+]
