@@ -1,0 +1,39 @@
+"""Session I/O: session folders, joint tables (CSV) and TRC marker files.
+
+``load_session(path)`` validates a whole session folder (``docs/session-format.md``) and
+returns a :class:`Session` that reads frames lazily; ``read_joints_csv`` / ``write_joints_csv``
+handle the 15-joint tables; ``read_trc`` / ``write_trc`` the OpenSim / Pose2Sim marker files.
+"""
+
+from pfmocap.io.joints import CSV_COLUMNS, JOINT_NAMES, N_JOINTS, JointTable, read_joints_csv, write_joints_csv
+from pfmocap.io.session import (
+    UP_AXES,
+    OccluderRegion,
+    Session,
+    frame_name,
+    load_session,
+    write_background_png,
+    write_frame_png,
+    write_gt_mask_png,
+    write_occluders_toml,
+    write_session_toml,
+    write_subject_toml,
+)
+from pfmocap.io.trc import (
+    POSE2SIM_JOINT_MAP,
+    TrcData,
+    axis_matrix,
+    joints_to_trc,
+    read_trc,
+    trc_to_joints,
+    write_trc,
+)
+
+__all__ = [
+    "JOINT_NAMES", "N_JOINTS", "CSV_COLUMNS", "JointTable", "read_joints_csv", "write_joints_csv",
+    "UP_AXES", "OccluderRegion", "Session", "load_session", "frame_name",
+    "write_session_toml", "write_occluders_toml", "write_subject_toml",
+    "write_frame_png", "write_background_png", "write_gt_mask_png",
+    "TrcData", "read_trc", "write_trc", "axis_matrix", "joints_to_trc", "trc_to_joints",
+    "POSE2SIM_JOINT_MAP",
+]
