@@ -1,0 +1,141 @@
+"""numba kernel of the fast silhouette error (private; see ``pfmocap.observe.silhouette``).
+
+Per pose (prange, in chunks with preallocated per-chunk scratch) and camera: project the
+vertices, hull + row spans per part (``pfmocap.render._kernels``), union the parts' spans
+per row (a short sorted list merge, no double count) and count |P&B|, |P&F&B| from the
+per-row prefix sums over the covered rows only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from pfmocap.render._kernels import convex_hull, hull_row_spans, project_into
+
+
+@njit(cache=True)
+def _one_render(wv, part_ranges, K, dist, R, t, W, H, near, sum_b, sum_fb,
+                uv, z, pts, hull, fl, fr, sa, sb, row_n, row_a, row_b):
+    """|P&B| and |P&F&B| of one pose in one camera (scratch arrays are caller's)."""
+    Q = part_ranges.shape[0]
+    project_into(wv, K, dist, R, t, uv, z)
+    rmin = H
+    rmax = -1
+    for q in range(Q):
+        s = part_ranges[q, 0]
+        e = part_ranges[q, 1]
+        if e <= s:
+            continue
+        ok = True
+        for v in range(s, e):
+            if not (z[v] > near):
+                ok = False
+                break
+        if not ok:
+            continue
+        m = convex_hull(uv, s, e, pts, hull)
+        r0, r1 = hull_row_spans(hull, m, H, W, fl, fr, sa, sb)
+        for r in range(r0, r1 + 1):
+            a = sa[r]
+            b = sb[r]
+            if a > b:
+                continue
+            # insert (a, b) into row r's list, kept sorted by a
+            k = row_n[r]
+            while k > 0 and row_a[r, k - 1] > a:
+                row_a[r, k] = row_a[r, k - 1]
+                row_b[r, k] = row_b[r, k - 1]
+                k -= 1
+            row_a[r, k] = a
+            row_b[r, k] = b
+            row_n[r] += 1
+        if r0 <= r1:
+            if r0 < rmin:
+                rmin = r0
+            if r1 > rmax:
+                rmax = r1
+    pb = 0
+    pfb = 0
+    for r in range(rmin, rmax + 1):
+        n = row_n[r]
+        if n == 0:
+            continue
+        ca = row_a[r, 0]
+        cb = row_b[r, 0]
+        for k in range(1, n):
+            a = row_a[r, k]
+            b = row_b[r, k]
+            if a <= cb + 1:
+                if b > cb:
+                    cb = b
+            else:
+                pb += sum_b[r, cb + 1] - sum_b[r, ca]
+                pfb += sum_fb[r, cb + 1] - sum_fb[r, ca]
+                ca = a
+                cb = b
+        pb += sum_b[r, cb + 1] - sum_b[r, ca]
+        pfb += sum_fb[r, cb + 1] - sum_fb[r, ca]
+        row_n[r] = 0
+    return pb, pfb
+
+
+@njit(cache=True, parallel=True)
+def silhouette_kernel(wv, part_ranges, K, dist, R, t, size, near, sum_b, sum_fb, count_fb,
+                      n_chunks, out):
+    """out (P, C) int64 = |P&B| + |F&B| - 2 |P&F&B| per pose and camera.
+
+    wv (P, V, 3) float64; part_ranges (Q, 2) int64; K (C, 3, 3); dist (C, 5); R (C, 3, 3);
+    t (C, 3); size (C, 2) int64 (w, h); sum_b, sum_fb (C, Hm, Wm + 1) int32 row prefix sums;
+    count_fb (C,) int64; n_chunks: pose chunks run in parallel, each with its own scratch.
+    """
+    P = wv.shape[0]
+    V = wv.shape[1]
+    C = K.shape[0]
+    Q = part_ranges.shape[0]
+    Hm = sum_b.shape[1]
+    maxn = 1
+    for q in range(Q):
+        if part_ranges[q, 1] - part_ranges[q, 0] > maxn:
+            maxn = part_ranges[q, 1] - part_ranges[q, 0]
+    # scratch, allocated once per call, indexed by chunk (no allocation in the parallel loop)
+    uv = np.empty((n_chunks, V, 2))
+    z = np.empty((n_chunks, V))
+    pts = np.empty((n_chunks, maxn, 2))
+    hull = np.empty((n_chunks, 2 * maxn + 1, 2))
+    fl = np.empty((n_chunks, Hm))
+    fr = np.empty((n_chunks, Hm))
+    sa = np.empty((n_chunks, Hm), np.int64)
+    sb = np.empty((n_chunks, Hm), np.int64)
+    row_n = np.zeros((n_chunks, Hm), np.int64)
+    row_a = np.empty((n_chunks, Hm, max(Q, 1)), np.int64)
+    row_b = np.empty((n_chunks, Hm, max(Q, 1)), np.int64)
+    for k in prange(n_chunks):
+        lo = (k * P) // n_chunks
+        hi = ((k + 1) * P) // n_chunks
+        for p in range(lo, hi):
+            for c in range(C):
+                pb, pfb = _one_render(wv[p], part_ranges, K[c], dist[c], R[c], t[c],
+                                      size[c, 0], size[c, 1], near, sum_b[c], sum_fb[c],
+                                      uv[k], z[k], pts[k], hull[k], fl[k], fr[k], sa[k], sb[k],
+                                      row_n[k], row_a[k], row_b[k])
+                out[p, c] = pb + count_fb[c] - 2 * pfb
+
+
+@njit(cache=True, parallel=True)
+def row_prefix_sums(fg, block, sum_b, sum_fb):
+    """Per-row prefix sums of block and fg & block: (C, H, W) bool -> (C, H, W + 1) int32."""
+    C, H, W = fg.shape
+    for c in range(C):
+        for r in prange(H):
+            ab = 0
+            afb = 0
+            sum_b[c, r, 0] = 0
+            sum_fb[c, r, 0] = 0
+            for x in range(W):
+                if block[c, r, x]:
+                    ab += 1
+                    if fg[c, r, x]:
+                        afb += 1
+                sum_b[c, r, x + 1] = ab
+                sum_fb[c, r, x + 1] = afb

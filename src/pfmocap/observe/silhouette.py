@@ -1,0 +1,229 @@
+"""Silhouette shape likelihood (paper eqs. 3-4): e_S = sum_c COUNT((I_P XOR I_F) AND I_B).
+
+With per-row prefix sums of B and F&B prepared once per frame, the error of a rendered
+silhouette P is |P&B| + |F&B| - 2 |P&F&B|, where the two P terms are summed over P's
+row spans only. Two implementations agree exactly: a dense per-triangle reference and a
+numba span kernel (``silhouette_errors``).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from pfmocap.errors import ConfigError, ShapeError, check_array
+from pfmocap.render.project import DEFAULT_NEAR, CameraArrays, as_camera_arrays, check_part_ranges
+from pfmocap.render.reference import reference_masks
+
+SCALES = (1, 2, 4)
+
+
+@dataclass(frozen=True)
+class LikelihoodConfig:
+    """Silhouette likelihood settings (defaults here only).
+
+    scale : evaluate on masks downsampled by 1, 2 or 4 (coarse annealing layers).
+    near : parts with a vertex at camera depth <= near (m) are not drawn.
+    """
+
+    scale: int = 1
+    near: float = DEFAULT_NEAR
+
+    def __post_init__(self):
+        if self.scale not in SCALES:
+            raise ConfigError(f"likelihood.scale: must be one of {SCALES}, got {self.scale}")
+        if not self.near > 0:
+            raise ConfigError(f"likelihood.near: must be > 0, got {self.near}")
+
+
+def downsample_mask(mask, s: int) -> np.ndarray:
+    """Majority downsampling of ``mask (..., H, W)`` by ``s`` -> ``(..., ceil(H/s), ceil(W/s))``.
+
+    A coarse pixel is set when at least half of its s x s block is set (ties set); the
+    last partial blocks are padded with False. The coarse pixel centre (x', y') sits at
+    fine (s x' + (s-1)/2, ...), matching ``CameraArrays.scaled``.
+    """
+    m = np.asarray(mask, dtype=bool)
+    s = int(s)
+    if s == 1:
+        return m.copy()
+    H, W = m.shape[-2:]
+    Hc, Wc = -(-H // s), -(-W // s)
+    pad = np.zeros(m.shape[:-2] + (Hc * s, Wc * s), dtype=np.uint8)
+    pad[..., :H, :W] = m
+    cnt = pad.reshape(m.shape[:-2] + (Hc, s, Wc, s)).sum(axis=(-3, -1), dtype=np.int32)
+    return 2 * cnt >= s * s
+
+
+@dataclass(frozen=True)
+class ObservationFrame:
+    """One frame's observation, prepared once and shared by every pose hypothesis.
+
+    Attributes
+    ----------
+    fg : (C, H, W) bool foreground I_F (padded with False beyond each camera's size).
+    block : (C, H, W) bool blocking layer I_B (True = pixel counts).
+    sum_b : (C, H, W + 1) int32 per-row prefix sums of block.
+    sum_fb : (C, H, W + 1) int32 per-row prefix sums of fg & block.
+    count_fb : (C,) int64 |F & B| per camera.
+    scale : downsampling factor of these masks relative to the cameras' images.
+    """
+
+    fg: np.ndarray
+    block: np.ndarray
+    sum_b: np.ndarray
+    sum_fb: np.ndarray
+    count_fb: np.ndarray
+    scale: int = 1
+
+    @classmethod
+    def build(cls, fg, block=None, scale: int = 1) -> "ObservationFrame":
+        """Prepare from full-resolution masks.
+
+        Parameters
+        ----------
+        fg : (C, H, W) bool foreground masks.
+        block : (C, H, W) bool blocking layer (None: every pixel counts).
+        scale : 1, 2 or 4: masks are majority-downsampled first.
+        """
+        from pfmocap.observe import _kernels
+
+        if scale not in SCALES:
+            raise ShapeError(f"scale: must be one of {SCALES}, got {scale}")
+        f = check_array("fg", fg, (None, None, None), "bui").astype(bool)
+        b = np.ones_like(f) if block is None else check_array("block", block, f.shape, "bui").astype(bool)
+        if scale > 1:
+            f = downsample_mask(f, scale)
+            b = downsample_mask(b, scale)
+        f = np.ascontiguousarray(f)
+        b = np.ascontiguousarray(b)
+        C, H, W = f.shape
+        if H * (W + 1) >= 2**31:
+            raise ShapeError(f"fg: image {W}x{H} too large for int32 prefix sums")
+        sum_b = np.empty((C, H, W + 1), np.int32)
+        sum_fb = np.empty((C, H, W + 1), np.int32)
+        _kernels.row_prefix_sums(f, b, sum_b, sum_fb)
+        count_fb = sum_fb[:, :, -1].sum(axis=1, dtype=np.int64)
+        for a in (f, b, sum_b, sum_fb, count_fb):
+            a.setflags(write=False)
+        return cls(f, b, sum_b, sum_fb, count_fb, int(scale))
+
+    @property
+    def n_cameras(self) -> int:
+        return self.fg.shape[0]
+
+
+def _check_obs(cams: CameraArrays, obs: ObservationFrame) -> CameraArrays:
+    """Cameras scaled to the observation, checked against its size."""
+    if cams.n != obs.n_cameras:
+        raise ShapeError(f"obs: {obs.n_cameras} cameras in the observation, {cams.n} in the rig")
+    cs = cams.scaled(obs.scale)
+    _, H, W = obs.fg.shape
+    for c in range(cs.n):
+        w, h = cs.size[c]
+        if w > W or h > H:
+            raise ShapeError(f"obs: camera {cs.names[c]} image {w}x{h} (scale {obs.scale}) "
+                             f"larger than its masks {W}x{H}")
+    return cs
+
+
+def _n_chunks(P: int) -> int:
+    import numba
+
+    return max(1, min(P, 4 * numba.get_num_threads()))
+
+
+def silhouette_errors(world_vertices, part_ranges, cams, obs: ObservationFrame,
+                      near: float = DEFAULT_NEAR) -> np.ndarray:
+    """Fast silhouette errors of P pose hypotheses (numba, parallel over poses).
+
+    Parameters
+    ----------
+    world_vertices : (P, V, 3) float posed vertices, metres.
+    part_ranges : (Q, 2) int [start, stop) vertex rows of each convex part.
+    cams : CameraArrays or CameraRig, C cameras at full resolution (scaled to ``obs.scale``).
+    obs : ObservationFrame of the current frame.
+    near : near plane (m).
+
+    Returns
+    -------
+    (P, C) int64 errors; ``.sum(axis=1)`` is e_S per pose.
+    """
+    from pfmocap.observe import _kernels
+
+    cs = _check_obs(as_camera_arrays(cams), obs)
+    wv = np.ascontiguousarray(check_array("world_vertices", world_vertices, (None, None, 3), "fiu"),
+                              dtype=np.float64)
+    pr = check_part_ranges(part_ranges, wv.shape[1])
+    P = wv.shape[0]
+    out = np.zeros((P, cs.n), np.int64)
+    if P == 0:
+        return out
+    _kernels.silhouette_kernel(wv, pr, cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
+                               obs.sum_b, obs.sum_fb, obs.count_fb, _n_chunks(P), out)
+    return out
+
+
+def dense_errors(masks, obs: ObservationFrame) -> np.ndarray:
+    """COUNT((M XOR F) AND B) of dense silhouettes ``masks (P, C, H, W)`` -> (P, C) int64."""
+    m = check_array("masks", masks, (None, obs.n_cameras, None, None), "b")
+    _, H, W = obs.fg.shape
+    full = np.zeros(m.shape[:2] + (H, W), bool)
+    full[:, :, :m.shape[2], :m.shape[3]] = m[:, :, :H, :W]
+    return ((full ^ obs.fg) & obs.block).sum(axis=(2, 3), dtype=np.int64)
+
+
+def silhouette_errors_reference(world_vertices, part_ranges, triangles, cams, obs: ObservationFrame,
+                                near: float = DEFAULT_NEAR) -> np.ndarray:
+    """Reference errors: dense per-triangle masks, XOR F, AND B, count (slow, exact).
+
+    Parameters
+    ----------
+    world_vertices : (P, V, 3) float; part_ranges : (Q, 2) int; triangles : (T, 3) int.
+    cams : CameraArrays or CameraRig (full resolution); obs : ObservationFrame.
+
+    Returns
+    -------
+    (P, C) int64.
+    """
+    cs = _check_obs(as_camera_arrays(cams), obs)
+    masks = reference_masks(world_vertices, part_ranges, triangles, cs, near)
+    return dense_errors(masks, obs)
+
+
+def silhouette_errors_naive(world_vertices, triangles, cams, obs: ObservationFrame) -> np.ndarray:
+    """Baseline for benchmarks: numpy projection + cv2.fillConvexPoly per triangle, XOR, count.
+
+    Not exact (cv2's own fill rule, no near plane): a timing baseline, not a reference.
+    world_vertices (P, V, 3); triangles (T, 3) -> (P, C) int64.
+    """
+    import cv2
+
+    from pfmocap.render.project import project_points
+
+    cs = _check_obs(as_camera_arrays(cams), obs)
+    uv, _ = project_points(world_vertices, cs)
+    tri = np.asarray(triangles)
+    P, C = uv.shape[:2]
+    _, H, W = obs.fg.shape
+    out = np.zeros((P, C), np.int64)
+    fgu = obs.fg.view(np.uint8)
+    bu = obs.block.view(np.uint8)
+    mask = np.zeros((H, W), np.uint8)
+    for p in range(P):
+        for c in range(C):
+            mask[:] = 0
+            pts = np.round(uv[p, c] * 16).astype(np.int32)
+            for tr in pts[tri]:
+                cv2.fillConvexPoly(mask, tr, 1, lineType=cv2.LINE_8, shift=4)
+            out[p, c] = int(np.count_nonzero(cv2.bitwise_xor(mask, fgu[c]) & bu[c]))
+    return out
+
+
+def default_threads() -> int:
+    """Threads the fast kernel uses (``$PFMOCAP_THREADS`` or all cores)."""
+    from pfmocap._threads import configure_threads
+
+    return configure_threads(int(os.environ["PFMOCAP_THREADS"]) if os.environ.get("PFMOCAP_THREADS") else None)

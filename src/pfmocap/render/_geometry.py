@@ -1,0 +1,76 @@
+"""Scalar geometry shared verbatim by the numpy reference and the numba kernels.
+
+Both paths must produce bit-identical pixel coordinates and row intersections, so the
+formulas live here once, as plain Python functions over scalars or numpy arrays; the
+kernels compile the same functions with numba (no fastmath: IEEE operations in the same
+order give the same bits).
+"""
+
+from __future__ import annotations
+
+import math
+
+
+def distort_to_pixel(xn, yn, fx, fy, cx, cy, k1, k2, p1, p2, k3):
+    """OpenCV distortion (k1 k2 p1 p2 k3) of normalized coordinates, then the pinhole K.
+
+    Works elementwise on scalars or arrays; the operation order is the contract.
+    """
+    r2 = xn * xn + yn * yn
+    r4 = r2 * r2
+    r6 = r4 * r2
+    radial = 1.0 + k1 * r2 + k2 * r4 + k3 * r6
+    xy2 = 2.0 * xn * yn
+    xd = xn * radial + p1 * xy2 + p2 * (r2 + 2.0 * xn * xn)
+    yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + p2 * xy2
+    return fx * xd + cx, fy * yd + cy
+
+
+def camera_point(X, Y, Z, R, t):
+    """World -> camera coordinates ``R X + t`` written out term by term (no BLAS reordering)."""
+    xc = R[0, 0] * X + R[0, 1] * Y + R[0, 2] * Z + t[0]
+    yc = R[1, 0] * X + R[1, 1] * Y + R[1, 2] * Z + t[1]
+    zc = R[2, 0] * X + R[2, 1] * Y + R[2, 2] * Z + t[2]
+    return xc, yc, zc
+
+
+def edge_x(ax, ay, bx, by, y):
+    """x where row ``y`` meets the edge a-b (endpoints in canonical (y, x) order, ay <= y <= by).
+
+    An endpoint on the row returns its own x exactly, so every edge through a vertex
+    agrees there; otherwise one fixed interpolation formula.
+    """
+    if y == ay:
+        return ax
+    if y == by:
+        return bx
+    return ax + (y - ay) * (bx - ax) / (by - ay)
+
+
+def canonical(ax, ay, bx, by):
+    """Order an edge's endpoints by (y, x) so a shared edge is interpolated identically."""
+    if ay < by or (ay == by and ax <= bx):
+        return ax, ay, bx, by
+    return bx, by, ax, ay
+
+
+def pixel_span(xl, xr, width):
+    """Integer pixel columns ``ceil(xl)..floor(xr)`` clipped to ``[0, width-1]`` (a > b: empty)."""
+    a = math.ceil(max(xl, -1.0))
+    b = math.floor(min(xr, float(width)))
+    if a < 0:
+        a = 0
+    if b > width - 1:
+        b = width - 1
+    return a, b
+
+
+def row_range(ymin, ymax, height):
+    """Integer rows ``ceil(ymin)..floor(ymax)`` clipped to ``[0, height-1]``."""
+    a = math.ceil(max(ymin, -1.0))
+    b = math.floor(min(ymax, float(height)))
+    if a < 0:
+        a = 0
+    if b > height - 1:
+        b = height - 1
+    return a, b
