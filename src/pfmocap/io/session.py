@@ -66,6 +66,14 @@ def _rel(root: Path, p: Path) -> str:
         return str(p)
 
 
+def _exc_text(root: Path, exc: SessionError) -> str:
+    """The message of ``exc`` with its path relative to the session root."""
+    text = str(exc)
+    if exc.path is not None and text.startswith(f"{exc.path}: "):
+        return f"{_rel(root, exc.path)}: {text[len(str(exc.path)) + 2:]}"
+    return text
+
+
 def _listing(items: Iterable) -> str:
     items = list(items)
     shown = ", ".join(str(i) for i in items[:_MAX_LISTED])
@@ -163,9 +171,10 @@ def _cam_size(cam) -> tuple[int, int]:
     return int(w), int(h)
 
 
-def _read_occluders(path: Path, names: list[str]) -> tuple[OccluderRegion, ...]:
+def _read_occluders(path: Path, names: list[str], out: list[str] | None = None) -> tuple[OccluderRegion, ...]:
+    """Regions of ``occluders.toml``; problems go to ``out`` (prefixed by the file) or are raised."""
     d = _load_toml(path)
-    problems = []
+    problems: list[str] = []
     unknown = sorted(set(d) - {"region"})
     if unknown:
         problems.append(f"unknown top-level key(s) {unknown} (regions are [[region]] tables)")
@@ -204,22 +213,28 @@ def _read_occluders(path: Path, names: list[str]) -> tuple[OccluderRegion, ...]:
             problems.append(f"{where} ({cam}, {label}): polygon has non-finite coordinates")
             continue
         regions.append(OccluderRegion(cam, label, arr))
-    if problems:
-        raise SessionError("; ".join(problems), path)
+    _report(path, problems, out)
     return tuple(regions)
 
 
-def _read_subject(path: Path) -> dict:
+def _report(path: Path, problems: list[str], out: list[str] | None, name: str | None = None) -> None:
+    if not problems:
+        return
+    if out is None:
+        raise SessionError("; ".join(problems), path)
+    out.extend(f"{name or path.name}: {q}" for q in problems)
+
+
+def _read_subject(path: Path, out: list[str] | None = None) -> dict:
     d = _load_toml(path)
-    problems = []
+    problems: list[str] = []
     if "height_m" in d:
         h = d["height_m"]
         if not _is_number(h) or not (0.3 < h < 3.0):
             problems.append(f"height_m must be a number between 0.3 and 3.0 (metres), got {h!r}")
     if "sex" in d and d["sex"] not in ("m", "f"):
         problems.append(f"sex must be 'm' or 'f', got {d['sex']!r}")
-    if problems:
-        raise SessionError("; ".join(problems), path)
+    _report(path, problems, out)
     return dict(d)
 
 
@@ -599,9 +614,9 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
     p = root / "occluders.toml"
     if p.is_file():
         try:
-            occluders = _read_occluders(p, names)
+            occluders = _read_occluders(p, names, problems)
         except SessionError as exc:
-            problems.append(str(exc))
+            problems.append(_exc_text(root, exc))
     else:
         log.info("%s: no occluders.toml: no blocking layer (every pixel counts)", root)
 
@@ -612,7 +627,7 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
             init_joints = read_joints_csv(p)
             _check_table_range(init_joints, _rel(root, p), first, count, problems)
         except SessionError as exc:
-            problems.append(str(exc))
+            problems.append(_exc_text(root, exc))
     else:
         log.info("%s: no init_joints.csv: the first pose is searched from the default pose", root)
 
@@ -620,9 +635,9 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
     p = root / "subject.toml"
     if p.is_file():
         try:
-            subject = _read_subject(p)
+            subject = _read_subject(p, problems)
         except SessionError as exc:
-            problems.append(str(exc))
+            problems.append(_exc_text(root, exc))
     else:
         log.info("%s: no subject.toml: body size from default proportions", root)
 
@@ -633,7 +648,7 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
             groundtruth = read_joints_csv(p)
             _check_table_range(groundtruth, _rel(root, p), first, count, problems)
         except SessionError as exc:
-            problems.append(str(exc))
+            problems.append(_exc_text(root, exc))
     else:
         log.info("%s: no groundtruth/joints.csv: no evaluation against ground truth", root)
 
