@@ -229,14 +229,14 @@ def _toml(tmp_path, **changes) -> Path:
 
 
 @pytest.mark.parametrize("change, match", [
-    (dict(matrix="[[500.0, 0.0], [0.0, 500.0]]"), "matrix.*shape"),
-    (dict(translation="[0.0, nan, 2.0]"), "translation.*non-finite"),
-    (dict(rotation=None), "missing key 'rotation'"),
-    (dict(size=None), "missing key 'size'"),
-    (dict(distortions="[0.1, 0.2]"), "distortions.*shape"),
-    (dict(fisheye="true"), "not supported"),
-    (dict(matrix='"abc"'), "matrix"),
-    (dict(size="[640.5, 480]"), "size"),
+    ({"matrix": "[[500.0, 0.0], [0.0, 500.0]]"}, "matrix.*shape"),
+    ({"translation": "[0.0, nan, 2.0]"}, "translation.*non-finite"),
+    ({"rotation": None}, "missing key 'rotation'"),
+    ({"size": None}, "missing key 'size'"),
+    ({"distortions": "[0.1, 0.2]"}, "distortions.*shape"),
+    ({"fisheye": "true"}, "not supported"),
+    ({"matrix": '"abc"'}, "matrix"),
+    ({"size": "[640.5, 480]"}, "size"),
 ])
 def test_toml_errors(tmp_path, change, match):
     p = _toml(tmp_path, **change)

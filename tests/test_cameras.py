@@ -104,6 +104,15 @@ def test_undistort_distort_round_trip(dist):
         np.testing.assert_allclose(ideal, ref[:, 0], atol=1e-3)
 
 
+def test_undistort_beyond_fold_is_nan():
+    # r_d = r (1 - r^2) peaks at 0.385 (r = 1/sqrt(3)): a distorted radius 0.5 has no preimage
+    cam = Camera("fold", (640, 480), np.array([[100.0, 0, 320], [0, 100, 240], [0, 0, 1]]),
+                 [-1.0, 0, 0, 0, 0], np.eye(3), np.zeros(3))
+    out = cam.undistort_points(np.array([[320 + 50.0, 240.0], [320 + 30.0, 240.0]]))
+    assert np.isnan(out[0]).all() and np.isfinite(out[1]).all()
+    np.testing.assert_allclose(cam.distort_points(out[1:]), [[350.0, 240.0]], atol=1e-9)
+
+
 def test_undistort_image_matches_remap_and_caches():
     cam = look_at("c", (3, 0, 1), (0, 0, 1), size=(64, 48), f=60.0, dist=STRONG)
     img = (np.arange(48 * 64).reshape(48, 64) % 251).astype(np.uint8)
@@ -228,19 +237,19 @@ def test_rig_scaled(rig):
 
 # ------------------------------------------------------------------ validation
 def _good():
-    return dict(name="camA", size=(640, 480), K=np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]),
-                dist=np.zeros(5), R=np.eye(3), t=np.zeros(3))
+    return {"name": "camA", "size": (640, 480), "K": np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]),
+                "dist": np.zeros(5), "R": np.eye(3), "t": np.zeros(3)}
 
 
 @pytest.mark.parametrize("change, match", [
-    (dict(t=np.array([0.0, np.nan, 1.0])), "non-finite"),
-    (dict(K=np.eye(2)), "shape"),
-    (dict(dist=np.zeros(3)), "shape"),
-    (dict(R=np.diag([1.0, 1.0, 1.1])), "orthonormal"),
-    (dict(R=np.diag([1.0, 1.0, -1.0])), "det"),
-    (dict(K=np.array([[-500.0, 0, 320], [0, 500, 240], [0, 0, 1]])), "focal"),
-    (dict(size=(640.5, 480)), "size"),
-    (dict(size=(640,)), "size"),
+    ({"t": np.array([0.0, np.nan, 1.0])}, "non-finite"),
+    ({"K": np.eye(2)}, "shape"),
+    ({"dist": np.zeros(3)}, "shape"),
+    ({"R": np.diag([1.0, 1.0, 1.1])}, "orthonormal"),
+    ({"R": np.diag([1.0, 1.0, -1.0])}, "det"),
+    ({"K": np.array([[-500.0, 0, 320], [0, 500, 240], [0, 0, 1]])}, "focal"),
+    ({"size": (640.5, 480)}, "size"),
+    ({"size": (640,)}, "size"),
 ])
 def test_camera_validation(change, match):
     kw = _good() | change

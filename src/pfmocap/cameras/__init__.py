@@ -23,9 +23,9 @@ from pfmocap.cameras.calibration import (
 from pfmocap.cameras.camera import Camera, CameraRig, rodrigues, rodrigues_to_matrix
 
 __all__ = [
+    "FORMATS",
     "Camera",
     "CameraRig",
-    "FORMATS",
     "detect_format",
     "read_calibration",
     "read_calibration_toml",

@@ -45,14 +45,14 @@ __all__ = [
     "FORMATS",
     "detect_format",
     "read_calibration",
-    "write_calibration",
     "read_calibration_toml",
-    "write_calibration_toml",
     "read_humaneva_cal",
     "read_humaneva_folder",
-    "write_humaneva_cal",
-    "read_qualisys",
     "read_opencv_yml",
+    "read_qualisys",
+    "write_calibration",
+    "write_calibration_toml",
+    "write_humaneva_cal",
     "write_opencv_yml",
 ]
 
@@ -218,6 +218,23 @@ def read_humaneva_folder(folder, size=HUMANEVA_SIZE) -> CameraRig:
 
 
 # ============================================================================ Qualisys
+def _qca_number(path, tag, where: str, elem_name: str, attr: str) -> float:
+    """One finite number ``<elem_name attr=...>`` of a Qualisys ``<camera>`` element."""
+    elem = tag.find(elem_name)
+    if elem is None:
+        raise _err(path, f"{where}: missing element <{elem_name}>")
+    val = elem.get(attr)
+    if val is None:
+        raise _err(path, f"{where}: missing attribute {elem_name}.{attr}")
+    try:
+        x = float(val)
+    except ValueError:
+        raise _err(path, f"{where}: {elem_name}.{attr} is not a number: {val!r}") from None
+    if not math.isfinite(x):
+        raise _err(path, f"{where}: {elem_name}.{attr} is not finite: {val!r}")
+    return x
+
+
 def read_qualisys(path, divide_dist: bool = True, naming: str = "index") -> CameraRig:
     """Read a Qualisys ``Calib.qca.txt`` (XML) calibration.
 
@@ -244,21 +261,12 @@ def read_qualisys(path, divide_dist: bool = True, naming: str = "index") -> Came
         name = f"cam_{i + 1:02d}" if naming == "index" else serial
         where = f"camera {name!r} (serial {serial})"
 
-        def num(elem_name: str, attr: str) -> float:
-            elem = tag.find(elem_name)
-            if elem is None:
-                raise _err(path, f"{where}: missing element <{elem_name}>")
-            val = elem.get(attr)
-            if val is None:
-                raise _err(path, f"{where}: missing attribute {elem_name}.{attr}")
-            try:
-                x = float(val)
-            except ValueError:
-                raise _err(path, f"{where}: {elem_name}.{attr} is not a number: {val!r}") from None
-            if not math.isfinite(x):
-                raise _err(path, f"{where}: {elem_name}.{attr} is not finite: {val!r}")
-            return x
+        def num(elem_name: str, attr: str, tag=tag, where=where) -> float:
+            return _qca_number(path, tag, where, elem_name, attr)
 
+        rot = tag.get("viewrotation", "0")
+        if rot.strip() not in ("0", "0.0", ""):
+            raise _err(path, f"{where}: viewrotation={rot} is not supported (only unrotated views)")
         left, right = num("fov_video", "left"), num("fov_video", "right")
         top, bottom = num("fov_video", "top"), num("fov_video", "bottom")
         size = (int(right - left + 1), int(bottom - top + 1))

@@ -105,6 +105,12 @@ def _undistort_normalized(xd: np.ndarray, yd: np.ndarray, dist: np.ndarray, iter
         y = y - dy
         if np.nanmax(np.abs(np.concatenate([dx.ravel(), dy.ravel(), [0.0]]))) < 1e-15:
             break
+    # points without a preimage (beyond a fold of the distortion) come back as NaN
+    rx, ry = _distort_normalized(x, y, dist)
+    bad = ~(np.hypot(rx - xd, ry - yd) <= 1e-9 * (1.0 + np.hypot(xd, yd)))
+    if np.any(bad):
+        x = np.where(bad, np.nan, x)
+        y = np.where(bad, np.nan, y)
     return x, y
 
 
@@ -329,7 +335,8 @@ class Camera:
 
         Same as ``cv2.undistortPoints(uv, K, dist, P=K)`` but solved by Newton's method to
         ~1e-9 px (OpenCV's default 5 fixed-point iterations can be off by pixels under
-        strong distortion).
+        strong distortion). Pixels with no undistorted preimage (outside the valid region
+        of the distortion polynomial) give NaN.
 
         Parameters
         ----------
@@ -432,7 +439,7 @@ class Camera:
         K[1, 1] /= f
         K[0, 2] = (K[0, 2] + 0.5) / f - 0.5
         K[1, 2] = (K[1, 2] + 0.5) / f - 0.5
-        size = (max(1, int(round(self.size[0] / f))), max(1, int(round(self.size[1] / f))))
+        size = (max(1, round(self.size[0] / f)), max(1, round(self.size[1] / f)))
         return Camera(self.name, size, K, self.dist, self.R, self.t)
 
 
@@ -553,8 +560,9 @@ class CameraRig:
         C, N = ok.shape
         A = np.zeros((N, 2 * C, 4))
         for i, cam in enumerate(self.cameras):
-            pts = np.where(ok[i][:, None], uv[i], 0.0)
-            xy = cam.normalize_points(pts)
+            xy = cam.normalize_points(np.where(ok[i][:, None], uv[i], 0.0))
+            ok[i] &= np.all(np.isfinite(xy), axis=1)  # no undistorted preimage -> not a view
+            xy = np.where(ok[i][:, None], xy, 0.0)
             Rt = np.hstack([cam.R, cam.t[:, None]])
             rows_x = xy[:, 0:1] * Rt[2] - Rt[0]
             rows_y = xy[:, 1:2] * Rt[2] - Rt[1]
