@@ -8,9 +8,9 @@ mesh triangle densely (numpy); the fast path computes one span per row and part 
 from pfmocap.render.project import (DEFAULT_NEAR, CameraArrays, as_camera_arrays, project_mesh,
                                     project_points)
 from pfmocap.render.reference import rasterize_triangles, reference_masks
-from pfmocap.render.spans import SpanRaster, rasterize_spans, render_masks
+from pfmocap.render.spans import SpanRaster, rasterize_hulls_2d, rasterize_spans, render_masks
 
 __all__ = [
     "DEFAULT_NEAR", "CameraArrays", "as_camera_arrays", "project_points", "project_mesh",
-    "rasterize_triangles", "reference_masks", "SpanRaster", "rasterize_spans", "render_masks",
+    "rasterize_triangles", "reference_masks", "SpanRaster", "rasterize_hulls_2d", "rasterize_spans", "render_masks",
 ]

@@ -219,3 +219,30 @@ def span_raster_kernel(wv, part_ranges, K, dist, R, t, size, near, y0, y1, xa, x
                 if r0 <= r1:
                     y0[p, c, q] = r0
                     y1[p, c, q] = r1
+
+
+@njit(cache=True)
+def hull_mask_2d_kernel(uv, part_ranges, mask):
+    """OR the convex hull of every part uv[s:e] (2D pixels) into mask (H, W) bool."""
+    H = mask.shape[0]
+    W = mask.shape[1]
+    maxn = 1
+    for q in range(part_ranges.shape[0]):
+        if part_ranges[q, 1] - part_ranges[q, 0] > maxn:
+            maxn = part_ranges[q, 1] - part_ranges[q, 0]
+    pts = np.empty((maxn, 2))
+    hull = np.empty((2 * maxn + 1, 2))
+    fl = np.empty(H)
+    fr = np.empty(H)
+    sa = np.empty(H, np.int32)
+    sb = np.empty(H, np.int32)
+    for q in range(part_ranges.shape[0]):
+        s = part_ranges[q, 0]
+        e = part_ranges[q, 1]
+        if e <= s:
+            continue
+        m = convex_hull(uv, s, e, pts, hull)
+        r0, r1 = hull_row_spans(hull, m, H, W, fl, fr, sa, sb)
+        for r in range(r0, r1 + 1):
+            for x in range(sa[r], sb[r] + 1):
+                mask[r, x] = True

@@ -90,6 +90,26 @@ def rasterize_spans(world_vertices, part_ranges, cams, near: float = DEFAULT_NEA
     return SpanRaster(y0, y1, xa, xb, cams.size)
 
 
+def rasterize_hulls_2d(uv, part_ranges, size) -> np.ndarray:
+    """Fast-path coverage of 2D point sets: union of the parts' convex hulls as a dense mask.
+
+    Parameters
+    ----------
+    uv : (V, 2) float pixel coordinates.
+    part_ranges : (Q, 2) int [start, stop) rows of ``uv`` per part.
+    size : (width, height).
+
+    Returns
+    -------
+    (H, W) bool, equal to ``rasterize_triangles`` of any triangulation of each hull.
+    """
+    uv = np.ascontiguousarray(check_array("uv", uv, (None, 2), "fiu"), dtype=np.float64)
+    pr = check_part_ranges(part_ranges, uv.shape[0])
+    mask = np.zeros((int(size[1]), int(size[0])), bool)
+    _kernels.hull_mask_2d_kernel(uv, pr, mask)
+    return mask
+
+
 def render_masks(world_vertices, part_ranges, cams, near: float = DEFAULT_NEAR) -> np.ndarray:
     """Silhouettes for pictures: (P, C, Hmax, Wmax) bool via the fast span path.
 
