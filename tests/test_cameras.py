@@ -267,3 +267,12 @@ def test_camera_frozen_and_equal():
     with pytest.raises(AttributeError):
         a.name = "x"
     assert a != a.replace(t=np.array([0.0, 0.0, 1e-9]))
+
+
+def test_camera_pickles_without_cache():
+    import pickle
+
+    cam = look_at("c", (3, 0, 1), (0, 0, 1), size=(32, 24), f=30.0, dist=STRONG)
+    cam.undistort_maps()
+    back = pickle.loads(pickle.dumps(CameraRig((cam,))))[0]
+    assert back == cam and back._cache == {} and not back.K.flags.writeable

@@ -218,6 +218,17 @@ class Camera:
             and all(np.array_equal(getattr(self, k), getattr(other, k)) for k in ("K", "dist", "R", "t"))
         )
 
+    def __getstate__(self):
+        # the remap cache can be large (2 float32 images): never pickle it
+        state = dict(self.__dict__)
+        state["_cache"] = {}
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        for k in ("K", "dist", "R", "t"):
+            self.__dict__[k] = _frozen(self.__dict__[k])
+
     def __hash__(self):
         return hash((self.name, self.size, self.K.tobytes(), self.dist.tobytes(), self.R.tobytes(), self.t.tobytes()))
 
