@@ -303,3 +303,30 @@ def test_read_joints_via_session_writer_matches(tiny_session):
     s = load_session(tiny_session)
     np.testing.assert_array_equal(s.init_joints.positions, read_joints_csv(tiny_session / "init_joints.csv").positions)
     np.testing.assert_allclose(s.init_joints.positions, pos)
+
+
+# ---- CLI -------------------------------------------------------------------------------------
+
+def test_cli_check_and_info(tiny_session):
+    from click.testing import CliRunner
+
+    from pfmocap.cli import main
+
+    write_occluders_toml(tiny_session / "occluders.toml",
+                         [OccluderRegion("c2", "table", np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]]))])
+    runner = CliRunner()
+    r = runner.invoke(main, ["session", "check", "--deep", str(tiny_session)])
+    assert r.exit_code == 0, r.output
+    assert "fps      25" in r.output and "c2           32x24" in r.output
+    assert "occluder regions: 1 (table)" in r.output and r.output.rstrip().endswith("OK (every frame decoded)")
+    r = runner.invoke(main, ["session", "info", str(tiny_session)])
+    assert r.exit_code == 0 and "fx" in r.output
+    (tiny_session / "frames" / "c1" / "000002.png").write_bytes(b"junk")
+    r = runner.invoke(main, ["session", "check", str(tiny_session)])
+    assert r.exit_code == 0  # only the first frame is decoded on a plain check
+    r = runner.invoke(main, ["session", "check", "--deep", str(tiny_session)])
+    assert r.exit_code == 1 and "camera c1, frame 2" in r.output and "Traceback" not in r.output
+    (tiny_session / "session.toml").write_text("fps = -1.0\ncount = 3\n")
+    r = runner.invoke(main, ["session", "check", str(tiny_session)])
+    assert r.exit_code == 1 and "session.toml: fps must be a number > 0" in r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit)

@@ -245,7 +245,7 @@ def _read_image(path: Path, flags: int):
     return img
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Session:
     """A validated session folder (see ``docs/session-format.md``); frames are read lazily.
 
@@ -270,6 +270,12 @@ class Session:
     video_paths: dict = field(default_factory=dict, repr=False)
     cache_dir: Path | None = None
     _captures: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __repr__(self) -> str:
+        return (f"Session(root={str(self.root)!r}, fps={self.fps:g}, up={self.up!r}, first={self.first}, "
+                f"count={self.count}, cameras={list(self.camera_names)}, source={self.source!r}, "
+                f"occluders={len(self.occluders)}, backgrounds={self.has_backgrounds}, "
+                f"groundtruth={self.groundtruth is not None})")
 
     # ---- geometry and indices -------------------------------------------------------------
     @property

@@ -1,0 +1,94 @@
+"""``pfmocap session``: validate a session folder and summarize what it holds."""
+
+from __future__ import annotations
+
+import click
+
+from pfmocap.errors import SessionError
+
+
+@click.group()
+def session() -> None:
+    """Validate and summarize a session folder (layout: docs/session-format.md)."""
+
+
+def _load(path: str):
+    from pfmocap.io.session import load_session
+
+    try:
+        return load_session(path)
+    except SessionError as exc:
+        raise click.ClickException(f"invalid session: {exc}") from None
+
+
+def _summary(s) -> list[str]:
+    lines = [
+        f"session  {s.root}",
+        f"fps      {s.fps:g}",
+        f"up       {s.up}",
+        f"frames   {s.count} ({s.first}..{s.first + s.count - 1}) from {s.source}/",
+        f"cameras  {len(s.camera_names)}",
+    ]
+    for n in s.camera_names:
+        w, h = s.image_size(n)
+        nb = len(s.background_paths.get(n, ()))
+        no = len(s.occluders_for(n))
+        lines.append(f"  {n:<12} {w}x{h}  backgrounds: {nb}  occluder regions: {no}"
+                     + (f" ({', '.join(r.label for r in s.occluders_for(n))})" if no else ""))
+    gt = "no" if s.groundtruth is None else f"{len(s.groundtruth)} frames"
+    init = "no" if s.init_joints is None else f"{len(s.init_joints)} row(s)"
+    masks = ", ".join(s.gt_mask_cameras) if s.gt_mask_cameras else "no"
+    subj = ", ".join(f"{k}={v}" for k, v in s.subject.items()) if s.subject else "no"
+    lines += [
+        f"backgrounds       {'yes' if s.has_backgrounds else 'partial' if s.background_paths and any(s.background_paths.values()) else 'no'}",
+        f"occluders.toml    {len(s.occluders)} region(s)" if s.occluders else "occluders.toml    no",
+        f"init_joints.csv   {init}",
+        f"subject.toml      {subj}",
+        f"groundtruth       joints: {gt}; masks: {masks}",
+    ]
+    return lines
+
+
+@session.command()
+@click.argument("path", metavar="SESSION", type=click.Path())
+@click.option("--deep", is_flag=True, help="Also decode every frame of every camera (slow on long videos).")
+def check(path: str, deep: bool) -> None:
+    """Validate SESSION and print a summary; exit status 1 with the problems if it is invalid."""
+    s = _load(path)
+    with s:
+        if deep:
+            bad = []
+            for f in s.frame_indices:
+                for n in s.camera_names:
+                    try:
+                        s.read_frame(n, int(f))
+                    except SessionError as exc:
+                        bad.append(str(exc))
+            if bad:
+                more = f"\n  ... ({len(bad)} in all)" if len(bad) > 10 else ""
+                raise click.ClickException(
+                    "invalid session: unreadable frames:\n" + "\n".join(f"  - {b}" for b in bad[:10]) + more
+                )
+        for line in _summary(s):
+            click.echo(line)
+        click.echo("OK" + (" (every frame decoded)" if deep else ""))
+
+
+@session.command()
+@click.argument("path", metavar="SESSION", type=click.Path())
+def info(path: str) -> None:
+    """Print the summary of SESSION and each camera's intrinsics and position."""
+    import numpy as np
+
+    s = _load(path)
+    for line in _summary(s):
+        click.echo(line)
+    click.echo("camera       fx        fy        cx        cy        centre (world, m)")
+    for cam in s.rig.cameras:
+        K = np.asarray(cam.K)
+        c = -np.asarray(cam.R).T @ np.asarray(cam.t)
+        click.echo(f"  {cam.name:<10} {K[0, 0]:<9.2f} {K[1, 1]:<9.2f} {K[0, 2]:<9.2f} {K[1, 2]:<9.2f} "
+                   f"({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:+.3f})")
+
+
+__all__ = ["session"]
