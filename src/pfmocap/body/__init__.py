@@ -1,0 +1,31 @@
+"""The articulated body model: skeleton + DOFs, sizes, kinematics, convex surface, fitting, BVH.
+
+Model frame: z up, x forward, y left; metres and radians (see :mod:`pfmocap.body.skeleton`).
+"""
+
+from pfmocap.body.kinematics import (
+    JOINT_NAMES,
+    forward_kinematics,
+    forward_kinematics_reference,
+    joint_positions,
+)
+from pfmocap.body.shape import SIZE_COEFF_BOUNDS, BodySize, n_size_coeffs, size_from_coefficients
+from pfmocap.body.skeleton import Hierarchy, Skeleton, make_skeleton
+from pfmocap.body.surface import BodyMesh, build_mesh, posed_vertices
+
+__all__ = [
+    "JOINT_NAMES",
+    "SIZE_COEFF_BOUNDS",
+    "BodyMesh",
+    "BodySize",
+    "Hierarchy",
+    "Skeleton",
+    "build_mesh",
+    "forward_kinematics",
+    "forward_kinematics_reference",
+    "joint_positions",
+    "make_skeleton",
+    "n_size_coeffs",
+    "posed_vertices",
+    "size_from_coefficients",
+]

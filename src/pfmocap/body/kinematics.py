@@ -1,0 +1,178 @@
+"""Forward kinematics over the parents array, batched over particles (smplx ``lbs`` style).
+
+Only the bones are looped over (21 of them); every operation inside is over the whole
+``(P, ...)`` batch. A bone's world transform is ``T_world[parent] @ [R_local | offset]``,
+the root's is ``[R_root | translation]`` (see :mod:`pfmocap.body.skeleton` for the DOF axes).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pfmocap.body.shape import BodySize
+from pfmocap.body.skeleton import N_FULL_DOF, Skeleton
+from pfmocap.errors import check_array
+
+__all__ = [
+    "forward_kinematics",
+    "forward_kinematics_reference",
+    "joint_positions",
+    "JOINT_NAMES",
+    "JOINT_BONES",
+]
+
+#: The 15 evaluation joints, session-format order.
+JOINT_NAMES: tuple[str, ...] = (
+    "pelvis", "thorax", "head",
+    "l_shoulder", "l_elbow", "l_wrist",
+    "r_shoulder", "r_elbow", "r_wrist",
+    "l_hip", "l_knee", "l_ankle",
+    "r_hip", "r_knee", "r_ankle",
+)
+#: Bone whose origin is each joint (pelvis: midpoint of the thighs; head: head top point).
+JOINT_BONES: tuple[str, ...] = (
+    "pelvis", "neck", "head",
+    "l_upper_arm", "l_forearm", "l_hand",
+    "r_upper_arm", "r_forearm", "r_hand",
+    "l_thigh", "l_shank", "l_foot",
+    "r_thigh", "r_shank", "r_foot",
+)
+
+
+def _bone_plan(skeleton: Skeleton):
+    """Per bone: list of (full dof index, is_rot, axis index, sign)."""
+    plan: list[list[tuple[int, bool, int, float]]] = [[] for _ in skeleton.bone_names]
+    for k in range(N_FULL_DOF):
+        ax = skeleton.dof_axis[k]
+        a = int(np.argmax(np.abs(ax)))
+        plan[int(skeleton.full_dof_bone[k])].append((k, bool(skeleton.dof_is_rot[k]), a, float(ax[a])))
+    return plan
+
+
+_PLAN_CACHE: dict[str, list] = {}
+
+
+def forward_kinematics(skeleton: Skeleton, size: BodySize, poses: np.ndarray) -> np.ndarray:
+    """World transforms of every bone for a batch of poses.
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    size : BodySize
+    poses : (P, D) float
+        Active-DOF poses of ``skeleton`` (``D = skeleton.n_dofs``).
+
+    Returns
+    -------
+    (P, B, 4, 4) float64
+        Bone-to-world homogeneous transforms (bone origin = its proximal joint centre).
+    """
+    q = check_array("poses", poses, (None, skeleton.n_dofs), "fiu")
+    full = skeleton.expand(q.astype(np.float64))  # (P, 51)
+    P = full.shape[0]
+    B = skeleton.n_bones
+    plan = _PLAN_CACHE.get(skeleton.variant)
+    if plan is None:  # the plan depends on the full DOF table only (same for every variant)
+        plan = _bone_plan(skeleton)
+        _PLAN_CACHE[skeleton.variant] = plan
+    cos = np.cos(full)  # (P, 51)
+    sin = np.sin(full)
+    off = size.offsets  # (B, 3)
+    out = np.zeros((P, B, 4, 4))
+    out[:, :, 3, 3] = 1.0
+    parents = skeleton.parents
+    for b in range(B):
+        rl = np.empty((P, 3, 3))  # local rotation, built column-wise
+        rl[:] = np.eye(3)
+        t = np.broadcast_to(off[b], (P, 3)).copy()
+        for k, is_rot, a, sg in plan[b]:
+            if not is_rot:
+                t[:, a] += sg * full[:, k]
+                continue
+            i, j = (a + 1) % 3, (a + 2) % 3
+            c = cos[:, k, None]  # (P, 1)
+            s = sg * sin[:, k, None]
+            ci = rl[:, :, i].copy()
+            cj = rl[:, :, j]
+            rl[:, :, i] = c * ci + s * cj
+            rl[:, :, j] = c * cj - s * ci
+        p = parents[b]
+        if p < 0:
+            out[:, b, :3, :3] = rl
+            out[:, b, :3, 3] = t
+        else:
+            rp = out[:, p, :3, :3]  # (P, 3, 3)
+            out[:, b, :3, :3] = rp @ rl
+            out[:, b, :3, 3] = np.einsum("pij,pj->pi", rp, t) + out[:, p, :3, 3]
+    return out
+
+
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues rotation matrix (3, 3) about a unit axis."""
+    x, y, z = axis
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+
+
+def forward_kinematics_reference(skeleton: Skeleton, size: BodySize, poses: np.ndarray) -> np.ndarray:
+    """Plain per-particle, per-DOF reference of :func:`forward_kinematics` (slow; for tests).
+
+    Parameters
+    ----------
+    poses : (P, D) float
+
+    Returns
+    -------
+    (P, B, 4, 4) float64
+    """
+    q = check_array("poses", poses, (None, skeleton.n_dofs), "fiu")
+    full = skeleton.expand(q.astype(np.float64))
+    P, B = full.shape[0], skeleton.n_bones
+    out = np.zeros((P, B, 4, 4))
+    for n in range(P):
+        for b in range(B):
+            local = np.eye(4)
+            local[:3, 3] = size.offsets[b]
+            for k in range(N_FULL_DOF):
+                if skeleton.full_dof_bone[k] != b:
+                    continue
+                m = np.eye(4)
+                if skeleton.dof_is_rot[k]:
+                    m[:3, :3] = _axis_angle(skeleton.dof_axis[k], full[n, k])
+                else:
+                    m[:3, 3] = skeleton.dof_axis[k] * full[n, k]
+                # translations (root only) come first in DOF order, so T(offset) T(t) R1 R2 ...
+                local = local @ m
+            p = skeleton.parents[b]
+            out[n, b] = local if p < 0 else out[n, p] @ local
+    return out
+
+
+def joint_positions(skeleton: Skeleton, size: BodySize, transforms: np.ndarray) -> np.ndarray:
+    """The 15 evaluation joints from bone transforms.
+
+    pelvis = midpoint of the two hip joint centres, thorax = base of the neck (neck bone
+    origin, between the shoulders), head = TOP of the head, every other joint = its joint
+    centre (origin of the distal bone).
+
+    Parameters
+    ----------
+    transforms : (P, B, 4, 4) float
+        From :func:`forward_kinematics`.
+
+    Returns
+    -------
+    (P, 15, 3) float64, order :data:`JOINT_NAMES`.
+    """
+    T = check_array("transforms", transforms, (None, skeleton.n_bones, 4, 4), "f")
+    idx = _joint_bone_index(skeleton)
+    out = T[:, idx, :3, 3].transpose(1, 0, 2).copy()  # advanced indices first: (15, P, 3) -> (P, 15, 3)
+    lt, rt = skeleton.bone_index("l_thigh"), skeleton.bone_index("r_thigh")
+    out[:, 0] = 0.5 * (T[:, lt, :3, 3] + T[:, rt, :3, 3])
+    h = skeleton.bone_index("head")
+    out[:, 2] = T[:, h, :3, 3] + size.head_top * T[:, h, :3, 2]
+    return out
+
+
+def _joint_bone_index(skeleton: Skeleton) -> np.ndarray:
+    return np.array([skeleton.bone_index(b) for b in JOINT_BONES], dtype=np.int64)

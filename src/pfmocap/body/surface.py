@@ -1,0 +1,238 @@
+"""The body surface: one closed CONVEX polytope per body part, rigidly attached to a bone.
+
+Limbs, neck, hands, feet and toes are tapered elliptical cylinders of three rings
+(proximal / middle / distal, the middle one bulging so the profile is convex), closed by a
+low dome vertex at each end; the pelvis, abdomen and chest use superellipse rings
+(``|x/a|^3 + |y/b|^3 = 1``, boxier than an ellipse, still strictly convex); the head is an
+ellipsoid. Each part's triangles are its convex hull (scipy ``ConvexHull``), wound outward,
+so a part's image silhouette is the convex hull of its projected vertices (what the fast
+likelihood engine relies on). Full model: 21 parts, V = 858 vertices, T ~ 1630 triangles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from pfmocap.body.shape import BodySize
+from pfmocap.body.skeleton import Skeleton
+from pfmocap.errors import check_array
+
+__all__ = ["BodyMesh", "build_mesh", "posed_vertices"]
+
+
+def _ro(a, dtype=None) -> np.ndarray:
+    a = np.array(a, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class BodyMesh:
+    """Convex-part body surface in bone-local coordinates.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float
+        Vertex positions in their bone's local frame.
+    vertex_bone : (V,) int
+        Bone index of every vertex.
+    part_ranges : (Q, 2) int
+        ``[start, stop)`` rows of ``vertices`` of each convex part (parts are contiguous).
+    part_bone : (Q,) int
+        Bone of each part.
+    part_names : tuple of Q str
+    triangles : (T, 3) int
+        Global vertex indices; every triangle lies inside one part, counter-clockwise seen
+        from outside (outward normals).
+    part_tri_ranges : (Q, 2) int
+        ``[start, stop)`` rows of ``triangles`` of each part.
+    """
+
+    vertices: np.ndarray
+    vertex_bone: np.ndarray
+    part_ranges: np.ndarray
+    part_bone: np.ndarray
+    part_names: tuple[str, ...]
+    triangles: np.ndarray
+    part_tri_ranges: np.ndarray
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def n_parts(self) -> int:
+        return len(self.part_names)
+
+
+def _ring(a: float, b: float, n: int, expo: float) -> np.ndarray:
+    """n points (n, 2) on the superellipse |u/a|^expo + |v/b|^expo = 1 (expo >= 2: convex)."""
+    phi = (np.arange(n) + 0.5) * (2.0 * np.pi / n)
+    c, s = np.cos(phi), np.sin(phi)
+    e = 2.0 / expo
+    return np.stack([a * np.sign(c) * np.abs(c) ** e, b * np.sign(s) * np.abs(s) ** e], axis=1)
+
+
+def _tube(axis: str, stations, centres, radii, n: int, expo: float) -> np.ndarray:
+    """Points of a capped 3-ring tube along ``axis`` ('x', '-y', 'z', ...).
+
+    stations (3,) positions along the axis; centres (3, 2) ring centre offsets in the
+    cross-section plane (the middle one is re-placed on the line between the end ones); radii (3, 2) semi-axes in that plane. The middle ring is pushed out
+    to at least 3 % beyond the straight line between the end rings (convex profile).
+    """
+    st = np.asarray(stations, float)
+    ce = np.asarray(centres, float)
+    ra = np.asarray(radii, float).copy()
+    w = (st[1] - st[0]) / (st[2] - st[0])
+    lin = (1 - w) * ra[0] + w * ra[2]
+    ra[1] = np.maximum(ra[1], 1.03 * lin)
+    ce = ce.copy()
+    ce[1] = (1 - w) * ce[0] + w * ce[2]  # straight centre line, so the bulge keeps every ring extreme
+    sign = -1.0 if axis.startswith("-") else 1.0
+    a = "xyz".index(axis[-1])
+    u, v = [i for i in range(3) if i != a]
+    pts = []
+    for k in range(3):
+        r = _ring(ra[k, 0], ra[k, 1], n, expo)
+        p = np.zeros((n, 3))
+        p[:, a] = sign * st[k]
+        p[:, u] = ce[k, 0] + r[:, 0]
+        p[:, v] = ce[k, 1] + r[:, 1]
+        pts.append(p)
+    for k, d in ((0, -1.0), (2, 1.0)):  # domes beyond the end rings
+        p = np.zeros((1, 3))
+        direction = d * np.sign(st[2] - st[0])
+        p[0, a] = sign * (st[k] + direction * 0.3 * ra[k].min())
+        p[0, u], p[0, v] = ce[k]
+        pts.append(p)
+    return np.concatenate(pts)
+
+
+def _ellipsoid(centre, radii, n_lon: int = 12, n_lat: int = 5) -> np.ndarray:
+    th = (np.arange(n_lat) + 1.0) * np.pi / (n_lat + 1)
+    ph = np.arange(n_lon) * 2.0 * np.pi / n_lon
+    T, Ph = np.meshgrid(th, ph, indexing="ij")
+    pts = np.stack([np.sin(T) * np.cos(Ph), np.sin(T) * np.sin(Ph), np.cos(T)], -1).reshape(-1, 3)
+    pts = np.concatenate([pts, [[0, 0, 1.0], [0, 0, -1.0]]])
+    return np.asarray(centre) + pts * np.asarray(radii)
+
+
+def _hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hull vertices (n, 3) and outward triangles (t, 3) indexing them."""
+    h = ConvexHull(points)
+    keep = np.sort(h.vertices)
+    remap = -np.ones(len(points), dtype=np.int64)
+    remap[keep] = np.arange(len(keep))
+    verts = points[keep]
+    tris = remap[h.simplices]
+    # orient outward: qhull's facet normals (h.equations[:, :3]) point outwards
+    v0, v1, v2 = verts[tris[:, 0]], verts[tris[:, 1]], verts[tris[:, 2]]
+    nrm = np.cross(v1 - v0, v2 - v0)
+    flip = np.einsum("ij,ij->i", nrm, h.equations[:, :3]) < 0
+    tris[flip] = tris[flip][:, ::-1]
+    return verts, tris
+
+
+def _part_specs(skeleton: Skeleton, size: BodySize):
+    """(part name, bone name, points (n, 3) in the bone frame)."""
+    H = size.height
+    off = {b: size.offsets[i] for i, b in enumerate(skeleton.bone_names)}
+    rad = {b: size.radii[i] for i, b in enumerate(skeleton.bone_names)}
+    z0 = np.zeros((3, 2))
+    specs = []
+    L = off["lower_spine"][2]
+    specs.append(("pelvis", "pelvis", _tube("z", [-0.05 * H, 0.01 * H, L], z0, rad["pelvis"], 16, 3.0)))
+    L = off["upper_spine"][2]
+    specs.append(("abdomen", "lower_spine", _tube("z", [0.0, 0.5 * L, L], z0, rad["lower_spine"], 16, 3.0)))
+    L = off["neck"][2]
+    specs.append(("chest", "upper_spine", _tube("z", [0.0, 0.55 * L, L + 0.01 * H], z0, rad["upper_spine"], 16, 3.0)))
+    L = off["head"][2]
+    specs.append(("neck", "neck", _tube("z", [-0.01 * H, 0.5 * L, L + 0.01 * H], z0, rad["neck"], 12, 2.0)))
+    hr = size.head_radii
+    specs.append(("head", "head", _ellipsoid([0.012 * H, 0.0, size.head_top - hr[2]], hr)))
+    for s in "lr":
+        sg = 1.0 if s == "l" else -1.0
+        sh = off[f"{s}_upper_arm"]  # shoulder joint in the clavicle frame
+        ly = abs(sh[1])
+        ce = np.array([[0.0, sh[2] * t] for t in (0.35, 0.7, 1.0)])  # (x, z) centres
+        specs.append((f"{s}_shoulder", f"{s}_clavicle",
+                      _tube("y" if sg > 0 else "-y", [0.35 * ly, 0.7 * ly, ly + 0.01 * H], ce,
+                            rad[f"{s}_clavicle"], 12, 2.0)))
+        L = abs(off[f"{s}_forearm"][2])
+        specs.append((f"{s}_upper_arm", f"{s}_upper_arm",
+                      _tube("-z", [-0.01 * H, 0.45 * L, L], z0, rad[f"{s}_upper_arm"], 12, 2.0)))
+        L = abs(off[f"{s}_hand"][2])
+        specs.append((f"{s}_forearm", f"{s}_forearm",
+                      _tube("-z", [0.0, 0.4 * L, L], z0, rad[f"{s}_forearm"], 12, 2.0)))
+        L = size.hand_length
+        specs.append((f"{s}_hand", f"{s}_hand", _tube("-z", [0.0, 0.45 * L, L], z0, rad[f"{s}_hand"], 12, 2.0)))
+    for s in "lr":
+        L = abs(off[f"{s}_shank"][2])
+        specs.append((f"{s}_thigh", f"{s}_thigh",
+                      _tube("-z", [-0.01 * H, 0.4 * L, L], z0, rad[f"{s}_thigh"], 12, 2.0)))
+        L = abs(off[f"{s}_foot"][2])
+        specs.append((f"{s}_shank", f"{s}_shank", _tube("-z", [0.0, 0.4 * L, L], z0, rad[f"{s}_shank"], 12, 2.0)))
+        mtp = off[f"{s}_toes"][0]
+        r = rad[f"{s}_foot"]  # (z half-height, y half-width)
+        ce = np.array([[0.0, -size.ankle_height + r[k, 0]] for k in range(3)])  # (y, z) centres
+        rr = r[:, ::-1]  # (y, z) semi-axes
+        specs.append((f"{s}_foot", f"{s}_foot",
+                      _tube("x", [-size.heel_length, 0.15 * size.foot_length, mtp], ce, rr, 12, 2.0)))
+        tl = size.foot_length - size.heel_length - mtp
+        r = rad[f"{s}_toes"]
+        specs.append((f"{s}_toes", f"{s}_toes", _tube("x", [0.0, 0.45 * tl, tl], z0, r[:, ::-1], 12, 2.0)))
+    return specs
+
+
+def build_mesh(skeleton: Skeleton, size: BodySize) -> BodyMesh:
+    """Build the convex-part surface of a body of ``size`` (same mesh for every variant)."""
+    verts, vbone, pr, pbone, names, tris, tr = [], [], [], [], [], [], []
+    nv = nt = 0
+    for name, bone, pts in _part_specs(skeleton, size):
+        v, t = _hull(pts)
+        b = skeleton.bone_index(bone)
+        verts.append(v)
+        vbone.append(np.full(len(v), b, dtype=np.int64))
+        tris.append(t + nv)
+        pr.append((nv, nv + len(v)))
+        tr.append((nt, nt + len(t)))
+        pbone.append(b)
+        names.append(name)
+        nv += len(v)
+        nt += len(t)
+    return BodyMesh(
+        vertices=_ro(np.concatenate(verts), np.float64),
+        vertex_bone=_ro(np.concatenate(vbone), np.int64),
+        part_ranges=_ro(pr, np.int64),
+        part_bone=_ro(pbone, np.int64),
+        part_names=tuple(names),
+        triangles=_ro(np.concatenate(tris), np.int64),
+        part_tri_ranges=_ro(tr, np.int64),
+    )
+
+
+def posed_vertices(mesh: BodyMesh, transforms: np.ndarray) -> np.ndarray:
+    """World positions of every mesh vertex for a batch of bone transforms.
+
+    Parameters
+    ----------
+    mesh : BodyMesh
+    transforms : (P, B, 4, 4) float
+        Bone-to-world transforms from :func:`pfmocap.body.kinematics.forward_kinematics`.
+
+    Returns
+    -------
+    (P, V, 3) float64
+    """
+    T = check_array("transforms", transforms, (None, None, 4, 4), "f")
+    if T.shape[1] <= int(mesh.part_bone.max()):
+        check_array("transforms", transforms, (None, int(mesh.part_bone.max()) + 1, 4, 4))
+    P = T.shape[0]
+    out = np.empty((P, mesh.n_vertices, 3))
+    for (a, b), bone in zip(mesh.part_ranges, mesh.part_bone):
+        R = T[:, bone, :3, :3]  # (P, 3, 3)
+        out[:, a:b] = mesh.vertices[a:b] @ R.transpose(0, 2, 1) + T[:, bone, None, :3, 3]
+    return out

@@ -1,0 +1,243 @@
+"""Skeleton, sizes, forward kinematics and the convex-part surface."""
+
+import numpy as np
+import pytest
+from scipy.spatial import ConvexHull
+
+from pfmocap.body import (
+    BodySize,
+    build_mesh,
+    forward_kinematics,
+    forward_kinematics_reference,
+    joint_positions,
+    make_skeleton,
+    posed_vertices,
+    size_from_coefficients,
+)
+from pfmocap.body.kinematics import JOINT_NAMES
+from pfmocap.body.shape import N_SIZE_COEFFS
+from pfmocap.errors import ConfigError, ShapeError
+
+
+def random_poses(sk, n, rng):
+    q = rng.uniform(sk.lower, sk.upper, (n, sk.n_dofs))
+    q[:, :3] = rng.normal(0.0, 2.0, (n, 3))
+    return q
+
+
+@pytest.fixture(scope="module")
+def full():
+    return make_skeleton("full")
+
+
+@pytest.fixture(scope="module")
+def reduced():
+    return make_skeleton("reduced")
+
+
+def test_dof_counts_and_tree(full, reduced):
+    assert full.n_dofs == 51 and reduced.n_dofs == 38
+    assert full.n_bones == reduced.n_bones == 21
+    for b, p in enumerate(full.parents):
+        assert p < b  # parents before children, root first
+    assert full.parents[0] == -1 and np.sum(full.parents < 0) == 1
+    assert len(set(full.dof_names)) == 51
+    for name in ("l_elbow_flex", "r_knee_flex", "root_yaw", "l_hip_flex"):
+        assert name in reduced.dof_names
+    for name in ("lower_spine_flex", "l_wrist_flex", "r_toes_flex", "l_ankle_abd", "r_ankle_inv"):
+        assert name in full.dof_names and name not in reduced.dof_names
+    assert np.all(full.lower < full.upper)
+    assert np.all((full.default >= full.lower) & (full.default <= full.upper))
+    deg = 180 / np.pi
+    assert full.upper[full.dof_index("l_knee_flex")] * deg == pytest.approx(150)
+    assert full.lower[full.dof_index("l_hip_flex")] * deg == pytest.approx(-30)
+
+
+@pytest.mark.parametrize("variant", ["full", "reduced"])
+def test_partitions_cover_every_dof_once(variant):
+    sk = make_skeleton(variant)
+    idx = np.concatenate([i for _, i in sk.partitions])
+    assert np.array_equal(np.sort(idx), np.arange(sk.n_dofs))
+    names = [n for n, _ in sk.partitions]
+    assert names[:3] == ["root", "upper_torso", "head"]
+    assert list(sk.hierarchy.torso_partitions) == names[:3]
+    limbs = [p for group in sk.hierarchy.limb_groups for limb in group for p in limb]
+    assert sorted(limbs + names[:3]) == sorted(names)
+    # every partition's dofs belong to bones of one body region; root holds the root translation
+    assert {sk.dof_names[i] for i in dict(sk.partitions)["root"]} >= {"root_tx", "root_ty", "root_tz"}
+
+
+def test_clip_respects_limits(full):
+    rng = np.random.default_rng(1)
+    q = rng.normal(0, 10, (50, full.n_dofs))
+    c = full.clip(q)
+    assert np.all(c >= full.lower) and np.all(c <= full.upper)
+    inside = (q >= full.lower) & (q <= full.upper)
+    assert np.array_equal(c[inside], q[inside])
+    with pytest.raises(ShapeError):
+        full.clip(np.zeros((3, 38)))
+
+
+def test_std_scaling(full):
+    s25 = full.std_per_frame(25)
+    assert np.array_equal(s25, full.std25)
+    np.testing.assert_allclose(full.std_per_frame(100), s25 * 0.5)
+    np.testing.assert_allclose(full.std_per_frame(50) ** 2 * 2, s25**2)
+    i, k = full.dof_index("root_tx"), full.dof_index("l_elbow_flex")
+    assert 0.01 < s25[i] < 0.1 and s25[k] > s25[full.dof_index("upper_spine_flex")]
+    with pytest.raises(ConfigError):
+        full.std_per_frame(0)
+
+
+def test_expand_reduce_roundtrip(reduced, full):
+    rng = np.random.default_rng(2)
+    q = random_poses(reduced, 7, rng)
+    e = reduced.expand(q)
+    assert e.shape == (7, 51)
+    np.testing.assert_array_equal(reduced.reduce(e), q)
+    frozen = np.setdiff1d(np.arange(51), reduced.active)
+    np.testing.assert_array_equal(e[:, frozen], np.broadcast_to(full.default[frozen], (7, frozen.size)))
+
+
+def test_fk_matches_reference(full, reduced):
+    rng = np.random.default_rng(3)
+    size = size_from_coefficients(rng.uniform(-2, 2, N_SIZE_COEFFS), 1.68)
+    for sk in (full, reduced):
+        q = random_poses(sk, 25, rng)
+        T = forward_kinematics(sk, size, q)
+        assert T.shape == (25, 21, 4, 4)
+        np.testing.assert_allclose(T, forward_kinematics_reference(sk, size, q), atol=1e-12, rtol=0)
+        R = T[:, :, :3, :3]
+        np.testing.assert_allclose(R @ R.transpose(0, 1, 3, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+        np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+
+
+def test_reduced_equals_full_with_frozen_defaults(full, reduced):
+    rng = np.random.default_rng(4)
+    size = BodySize.from_height(1.8)
+    q = random_poses(reduced, 10, rng)
+    np.testing.assert_allclose(
+        forward_kinematics(reduced, size, q), forward_kinematics(full, size, reduced.expand(q)), atol=1e-14
+    )
+
+
+def test_rest_pose_geometry_and_sign_conventions(full):
+    size = BodySize.from_height(1.75)
+    q = full.default.copy()[None]
+    J = joint_positions(full, size, forward_kinematics(full, size, q))[0]
+    j = dict(zip(JOINT_NAMES, J))
+    # standing, facing +x, left = +y, floor at pelvis_z - hip height
+    floor = j["l_ankle"][2] - size.ankle_height
+    assert j["head"][2] - floor == pytest.approx(1.75, abs=1e-9)
+    assert j["l_hip"][1] > 0 > j["r_hip"][1] and j["l_shoulder"][1] > 0
+    assert np.linalg.norm(j["l_hip"] - j["r_hip"]) == pytest.approx(size.hip_width)
+    assert np.linalg.norm(j["l_shoulder"] - j["r_shoulder"]) == pytest.approx(size.shoulder_width)
+
+    def jp(**dofs):
+        p = full.default.copy()
+        for k, v in dofs.items():
+            p[full.dof_index(k)] = v
+        return dict(zip(JOINT_NAMES, joint_positions(full, size, forward_kinematics(full, size, p[None]))[0]))
+
+    a = jp(l_knee_flex=1.0)  # knee flexion: ankle moves backward (-x)
+    assert a["l_ankle"][0] < -0.1
+    a = jp(l_hip_flex=1.0)  # hip flexion: knee moves forward
+    assert a["l_knee"][0] > 0.1
+    a = jp(l_elbow_flex=1.5)  # elbow flexion: wrist forward
+    assert a["l_wrist"][0] > 0.15
+    a = jp(l_shoulder_abd=1.5, r_shoulder_abd=1.5)  # abduction: arms out sideways
+    assert a["l_wrist"][1] > 0.6 and a["r_wrist"][1] < -0.6
+    a = jp(root_yaw=np.pi / 2)  # yaw about up: left hip now points to -x
+    assert a["l_hip"][0] < -0.04 and abs(a["l_hip"][2]) < 1e-12
+    a = jp(root_pitch=0.5)  # lean forward
+    assert a["head"][0] > 0.3
+
+
+def test_joint_definitions(full):
+    rng = np.random.default_rng(5)
+    size = size_from_coefficients(rng.uniform(-1, 1, N_SIZE_COEFFS), 1.7)
+    q = random_poses(full, 6, rng)
+    T = forward_kinematics(full, size, q)
+    J = joint_positions(full, size, T)
+    assert J.shape == (6, 15, 3)
+    b = {n: i for i, n in enumerate(full.bone_names)}
+    np.testing.assert_allclose(J[:, 0], 0.5 * (T[:, b["l_thigh"], :3, 3] + T[:, b["r_thigh"], :3, 3]))
+    np.testing.assert_allclose(J[:, 1], T[:, b["neck"], :3, 3])
+    head_top = T[:, b["head"]] @ np.array([0, 0, size.head_top, 1.0])
+    np.testing.assert_allclose(J[:, 2], head_top[:, :3])
+    for jn, bn in (("l_elbow", "l_forearm"), ("r_wrist", "r_hand"), ("l_knee", "l_shank"), ("r_ankle", "r_foot"),
+                   ("l_shoulder", "l_upper_arm"), ("r_hip", "r_thigh")):
+        np.testing.assert_allclose(J[:, JOINT_NAMES.index(jn)], T[:, b[bn], :3, 3])
+    # segment lengths are pose invariant
+    d = np.linalg.norm(J[:, JOINT_NAMES.index("l_knee")] - J[:, JOINT_NAMES.index("l_ankle")], axis=1)
+    np.testing.assert_allclose(d, size.segment_length("l_foot"))
+    # thorax is between the shoulders (clavicles at rest) at rest
+    J0 = joint_positions(full, size, forward_kinematics(full, size, full.default[None]))[0]
+    mid = 0.5 * (J0[3] + J0[6])
+    assert abs(J0[1][1]) < 1e-12 and abs(mid[1]) < 1e-12 and 0 < J0[1][2] - mid[2] < 0.05
+
+
+def test_size_space_bounds_and_proportions():
+    s = BodySize.from_height(1.75)
+    assert s.height == pytest.approx(1.75)
+    assert s.segment_length("l_shank") == pytest.approx(0.235 * 1.75)  # thigh length
+    assert 0.25 < s.segment_length("l_forearm") / 1.75 * 1.75 < 0.4  # upper arm ~0.33 m
+    lo = size_from_coefficients(np.full(N_SIZE_COEFFS, -3.0), 1.75)
+    hi = size_from_coefficients(np.full(N_SIZE_COEFFS, 3.0), 1.75)
+    for z in (lo, hi):
+        assert 1.4 < z.height < 2.1 and 0.25 < z.shoulder_width < 0.55 and np.all(z.radii > 0)
+    with pytest.raises(ConfigError):
+        size_from_coefficients(np.full(N_SIZE_COEFFS, 3.5), 1.75)
+    with pytest.raises(ConfigError):
+        BodySize.from_height(4.0)
+    f, m = BodySize.from_height(1.7, "female"), BodySize.from_height(1.7, "male")
+    assert f.hip_width > m.hip_width and f.shoulder_width < m.shoulder_width
+
+
+@pytest.mark.parametrize("coeffs", [np.zeros(N_SIZE_COEFFS), np.full(N_SIZE_COEFFS, 3.0), np.full(N_SIZE_COEFFS, -3.0)])
+def test_mesh_parts_convex_closed_outward(full, coeffs):
+    size = size_from_coefficients(coeffs, 1.75)
+    mesh = build_mesh(full, size)
+    assert len(mesh.triangles) < 2000 and mesh.n_vertices <= 900
+    assert mesh.part_ranges[0, 0] == 0 and mesh.part_ranges[-1, 1] == mesh.n_vertices
+    assert np.array_equal(mesh.part_ranges[1:, 0], mesh.part_ranges[:-1, 1])
+    for q, ((a, b), (ta, tb)) in enumerate(zip(mesh.part_ranges, mesh.part_tri_ranges)):
+        v = mesh.vertices[a:b]
+        assert b - a <= 64
+        assert np.all(mesh.vertex_bone[a:b] == mesh.part_bone[q])
+        hull = ConvexHull(v)
+        assert sorted(hull.vertices) == list(range(b - a)), mesh.part_names[q]  # convex position
+        t = mesh.triangles[ta:tb]
+        assert t.min() >= a and t.max() < b  # triangles inside the part
+        # closed 2-manifold: every undirected edge twice, every directed edge once
+        e = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+        assert len({tuple(x) for x in e}) == len(e)
+        assert {tuple(x) for x in e} == {tuple(x) for x in e[:, ::-1]}
+        # outward winding: each face normal points away from the centroid, positive volume
+        p0, p1, p2 = (mesh.vertices[t[:, k]] for k in range(3))
+        n = np.cross(p1 - p0, p2 - p0)
+        c = v.mean(0)
+        assert np.all(np.einsum("ij,ij->i", n, (p0 + p1 + p2) / 3 - c) > 0)
+        vol = np.einsum("ij,ij->i", p0 - c, np.cross(p1 - c, p2 - c)).sum() / 6
+        assert vol == pytest.approx(hull.volume, rel=1e-9)
+
+
+def test_posed_vertices_matches_per_vertex_transform(full, reduced):
+    rng = np.random.default_rng(6)
+    size = BodySize.from_height(1.6)
+    mesh = build_mesh(reduced, size)
+    q = random_poses(reduced, 4, rng)
+    T = forward_kinematics(reduced, size, q)
+    W = posed_vertices(mesh, T)
+    assert W.shape == (4, mesh.n_vertices, 3)
+    hom = np.concatenate([mesh.vertices, np.ones((mesh.n_vertices, 1))], 1)
+    ref = np.einsum("pvij,vj->pvi", T[:, mesh.vertex_bone], hom)[..., :3]
+    np.testing.assert_allclose(W, ref, atol=1e-12)
+    # rest pose: body stands on the floor and is as tall as the size says
+    W0 = posed_vertices(mesh, forward_kinematics(full, size, full.default[None]))[0]
+    J0 = joint_positions(full, size, forward_kinematics(full, size, full.default[None]))[0]
+    assert W0[:, 2].max() == pytest.approx(J0[2, 2], abs=1e-9)
+    floor = J0[11, 2] - size.ankle_height
+    assert abs(W0[:, 2].min() - floor) < 0.005
+    with pytest.raises(ShapeError):
+        posed_vertices(mesh, T[:, :5])
