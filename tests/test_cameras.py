@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -146,7 +148,7 @@ def test_scaled_consistent(factor):
     X = points_in_front(rng, cam, 100)
     small = cam.scaled(factor)
     np.testing.assert_allclose(small.project(X), (cam.project(X) + 0.5) / factor - 0.5, atol=1e-9)
-    assert small.size == (round(700 / factor), round(550 / factor))
+    assert small.size == (math.ceil(700 / factor), math.ceil(550 / factor))
     back = small.scaled(1 / factor)
     np.testing.assert_allclose(back.K, cam.K, atol=1e-9)
 
@@ -162,6 +164,7 @@ def test_scaled_matches_cv2_area_resize_centre():
     cv = (vs * small[vs, us]).sum() / small[vs, us].sum()
     assert (cu, cv) == pytest.approx(((21.5 + 0.5) / 2 - 0.5, (11.5 + 0.5) / 2 - 0.5))
     assert cam.scaled(2).size == (32, 24)
+    assert cam.replace(size=(65, 49)).scaled(2).size == (33, 25)
 
 
 # ------------------------------------------------------------------ rig

@@ -439,7 +439,8 @@ class Camera:
         """The camera of this image resized by ``1 / factor`` (``factor=2``: half resolution).
 
         Uses the pixel-centre convention ``x' = (x + 0.5) / factor - 0.5``; the image size
-        becomes ``round(size / factor)``. Distortion and pose are unchanged.
+        becomes ``ceil(size / factor)`` (a block-downsampled image pads its last block, as
+        ``pfmocap.render`` does). Distortion and pose are unchanged.
         """
         f = float(factor)
         if not (f > 0 and math.isfinite(f)):
@@ -450,7 +451,7 @@ class Camera:
         K[1, 1] /= f
         K[0, 2] = (K[0, 2] + 0.5) / f - 0.5
         K[1, 2] = (K[1, 2] + 0.5) / f - 0.5
-        size = (max(1, round(self.size[0] / f)), max(1, round(self.size[1] / f)))
+        size = tuple(max(1, math.ceil(n / f - 1e-9)) for n in self.size)
         return Camera(self.name, size, K, self.dist, self.R, self.t)
 
 
