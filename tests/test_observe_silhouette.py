@@ -1,0 +1,136 @@
+"""Silhouette likelihood: fast numba path == dense reference, exactly, on every input."""
+
+import numpy as np
+import pytest
+
+from pfmocap.errors import ConfigError, ShapeError
+from pfmocap.observe import (LikelihoodConfig, ObservationFrame, dense_errors, downsample_mask, silhouette_errors,
+                             silhouette_errors_naive, silhouette_errors_reference)
+from pfmocap.observe.blocking import BlockingLayer
+from pfmocap.render import reference_masks
+from pfmocap.render.synthetic import random_poses, ring_rig, standin_body
+
+SIZE = (161, 121)  # odd sizes: partial blocks when downsampling
+
+
+@pytest.fixture(scope="module")
+def setup():
+    v, pr, tri = standin_body(n_ring=8)
+    cams = ring_rig(3, size=SIZE, focal=190.0, rng=np.random.default_rng(7))
+    rng = np.random.default_rng(8)
+    wv = random_poses(rng, v, pr, 5, sigma_root=0.3)
+    fg = reference_masks(random_poses(rng, v, pr, 1)[:1], pr, tri, cams)[0]
+    fg[:, 5:20, 5:30] = True  # clutter not explained by the body
+    return v, pr, tri, cams, wv, fg
+
+
+def _occluders(cams):
+    return [(cams.names[0], np.array([[60.0, 40.0], [120.0, 45.0], [110.0, 110.0], [55.0, 100.0]])),
+            (2, np.array([[0.0, 0.0], [80.0, 0.0], [0.0, 70.0]]))]
+
+
+@pytest.mark.parametrize("kind", ["fg", "empty", "full", "occluded"])
+def test_fast_equals_reference(setup, kind):
+    v, pr, tri, cams, wv, fg = setup
+    f = {"fg": fg, "empty": np.zeros_like(fg), "full": np.ones_like(fg), "occluded": fg}[kind]
+    block = BlockingLayer.from_cameras(cams, _occluders(cams)).mask if kind == "occluded" else None
+    obs = ObservationFrame.build(f, block)
+    fast = silhouette_errors(wv, pr, cams, obs)
+    ref = silhouette_errors_reference(wv, pr, tri, cams, obs)
+    assert fast.shape == (len(wv), cams.n) and fast.dtype == np.int64
+    np.testing.assert_array_equal(fast, ref)
+    if kind == "empty":
+        masks = reference_masks(wv, pr, tri, cams)
+        np.testing.assert_array_equal(fast, masks.sum(axis=(2, 3)))  # error = rendered area
+    if kind == "occluded":
+        assert not np.array_equal(fast, silhouette_errors(wv, pr, cams, ObservationFrame.build(f)))
+
+
+@pytest.mark.parametrize("scale", [2, 4])
+def test_downsampled_scale(setup, scale):
+    v, pr, tri, cams, wv, fg = setup
+    block = BlockingLayer.from_cameras(cams, _occluders(cams)).mask
+    obs = ObservationFrame.build(fg, block, scale=scale)
+    assert obs.fg.shape[1:] == (-(-SIZE[1] // scale), -(-SIZE[0] // scale))
+    fast = silhouette_errors(wv, pr, cams, obs)
+    ref = silhouette_errors_reference(wv, pr, tri, cams, obs)
+    np.testing.assert_array_equal(fast, ref)
+    # the true pose scores better than perturbed ones at every scale
+    obs_self = ObservationFrame.build(reference_masks(wv[:1], pr, tri, cams)[0], scale=scale)
+    e = silhouette_errors(wv, pr, cams, obs_self).sum(axis=1)
+    assert e[0] == e.min()
+
+
+def test_downsample_mask_majority():
+    rng = np.random.default_rng(9)
+    m = rng.random((2, 7, 9)) < 0.5
+    for s in (2, 4):
+        d = downsample_mask(m, s)
+        assert d.shape == (2, -(-7 // s), -(-9 // s))
+        for c in range(2):
+            for i in range(d.shape[1]):
+                for j in range(d.shape[2]):
+                    blk = m[c, i * s:(i + 1) * s, j * s:(j + 1) * s]
+                    assert d[c, i, j] == (2 * blk.sum() >= s * s)
+    np.testing.assert_array_equal(downsample_mask(m, 1), m)
+
+
+def test_prefix_sums_vs_dense(setup):
+    *_, fg = setup
+    rng = np.random.default_rng(10)
+    block = rng.random(fg.shape) < 0.8
+    obs = ObservationFrame.build(fg, block)
+    np.testing.assert_array_equal(obs.sum_b[:, :, 1:], np.cumsum(block, axis=2))
+    np.testing.assert_array_equal(obs.sum_fb[:, :, 1:], np.cumsum(fg & block, axis=2))
+    assert np.all(obs.sum_b[:, :, 0] == 0)
+    np.testing.assert_array_equal(obs.count_fb, (fg & block).sum(axis=(1, 2)))
+    # the identity |P&B| + |F&B| - 2|P&F&B| on random dense masks
+    P = rng.random((3,) + fg.shape) < 0.3
+    want = ((P ^ fg) & block).sum(axis=(2, 3))
+    pb = (P & block).sum(axis=(2, 3))
+    pfb = (P & fg & block).sum(axis=(2, 3))
+    np.testing.assert_array_equal(pb + obs.count_fb - 2 * pfb, want)
+    np.testing.assert_array_equal(dense_errors(P, obs), want)
+
+
+def test_random_convex_parts_many_poses():
+    from pfmocap.render.synthetic import assemble, convex_solid
+
+    rng = np.random.default_rng(11)
+    solids = [convex_solid(rng.normal([0, 0, 1], [0.3, 0.3, 0.4], 3) + rng.normal(0, 0.12, (rng.integers(4, 40), 3)))
+              for _ in range(8)]
+    v, pr, tri = assemble(solids)
+    cams = ring_rig(2, size=(96, 80), focal=110.0, radius=2.0)
+    wv = random_poses(rng, v, pr, 12, sigma_rot=1.0, sigma_pos=0.1, sigma_root=0.4)
+    fg = reference_masks(wv[:1], pr, tri, cams)[0] ^ (rng.random((2, 80, 96)) < 0.05)
+    obs = ObservationFrame.build(fg)
+    np.testing.assert_array_equal(silhouette_errors(wv, pr, cams, obs),
+                                  silhouette_errors_reference(wv, pr, tri, cams, obs))
+
+
+def test_naive_baseline_close_to_exact(setup):
+    v, pr, tri, cams, wv, fg = setup
+    obs = ObservationFrame.build(fg)
+    fast = silhouette_errors(wv[:2], pr, cams, obs)
+    naive = silhouette_errors_naive(wv[:2], tri, cams, obs)
+    from scipy.ndimage import binary_dilation, binary_erosion
+
+    masks = reference_masks(wv[:2], pr, tri, cams)
+    ring = np.array([[(binary_dilation(m) & ~binary_erosion(m)).sum() for m in mm] for mm in masks])
+    assert np.all(np.abs(naive - fast) <= ring)  # cv2's fill rule differs on the boundary only
+    assert np.any(naive != fast)
+
+
+def test_errors_and_config(setup):
+    v, pr, tri, cams, wv, fg = setup
+    obs = ObservationFrame.build(fg[:2])
+    with pytest.raises(ShapeError):
+        silhouette_errors(wv, pr, cams, obs)
+    with pytest.raises(ShapeError):
+        ObservationFrame.build(fg, np.ones((1, 2, 3), bool))
+    with pytest.raises(ShapeError):
+        ObservationFrame.build(fg, scale=3)
+    with pytest.raises(ConfigError):
+        LikelihoodConfig(scale=3)
+    assert LikelihoodConfig().scale == 1
+    assert silhouette_errors(wv[:0], pr, cams, ObservationFrame.build(fg)).shape == (0, cams.n)
