@@ -149,3 +149,13 @@ def test_joint_table_validation():
         JointTable(np.array([0]), np.zeros((1, 15)))
     t = JointTable(np.array([0, 3]), np.zeros((2, 15, 3), np.float32))
     assert t.positions.dtype == np.float64 and not t.positions.flags.writeable
+
+
+def test_append_refuses_frames_not_after_the_last(tmp_path):
+    p = tmp_path / "joints.csv"
+    write_joints_csv(p, [0, 1], _positions(2))
+    with pytest.raises(SessionError, match="cannot append frame 1: the file already ends at frame 1"):
+        write_joints_csv(p, [1], _positions(1), append=True)
+    with pytest.raises(SessionError, match="strictly increasing"):
+        write_joints_csv(tmp_path / "k.csv", [3, 2], _positions(2))
+    np.testing.assert_array_equal(read_joints_csv(p).frames, [0, 1])  # untouched

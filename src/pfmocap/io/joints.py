@@ -189,6 +189,8 @@ def write_joints_csv(path: str | Path, frames, positions, append: bool = False) 
         )
     if np.isinf(pos).any():
         raise SessionError("positions contain infinite values", p)
+    if f.size > 1 and np.any(np.diff(f) <= 0):
+        raise SessionError("frames to write must be strictly increasing", p)
     new = not (append and p.exists() and p.stat().st_size > 0)
     if not new:
         with open(p, "rb+") as fh:
@@ -204,6 +206,15 @@ def write_joints_csv(path: str | Path, frames, positions, append: bool = False) 
                 keep = data.rfind(b"\n") + 1
                 log.warning("%s: dropping a partial last row (interrupted write?)", p)
                 fh.truncate(keep)
+                size = keep
+            fh.seek(max(0, size - 4096))
+            tail = fh.read(size - fh.tell()).decode("utf-8", "replace").splitlines()
+            last = tail[-1].split(",", 1)[0].strip() if tail else ""
+            if f.size and last.lstrip("-").isdigit() and int(f[0]) <= int(last):
+                raise SessionError(
+                    f"cannot append frame {int(f[0])}: the file already ends at frame {last} "
+                    "(frames must be strictly increasing)", p
+                )
     if new and p.parent != Path(""):
         p.parent.mkdir(parents=True, exist_ok=True)
     with open(p, "w" if new else "a", newline="\n") as fh:
