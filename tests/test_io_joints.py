@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from pfmocap.errors import SessionError, ShapeError
-from pfmocap.io.joints import CSV_COLUMNS, JOINT_NAMES, JointTable, read_joints_csv, write_joints_csv
+from pfmocap.io.joints import (
+    CSV_COLUMNS,
+    JOINT_NAMES,
+    JointTable,
+    read_joints_csv,
+    write_joints_csv,
+)
 
 
 def _positions(n_frames: int, seed: int = 0) -> np.ndarray:

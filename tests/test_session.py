@@ -286,7 +286,7 @@ def test_shared_pose2sim_videos(shared_data, tmp_path):
         assert all(f"videos/{c}.mp4" not in msg for c in sizes if c not in wrong)
         blocks = calib.split("[cam_")
         calib = blocks[0] + "".join(
-            "[cam_" + (b.replace("size = [ 1088.0, 1920.0]", "size = [ %d.0, %d.0]" % sizes["cam_" + b[:2]])
+            "[cam_" + (b.replace("size = [ 1088.0, 1920.0]", "size = [ {}.0, {}.0]".format(*sizes["cam_" + b[:2]]))
                        if "cam_" + b[:2] in sizes else b) for b in blocks[1:])
         (root / "calibration.toml").write_text(calib)
     s = load_session(root)

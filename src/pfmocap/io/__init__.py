@@ -5,7 +5,14 @@ returns a :class:`Session` that reads frames lazily; ``read_joints_csv`` / ``wri
 handle the 15-joint tables; ``read_trc`` / ``write_trc`` the OpenSim / Pose2Sim marker files.
 """
 
-from pfmocap.io.joints import CSV_COLUMNS, JOINT_NAMES, N_JOINTS, JointTable, read_joints_csv, write_joints_csv
+from pfmocap.io.joints import (
+    CSV_COLUMNS,
+    JOINT_NAMES,
+    N_JOINTS,
+    JointTable,
+    read_joints_csv,
+    write_joints_csv,
+)
 from pfmocap.io.session import (
     UP_AXES,
     OccluderRegion,
@@ -30,10 +37,28 @@ from pfmocap.io.trc import (
 )
 
 __all__ = [
-    "JOINT_NAMES", "N_JOINTS", "CSV_COLUMNS", "JointTable", "read_joints_csv", "write_joints_csv",
-    "UP_AXES", "OccluderRegion", "Session", "load_session", "frame_name",
-    "write_session_toml", "write_occluders_toml", "write_subject_toml",
-    "write_frame_png", "write_background_png", "write_gt_mask_png",
-    "TrcData", "read_trc", "write_trc", "axis_matrix", "joints_to_trc", "trc_to_joints",
+    "CSV_COLUMNS",
+    "JOINT_NAMES",
+    "N_JOINTS",
     "POSE2SIM_JOINT_MAP",
+    "UP_AXES",
+    "JointTable",
+    "OccluderRegion",
+    "Session",
+    "TrcData",
+    "axis_matrix",
+    "frame_name",
+    "joints_to_trc",
+    "load_session",
+    "read_joints_csv",
+    "read_trc",
+    "trc_to_joints",
+    "write_background_png",
+    "write_frame_png",
+    "write_gt_mask_png",
+    "write_joints_csv",
+    "write_occluders_toml",
+    "write_session_toml",
+    "write_subject_toml",
+    "write_trc",
 ]

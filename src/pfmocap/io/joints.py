@@ -225,4 +225,4 @@ def write_joints_csv(path: str | Path, frames, positions, append: bool = False) 
         fh.flush()
 
 
-__all__ = ["JOINT_NAMES", "N_JOINTS", "CSV_COLUMNS", "JointTable", "read_joints_csv", "write_joints_csv"]
+__all__ = ["CSV_COLUMNS", "JOINT_NAMES", "N_JOINTS", "JointTable", "read_joints_csv", "write_joints_csv"]

@@ -12,9 +12,10 @@ import logging
 import math
 import re
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -505,7 +506,7 @@ def _scan_videos(root: Path, names: list[str], count: int, rig, problems: list[s
             if not cap.isOpened():
                 problems.append(f"{_rel(root, p)}: cannot open video")
                 continue
-            nf = int(round(cap.get(cv2.CAP_PROP_FRAME_COUNT)))
+            nf = round(cap.get(cv2.CAP_PROP_FRAME_COUNT))
             vw = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))
             vh = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
         finally:
@@ -775,7 +776,15 @@ def write_gt_mask_png(root: str | Path, cam: str, frame: int, mask) -> Path:
 
 
 __all__ = [
-    "UP_AXES", "OccluderRegion", "Session", "load_session", "frame_name",
-    "write_session_toml", "write_occluders_toml", "write_subject_toml",
-    "write_frame_png", "write_background_png", "write_gt_mask_png",
+    "UP_AXES",
+    "OccluderRegion",
+    "Session",
+    "frame_name",
+    "load_session",
+    "write_background_png",
+    "write_frame_png",
+    "write_gt_mask_png",
+    "write_occluders_toml",
+    "write_session_toml",
+    "write_subject_toml",
 ]

@@ -256,5 +256,12 @@ def trc_to_joints(data: TrcData, axes=("y", "z", "x"), frame_offset: int = 1,
     return JointTable(data.frames - frame_offset, world)
 
 
-__all__ = ["TrcData", "read_trc", "write_trc", "axis_matrix", "joints_to_trc", "trc_to_joints",
-           "POSE2SIM_JOINT_MAP"]
+__all__ = [
+    "POSE2SIM_JOINT_MAP",
+    "TrcData",
+    "axis_matrix",
+    "joints_to_trc",
+    "read_trc",
+    "trc_to_joints",
+    "write_trc",
+]
