@@ -4,6 +4,7 @@ raises SessionError naming the file; the videos/ variant reads the right frames.
 from __future__ import annotations
 
 import logging
+import pickle
 import shutil
 
 import cv2
@@ -249,6 +250,10 @@ def test_video_session_reads_frames(tmp_path):
         np.testing.assert_allclose(levels[c], want, atol=8.0)
     assert abs(again - levels[0][1]) < 1.0
     assert s.read_frame("c2", 3).shape == (H, W, 3)  # reopens after close
+    s2 = pickle.loads(pickle.dumps(s))  # open captures are dropped, not pickled
+    np.testing.assert_array_equal(s2.read_frame("c2", 3), s.read_frame("c2", 3))
+    s.close()
+    s2.close()
 
 
 def test_video_frame_count_mismatch(tmp_path):

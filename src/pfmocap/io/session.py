@@ -437,6 +437,15 @@ class Session:
             )
         return m > 127
 
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["_captures"] = {}  # open video captures do not pickle; reopened on demand
+        return state
+
+    def __setstate__(self, state):
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+
     def close(self) -> None:
         """Release the open video captures."""
         for cap, _ in self._captures.values():
