@@ -1,0 +1,234 @@
+"""``generate``: write a complete synthetic session folder (docs/session-format.md) with ground truth."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pfmocap import _config
+from pfmocap.cameras import CameraRig, read_calibration, write_calibration_toml
+from pfmocap.errors import ConfigError
+from pfmocap.io import (write_background_png, write_frame_png, write_gt_mask_png, write_joints_csv,
+                        write_occluders_toml, write_session_toml, write_subject_toml)
+from pfmocap.synth import raycast as rc
+from pfmocap.synth.config import SynthConfig
+from pfmocap.synth.motions import Motion, make_motion
+from pfmocap.synth.render import ViewRenderer, make_view
+from pfmocap.synth.scenes import Material, Scene, make_rig, make_scene
+from pfmocap.synth.subject import JI, Subject, dress, draw_subject, eval_joints
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Everything of a session but the images: subject, scene, rig, motion (for tests and tools)."""
+
+    config: SynthConfig
+    subject: Subject
+    scene: Scene
+    rig: CameraRig
+    motion: Motion
+    materials: tuple
+
+    @property
+    def joints(self) -> np.ndarray:
+        """Ground-truth joints ``(F, 15, 3)`` in session-format order."""
+        return eval_joints(self.motion.joints)
+
+    def person(self) -> np.ndarray:
+        """The subject's primitives ``(F, Np, NCOL)``."""
+        return dress(self.subject, self.motion.joints)
+
+    def objects(self, frames=None, background: bool = False) -> np.ndarray:
+        """Non-human dynamic primitives ``(F, No, NCOL)``: handled object, then the door.
+
+        ``background=True``: the object at its first rest place and the door closed.
+        """
+        F = len(self.motion.joints)
+        frames = np.arange(F) if frames is None else np.atleast_1d(frames)
+        rows = []
+        m = self.motion
+        t = frames / self.config.fps
+        door = self.scene.door_prims(np.zeros_like(t) if background else t)
+        for k, f in enumerate(frames):
+            r = []
+            if m.obj_pos is not None:
+                half = 0.5 * np.asarray(m.obj_size)
+                pos = m.obj_pos[0 if background else f]
+                r.append(rc.box(pos + np.array([0.0, 0.0, half[2]]), np.eye(3), half, self.scene.object_material))
+            r.extend(door[k])
+            rows.append(np.array(r).reshape(-1, rc.NCOL))
+        return np.stack(rows)
+
+
+def _subject_materials(scene: Scene, subject: Subject) -> tuple:
+    mats = list(scene.materials)
+    c = subject.colors
+    mats[0] = Material(tuple(c[0]), "noise", 0.01, 0.04)
+    mats[1] = Material(tuple(c[1]), "noise", 0.005, 0.15)
+    mats[2] = Material(tuple(c[2]), "stripes" if subject.stripes else "noise",
+                       subject.stripes or 0.03, 0.18 if subject.stripes else 0.08)
+    mats[3] = Material(tuple(c[3]), "fabric", 0.05, 0.08)
+    mats[4] = Material(tuple(c[4]), "plain")
+    return tuple(mats)
+
+
+def _clearance(subject: Subject, X, boxes) -> tuple[float, int]:
+    """Smallest gap (m) between the subject's surface and any box, and that box's index."""
+    if not boxes:
+        return np.inf, -1
+    prims = dress(subject, X[:: max(1, len(X) // 60)])
+    pts, rad = [], []
+    for p in prims.reshape(-1, rc.NCOL):
+        if int(p[0]) == rc.CAPSULE:
+            s = np.linspace(0, 1, 5)[:, None]
+            pts.append(p[2:5] + s * (p[5:8] - p[2:5]))
+            rad.append(np.full(5, p[8]))
+        else:  # ellipsoid: its axis end points and the centre (radius of the inscribed parts)
+            M = p[9:18].reshape(3, 3)
+            A = np.linalg.inv(M)  # columns: semi-axes
+            ax = np.concatenate([A.T, -A.T, np.zeros((1, 3))])
+            pts.append(p[2:5] + ax)
+            rad.append(np.r_[np.zeros(6), np.min(np.linalg.norm(A, axis=0))])
+    P, r = np.concatenate(pts), np.concatenate(rad)
+    gaps = [float(np.min(b.distance(P) - r)) for b in boxes]
+    k = int(np.argmin(gaps))
+    return gaps[k], k
+
+
+def _shift(motion: Motion, d) -> Motion:
+    d = np.array([d[0], d[1], 0.0])
+    return Motion(motion.joints + d, None if motion.obj_pos is None else motion.obj_pos + d, motion.obj_size)
+
+
+def _place(subject: Subject, scene: Scene, motion: Motion, margin: float = 0.03) -> Motion:
+    """Move the motion so the object rests on the table and the subject stays clear of the furniture."""
+    st = scene.stage
+    if motion.obj_pos is not None and st.surface_z > 0 and scene.tables:
+        top = scene.tables[-1]
+        fwd = np.array([np.cos(st.facing), np.sin(st.facing)])
+        # bring the object 12 cm inside the table edge the subject faces
+        edge = np.asarray(top.center[:2]) - fwd * top.half[1]
+        inside = float((motion.obj_pos[0, :2] - edge) @ fwd)
+        motion = _shift(motion, fwd * (0.12 - inside))
+    for _ in range(20):
+        gap, k = _clearance(subject, motion.joints, scene.furniture)
+        if gap >= margin:
+            return motion
+        b = scene.furniture[k]
+        away = motion.joints[:, JI["pelvis"], :2].mean(axis=0) - np.asarray(b.center[:2])
+        away /= max(np.linalg.norm(away), 1e-9)
+        motion = _shift(motion, away * (margin - gap + 0.01))
+    log.warning("synth: the subject could not be kept clear of the furniture (gap %.3f m)", gap)
+    return motion
+
+
+def plan(config: SynthConfig, rng: np.random.Generator | None = None) -> Plan:
+    """Draw subject, scene, rig and motion of ``config`` (no images)."""
+    rng = np.random.default_rng(config.seed) if rng is None else rng
+    r_sub, r_scene, r_rig, r_mot = rng.spawn(4)
+    subject = draw_subject(r_sub, config.height or None, config.sex or None)
+    if config.calibration:
+        rig = read_calibration(config.calibration)
+    else:
+        rig = make_rig(config.rig, r_rig)
+    if config.scale != 1.0:
+        rig = rig.scaled(config.scale)
+    scene = make_scene(config.scene, r_scene, config.motion if not config.bvh else "walk",
+                       camera_centers=rig.centers)
+    if config.bvh:
+        from pfmocap.synth.bvh_motion import bvh_motion
+
+        motion = bvh_motion(config.bvh, subject, config.fps, config.frames, scene.stage,
+                            scale=config.bvh_scale, skip=config.bvh_skip)
+        subject = motion.subject
+        motion = motion.motion
+    else:
+        motion = make_motion(config.motion, subject, config.fps, config.frames, scene.stage, r_mot)
+    motion = _place(subject, scene, motion)
+    return Plan(config, subject, scene, rig, motion, _subject_materials(scene, subject))
+
+
+def table_polygons(plan: Plan) -> list[dict]:
+    """Occluder regions: per camera the convex hull of the projected table boxes, cut to the image."""
+    out = []
+    if not plan.scene.tables:
+        return out
+    X = np.concatenate([b.corners() for b in plan.scene.tables])
+    for cam in plan.rig:
+        uv, z = cam.project_with_depth(X)
+        if np.any(z <= 0) or not np.all(np.isfinite(uv)):
+            log.info("synth: table partly behind camera %s, no occluder region", cam.name)
+            continue
+        hull = cv2.convexHull(uv.astype(np.float32)).reshape(-1, 2)
+        w, h = cam.size
+        img = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], np.float32)
+        area, inter = cv2.intersectConvexConvex(hull, img)
+        if area > 1.0 and inter is not None and len(inter) >= 3:
+            out.append({"camera": cam.name, "label": "table", "polygon": inter.reshape(-1, 2).astype(float)})
+    return out
+
+
+def generate(out_dir, config: SynthConfig = SynthConfig(), rng: np.random.Generator | None = None,
+             progress: bool = False) -> Path:
+    """Render the session of ``config`` into the folder ``out_dir`` and return its path.
+
+    Writes session.toml, calibration.toml, frames/, background/, occluders.toml (kitchen),
+    init_joints.csv, subject.toml, groundtruth/joints.csv, groundtruth/masks/ and synth.toml
+    (the resolved config). ``rng`` defaults to ``numpy.random.default_rng(config.seed)``.
+    """
+    if not isinstance(config, SynthConfig):
+        raise ConfigError(f"synth: config must be a SynthConfig, got {type(config).__name__}")
+    out = Path(out_dir)
+    rng = np.random.default_rng(config.seed) if rng is None else rng
+    r_plan, r_noise, r_init = rng.spawn(3)
+    p = plan(config, r_plan)
+    out.mkdir(parents=True, exist_ok=True)
+    F = config.frames
+    write_session_toml(out, config.fps, "z", 0, F)
+    write_calibration_toml(out / "calibration.toml", p.rig)
+    write_subject_toml(out / "subject.toml", {"height_m": round(float(p.subject.height), 4), "sex": p.subject.sex})
+    _config.write_toml(out / "synth.toml", config, header="pfmocap synth: the resolved configuration")
+    gt = p.joints
+    write_joints_csv(out / "groundtruth" / "joints.csv", np.arange(F), gt)
+    init = gt[:1] + r_init.normal(0.0, config.init_noise, gt[:1].shape)
+    write_joints_csv(out / "init_joints.csv", np.arange(1), init)
+    regions = table_polygons(p)
+    if regions:
+        write_occluders_toml(out / "occluders.toml", regions)
+    shadow_px = config.shadow_px / config.scale
+    renderers = [ViewRenderer(make_view(cam), p.scene.static, p.materials, p.scene.light, shadow_px) for cam in p.rig]
+    bg = p.objects(background=True)[0]
+    bg_casters = bg[: 1 if p.motion.obj_pos is not None else 0]
+    for vr in renderers:
+        name = vr.view.camera.name
+        for k in range(config.backgrounds):
+            img, _, _ = vr.render(bg, 0, bg_casters, r_noise, config.noise)
+            write_background_png(out, name, img, None if config.backgrounds == 1 else k)
+    person = p.person()
+    objs = p.objects()
+    n_obj = 1 if p.motion.obj_pos is not None else 0
+    frames = range(F)
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, desc="synth", unit="frame")
+    t0 = time.perf_counter()
+    for f in frames:
+        dyn = np.concatenate([person[f], objs[f]])
+        casters = dyn[: len(person[f]) + n_obj]
+        for vr in renderers:
+            name = vr.view.camera.name
+            img, mask, _ = vr.render(dyn, len(person[f]), casters, r_noise, config.noise)
+            write_frame_png(out, name, f, img)
+            write_gt_mask_png(out, name, f, mask)
+    dt = time.perf_counter() - t0
+    log.info("synth: %d frames x %d cameras in %.1f s (%.3f s per camera-frame)", F, len(p.rig), dt,
+             dt / (F * len(p.rig)))
+    return out
