@@ -209,8 +209,8 @@ def make_scene(name: str, rng: np.random.Generator, motion: str = "walk", camera
     body_m = len(mats) - 1
     mats.append(Material(_rand_color(rng, (0.25, 0.35, 0.45), 0.05), "wood", 0.04, 0.15))
     top_m = len(mats) - 1
-    island = Box((0.0, -1.0, 0.43), (0.75, 0.33, 0.43))
-    top = Box((0.0, -1.0, 0.88), (0.8, 0.38, 0.025))
+    island = Box((0.0, -1.0, 0.43), (0.9, 0.33, 0.43))
+    top = Box((0.0, -1.0, 0.88), (0.95, 0.38, 0.025))
     static += [island.prim(body_m), top.prim(top_m)]
     cup = Box((1.72, 0.5, 0.5), (0.27, 0.3, 0.5))
     mats.append(Material(_rand_color(rng, (0.8, 0.8, 0.75), 0.05), "noise", 0.05, 0.05))
@@ -251,7 +251,7 @@ def make_rig(name: str, rng: np.random.Generator) -> CameraRig:
     W, H = 656, 490
     if name == "humaneva":
         # two high cameras on the +y side, two lower ones behind the kitchen table (-y side)
-        spots = [(2.75, 2.05, 2.35), (-2.8, 1.95, 2.1), (-2.7, -2.35, 1.55), (2.6, -2.4, 1.62)]
+        spots = [(2.75, 2.05, 2.35), (-2.8, 1.95, 2.1), (-1.45, -2.75, 1.55), (1.5, -2.7, 1.62)]
         f0, k1 = 560.0, -0.25
     else:
         spots = [(3.0 * np.cos(a), 2.7 * np.sin(a), 1.7 if i % 2 else 2.4)
