@@ -1,0 +1,49 @@
+"""``pfmocap eval PRED GT``: HumanEva error of tracked joints against ground truth."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from pfmocap.errors import PfmocapError
+
+
+@click.command("eval")
+@click.argument("pred", type=click.Path(exists=True))
+@click.argument("gt", type=click.Path(exists=True))
+@click.option("--json", "as_json", is_flag=True, help="Print one machine-readable JSON object.")
+@click.option("--plot", type=click.Path(dir_okay=False), default=None,
+              help="Write an error-per-frame PNG to this file.")
+@click.option("--lost-mm", type=float, default=100.0, show_default=True,
+              help="A frame above this error counts as lost.")
+def evaluate(pred: str, gt: str, as_json: bool, plot: str | None, lost_mm: float) -> None:
+    """HumanEva error of PRED against GT.
+
+    PRED and GT are joints.csv files, or folders: OUT (OUT/joints.csv) or SESSION
+    (SESSION/groundtruth/joints.csv). Frames are matched by frame index.
+    """
+    from pfmocap.evaluate import evaluate_files, format_table
+
+    try:
+        res = evaluate_files(pred, gt, lost_mm=lost_mm)
+    except PfmocapError as exc:
+        raise click.ClickException(str(exc)) from exc
+    if plot:
+        from pfmocap.viz.plots import plot_error_per_frame
+
+        plot_error_per_frame(plot, {"error": (res.frames, res.per_frame),
+                                    "offset-corrected": (res.frames, res.per_frame_corrected)},
+                             lost_mm=lost_mm)
+    if as_json:
+        d = res.as_dict()
+        if plot:
+            d["plot"] = str(plot)
+        click.echo(json.dumps(d))
+    else:
+        click.echo(format_table(res))
+        if plot:
+            click.echo(f"plot written to {plot}")
+
+
+__all__ = ["evaluate"]
