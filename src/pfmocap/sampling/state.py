@@ -1,0 +1,327 @@
+"""Particle-filter state, search space, per-frame step info and the evaluation budget.
+
+``sampling`` knows nothing of bodies or cameras: a pose is a row of a ``(P, D)`` float
+array and the likelihood is a function ``score_fn(poses (P, D)) -> errors (P,)`` (>= 0,
+lower is better, e.g. silhouette XOR pixel counts). The tracker builds a
+:class:`SearchSpace` from its body model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pfmocap.errors import ConfigError, PfmocapError, ShapeError, check_array
+
+ScoreFn = Callable[[np.ndarray], np.ndarray]
+"""``score_fn(poses (P, D)) -> errors (P,)``: >= 0, lower is better, deterministic."""
+
+
+class ScoreError(PfmocapError, ValueError):
+    """A score function returned something that is not a finite, non-negative ``(P,)`` array."""
+
+
+class BudgetError(PfmocapError):
+    """A strategy asked for more score evaluations than its per-frame budget allows."""
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class ParticleSet:
+    """A weighted particle set (immutable).
+
+    Parameters
+    ----------
+    poses : (P, D) float
+        One pose per particle.
+    weights : (P,) float
+        Non-negative, normalized to sum 1 on construction.
+    errors : (P,) float, optional
+        The score of each pose when known (lets the estimate pick the best particle).
+    """
+
+    poses: np.ndarray
+    weights: np.ndarray
+    errors: np.ndarray | None = None
+
+    def __post_init__(self):
+        poses = check_array("ParticleSet.poses", self.poses, (None, None), "fiu").astype(float)
+        n = poses.shape[0]
+        if n == 0:
+            raise ShapeError("ParticleSet.poses: need at least one particle")
+        if not np.all(np.isfinite(poses)):
+            raise ShapeError("ParticleSet.poses: non-finite values")
+        w = check_array("ParticleSet.weights", self.weights, (n,), "fiu").astype(float)
+        total = w.sum()
+        if not np.all(np.isfinite(w)) or np.any(w < 0) or not total > 0:
+            raise ShapeError("ParticleSet.weights: need finite, non-negative weights with a positive sum")
+        object.__setattr__(self, "poses", _frozen(poses))
+        object.__setattr__(self, "weights", _frozen(w / total))
+        if self.errors is not None:
+            e = check_array("ParticleSet.errors", self.errors, (n,), "fiu").astype(float)
+            object.__setattr__(self, "errors", _frozen(e))
+
+    @classmethod
+    def uniform(cls, poses: np.ndarray, errors: np.ndarray | None = None) -> ParticleSet:
+        """Equal weights for every row of ``poses`` (P, D)."""
+        poses = np.asarray(poses)
+        return cls(poses, np.full(len(poses), 1.0 / max(len(poses), 1)), errors)
+
+    @classmethod
+    def from_pose(cls, pose: np.ndarray, n: int) -> ParticleSet:
+        """``n`` identical copies of one pose (D,): the usual initial state of a tracker."""
+        pose = check_array("pose", pose, (None,), "fiu").astype(float)
+        return cls.uniform(np.repeat(pose[None, :], int(n), axis=0))
+
+    @property
+    def n(self) -> int:
+        return self.poses.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.poses.shape[1]
+
+    def mean(self) -> np.ndarray:
+        """Weighted mean pose (D,)."""
+        return self.weights @ self.poses
+
+    def best(self) -> np.ndarray:
+        """The lowest-error pose (D,) (the heaviest particle when errors are unknown)."""
+        i = int(np.argmin(self.errors)) if self.errors is not None else int(np.argmax(self.weights))
+        return self.poses[i].copy()
+
+    def ess(self) -> float:
+        """Effective sample size 1 / sum(w^2)."""
+        return float(1.0 / np.sum(self.weights**2))
+
+
+@dataclass(frozen=True)
+class Hierarchy:
+    """Which partitions the hierarchical strategy anneals first and how limbs group.
+
+    ``torso``: partition names annealed together first. ``limb_groups``: groups of limbs
+    searched by parallel pipelines, each limb a proximal-to-distal tuple of partition names,
+    e.g. ``((("l_thigh", "l_shank"), ("r_thigh", "r_shank")), (("l_upper_arm", ...), ...))``.
+    """
+
+    torso: tuple[str, ...]
+    limb_groups: tuple[tuple[tuple[str, ...], ...], ...] = ()
+
+    @classmethod
+    def coerce(cls, obj) -> Hierarchy | None:
+        """Accept a Hierarchy, a mapping or any object with ``torso`` / ``limb_groups``."""
+        if obj is None or isinstance(obj, Hierarchy):
+            return obj
+        if isinstance(obj, Mapping):
+            torso, groups = obj.get("torso", ()), obj.get("limb_groups", ())
+        else:
+            torso, groups = getattr(obj, "torso", ()), getattr(obj, "limb_groups", ())
+        return cls(tuple(str(t) for t in torso),
+                   tuple(tuple(tuple(str(s) for s in limb) for limb in g) for g in groups))
+
+    def names(self) -> list[str]:
+        out = list(self.torso)
+        for g in self.limb_groups:
+            for limb in g:
+                out.extend(limb)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class SearchSpace:
+    """Where and how far the samplers search.
+
+    Parameters
+    ----------
+    lower, upper : (D,) float
+        Per-DOF limits (``lower <= upper``; equal limits freeze a DOF).
+    sigma : (D,) float
+        Per-DOF inter-frame standard deviation of the motion model (already scaled to the fps).
+    partitions : sequence of (name, dof indices)
+        Ordered, disjoint, in partitioned-sampling order (proximal first).
+        Defaults to one partition ``"all"``.
+    hierarchy : Hierarchy, mapping or None
+        Needed only by the ``hierarchical`` strategy.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    sigma: np.ndarray
+    partitions: tuple = ()
+    hierarchy: Hierarchy | None = None
+    _index: dict = field(default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self):
+        lo = check_array("SearchSpace.lower", self.lower, (None,), "fiu").astype(float)
+        d = lo.shape[0]
+        hi = check_array("SearchSpace.upper", self.upper, (d,), "fiu").astype(float)
+        sg = check_array("SearchSpace.sigma", self.sigma, (d,), "fiu").astype(float)
+        if d == 0:
+            raise ShapeError("SearchSpace: need at least one DOF")
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ConfigError("SearchSpace: limits must be finite")
+        bad = np.flatnonzero(lo > hi)
+        if bad.size:
+            raise ConfigError(f"SearchSpace: lower > upper at DOF(s) {bad.tolist()}")
+        if not np.all(np.isfinite(sg)) or np.any(sg < 0):
+            raise ConfigError("SearchSpace: sigma must be finite and >= 0")
+        parts = self.partitions if len(self.partitions) else (("all", np.arange(d)),)
+        seen = np.zeros(d, bool)
+        out = []
+        index = {}
+        for item in parts:
+            try:
+                name, idx = item
+            except (TypeError, ValueError) as exc:
+                raise ConfigError(f"SearchSpace: partition {item!r} is not (name, indices)") from exc
+            idx = np.asarray(idx)
+            if idx.ndim != 1 or idx.size == 0 or idx.dtype.kind not in "iu":
+                raise ConfigError(f"SearchSpace: partition {name!r} needs a non-empty 1-D int index array")
+            if idx.min() < 0 or idx.max() >= d:
+                raise ConfigError(f"SearchSpace: partition {name!r} has DOF indices outside [0, {d})")
+            if name in index:
+                raise ConfigError(f"SearchSpace: duplicate partition name {name!r}")
+            if np.any(seen[idx]) or len(np.unique(idx)) != len(idx):
+                raise ConfigError(f"SearchSpace: partition {name!r} overlaps another partition")
+            seen[idx] = True
+            idx = _frozen(idx.astype(np.intp))
+            index[str(name)] = idx
+            out.append((str(name), idx))
+        hier = Hierarchy.coerce(self.hierarchy)
+        if hier is not None:
+            missing = [n for n in hier.names() if n not in index]
+            if missing:
+                raise ConfigError(f"SearchSpace: hierarchy names unknown partition(s) {missing}")
+            if len(set(hier.names())) != len(hier.names()):
+                raise ConfigError("SearchSpace: a partition appears twice in the hierarchy")
+        for name, v in (("lower", lo), ("upper", hi), ("sigma", sg)):
+            object.__setattr__(self, name, _frozen(v))
+        object.__setattr__(self, "partitions", tuple(out))
+        object.__setattr__(self, "hierarchy", hier)
+        object.__setattr__(self, "_index", index)
+
+    @property
+    def dim(self) -> int:
+        return self.lower.shape[0]
+
+    @property
+    def partition_names(self) -> tuple[str, ...]:
+        return tuple(n for n, _ in self.partitions)
+
+    def dofs(self, *names: str) -> np.ndarray:
+        """Sorted DOF indices of the union of the named partitions."""
+        try:
+            parts = [self._index[n] for n in names]
+        except KeyError as exc:
+            raise ConfigError(f"SearchSpace: unknown partition {exc.args[0]!r}; "
+                              f"known: {list(self._index)}") from None
+        return np.sort(np.concatenate(parts)) if parts else np.zeros(0, np.intp)
+
+    def free_dofs(self) -> np.ndarray:
+        """DOFs with ``upper > lower`` (the others are frozen)."""
+        return np.flatnonzero(self.upper > self.lower)
+
+
+@dataclass(frozen=True)
+class LayerInfo:
+    """One weighting layer: which stage / partition, its beta, ESS and particle spread."""
+
+    stage: str
+    partition: str
+    particles: int
+    beta: float
+    ess: float
+    spread: float
+    best_error: float
+
+
+@dataclass(frozen=True)
+class PipelineInfo:
+    """One parallel limb pipeline of the hierarchical strategy."""
+
+    group: int
+    name: str
+    order: tuple[str, ...]
+    particles: int
+    evaluations: int
+    best_error: float
+    survivors: int  # particles of this pipeline drawn into the merged set
+
+
+@dataclass(frozen=True, eq=False)
+class StepInfo:
+    """What one frame's step did.
+
+    ``estimate`` (D,) is the frame's pose estimate (weighted mean or best, per config);
+    ``best_pose`` (D,) the lowest-error particle seen in the final set.
+    """
+
+    strategy: str
+    evaluations: int
+    budget: int
+    estimate: np.ndarray
+    best_pose: np.ndarray
+    best_error: float
+    layers: tuple[LayerInfo, ...] = ()
+    pipelines: tuple[PipelineInfo, ...] = ()
+
+    @property
+    def betas(self) -> np.ndarray:
+        return np.array([layer.beta for layer in self.layers])
+
+    @property
+    def ess(self) -> np.ndarray:
+        return np.array([layer.ess for layer in self.layers])
+
+    @property
+    def spread(self) -> np.ndarray:
+        return np.array([layer.spread for layer in self.layers])
+
+    def as_dict(self) -> dict:
+        """Plain-dict view (JSON-friendly)."""
+        d = dataclasses.asdict(self)
+        d["estimate"] = self.estimate.tolist()
+        d["best_pose"] = self.best_pose.tolist()
+        return d
+
+
+class CountingScore:
+    """Wrap a score function: check its in- and output and enforce a per-frame budget.
+
+    Calling it with ``poses (P, D)`` returns ``errors (P,)``; raises :class:`BudgetError`
+    if the call would exceed ``budget`` evaluations (``None`` = unlimited) and
+    :class:`ScoreError` if the errors are not finite and >= 0.
+    """
+
+    def __init__(self, score_fn: ScoreFn, dim: int, budget: int | None = None):
+        self.score_fn = score_fn
+        self.dim = int(dim)
+        self.budget = None if budget is None else int(budget)
+        self.used = 0
+        self.calls = 0
+
+    @property
+    def remaining(self) -> int | float:
+        return float("inf") if self.budget is None else self.budget - self.used
+
+    def __call__(self, poses: np.ndarray) -> np.ndarray:
+        poses = check_array("poses", poses, (None, self.dim), "f")
+        n = poses.shape[0]
+        if self.budget is not None and self.used + n > self.budget:
+            raise BudgetError(f"score budget exceeded: {self.used} used + {n} requested > {self.budget}")
+        e = np.asarray(self.score_fn(poses), dtype=float)
+        if e.shape != (n,):
+            raise ScoreError(f"score_fn returned shape {e.shape} for {n} poses; expected ({n},)")
+        if not np.all(np.isfinite(e)) or np.any(e < 0):
+            raise ScoreError("score_fn returned non-finite or negative errors")
+        self.used += n
+        self.calls += 1
+        return e

@@ -1,0 +1,452 @@
+"""Sampling strategies for one frame: ``step(rng, state, score_fn, space) -> (state, StepInfo)``.
+
+Every strategy starts from the previous frame's posterior ``state`` (a weighted
+:class:`ParticleSet`), resamples it and propagates it with the motion model (every free DOF
+diffused by ``space.sigma``; no learned prior), then spends the rest of its per-frame
+evaluation ``budget`` in its own way. Budgets are counted in score evaluations (one pose
+scored = 1), so strategies compare at equal cost; a step never exceeds its budget (it may
+leave less than one layer of it unused) and reports what it used in ``StepInfo.evaluations``.
+
+Weights always follow the paper: ``(1 - NORM(e)) ** beta`` with beta chosen per layer so the
+effective sample size is ``target_ess * P`` (or a fixed ``beta``). The returned state is the
+final *weighted* set (with its errors); the frame estimate is its weighted mean
+(``estimate = "mean"``) or its lowest-error particle (``"best"``).
+
+* ``sir``: one big particle set of ``budget`` particles (or ``budget // particles`` repeated
+  SIR rounds of ``particles``, each diffusing by ``sigma`` again).
+* ``apf``: annealed particle filter, ``layers`` layers of ``budget // layers`` particles; layer 0
+  is the motion model, layers 1.. diffuse all DOFs by the ``constant`` / ``variance`` /
+  ``covariance`` noise model (see :mod:`pfmocap.sampling.diffusion`).
+* ``ps``: partitioned sampling: after the motion model layer, for each partition in order,
+  ``layers_per_partition`` annealing layers that diffuse only that partition's DOFs.
+  ``P = budget // (1 + K * layers_per_partition)`` for K partitions.
+* ``hierarchical`` (Bandouch & Beetz): motion model layer, then covariance-scaled annealing of
+  the torso DOFs for up to ``torso_layers`` layers (stopping early when the spread falls below
+  ``torso_min_spread``), then for each limb group several parallel pipelines (limbs in order,
+  in reverse order, all limbs as one partition, every segment on its own), each with an equal
+  share of the P particles and ``layers_per_segment`` layers per limb segment in a partition
+  (bigger partitions get more layers); the pipelines' final sets are concatenated, reweighted
+  on the same score and resampled, so the fittest particles of all pipelines survive.
+  ``P = budget // (1 + torso_layers + sum over groups of the longest pipeline)``; budget left
+  by an early torso stop is spent on final all-DOF covariance layers (``spend_leftover``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from pfmocap._config import from_dict, override
+from pfmocap.errors import ConfigError, ShapeError
+from pfmocap.sampling.diffusion import diffuse, layer_noise, weighted_std
+from pfmocap.sampling.resampling import get_resampler
+from pfmocap.sampling.state import (CountingScore, LayerInfo, ParticleSet, PipelineInfo, ScoreFn,
+                                    SearchSpace, StepInfo)
+from pfmocap.sampling.weights import weigh
+
+Variant = Literal["constant", "variance", "covariance"]
+Resampler = Literal["multinomial", "stratified", "systematic", "residual"]
+Estimate = Literal["mean", "best"]
+
+
+def _positive(cfg, *names):
+    for n in names:
+        v = getattr(cfg, n)
+        if v is not None and not v > 0:
+            raise ConfigError(f"{type(cfg).__name__}.{n} must be > 0, got {v}")
+
+
+def _common_checks(cfg):
+    _positive(cfg, "budget")
+    if not 0.0 < cfg.target_ess <= 1.0:
+        raise ConfigError(f"{type(cfg).__name__}.target_ess must be in (0, 1], got {cfg.target_ess}")
+    if cfg.beta is not None and not cfg.beta >= 0:
+        raise ConfigError(f"{type(cfg).__name__}.beta must be >= 0 or None (adaptive)")
+
+
+@dataclass(frozen=True)
+class SirConfig:
+    """Plain sampling-importance-resampling. ``particles = 0`` means one set of ``budget``."""
+
+    budget: int = 8000
+    particles: int = 0
+    target_ess: float = 0.5
+    beta: float | None = None
+    resampler: Resampler = "systematic"
+    estimate: Estimate = "mean"
+
+    def __post_init__(self):
+        _common_checks(self)
+        if self.particles < 0 or self.particles > self.budget:
+            raise ConfigError("SirConfig.particles must be in [0, budget]")
+
+
+@dataclass(frozen=True)
+class ApfConfig:
+    """Annealed particle filter: ``layers`` layers of ``budget // layers`` particles.
+
+    ``alpha``: per-layer factor of the ``constant`` variant (std ``sigma * alpha ** m``);
+    ``scale``: factor on the set's std / covariance (``variance`` / ``covariance``);
+    ``floor``: lowest noise std as a fraction of ``sigma`` for those two.
+    """
+
+    budget: int = 8000
+    layers: int = 10
+    variant: Variant = "covariance"
+    alpha: float = 0.6
+    scale: float = 0.5
+    floor: float = 0.02
+    target_ess: float = 0.5
+    beta: float | None = None
+    resampler: Resampler = "systematic"
+    estimate: Estimate = "mean"
+
+    def __post_init__(self):
+        _common_checks(self)
+        _positive(self, "layers", "alpha", "scale")
+        if self.budget < self.layers:
+            raise ConfigError("ApfConfig.budget must be at least one particle per layer")
+
+
+@dataclass(frozen=True)
+class PsConfig:
+    """Partitioned sampling with ``layers_per_partition`` annealing layers per partition."""
+
+    budget: int = 8000
+    layers_per_partition: int = 2
+    factorized_motion: bool = True
+    variant: Variant = "covariance"
+    alpha: float = 0.6
+    scale: float = 1.0
+    floor: float = 0.02
+    target_ess: float = 0.5
+    beta: float | None = None
+    resampler: Resampler = "systematic"
+    estimate: Estimate = "mean"
+
+    def __post_init__(self):
+        _common_checks(self)
+        _positive(self, "layers_per_partition", "alpha", "scale")
+
+
+@dataclass(frozen=True)
+class HierarchicalConfig:
+    """The paper's hierarchical sampling (torso stage, then parallel limb pipelines).
+
+    ``pipelines``: which limb pipelines run per limb group, any of ``forward`` (limbs in the
+    group's order, one partition each), ``reverse``, ``joint`` (all limbs of the group in one
+    partition), ``segments`` (every limb segment its own partition); duplicates (e.g. for a
+    one-limb group) run once. Particles are split evenly between a group's pipelines.
+    """
+
+    budget: int = 8000
+    torso_layers: int = 4
+    torso_min_spread: float = 0.05
+    layers_per_segment: int = 1
+    factorized_motion: bool = True
+    pipelines: tuple[str, ...] = ("forward", "reverse", "joint", "segments")
+    variant: Variant = "covariance"
+    alpha: float = 0.6
+    scale: float = 1.0
+    floor: float = 0.02
+    spend_leftover: bool = True
+    target_ess: float = 0.5
+    beta: float | None = None
+    resampler: Resampler = "systematic"
+    estimate: Estimate = "mean"
+
+    def __post_init__(self):
+        _common_checks(self)
+        _positive(self, "layers_per_segment", "alpha", "scale")
+        if self.torso_layers < 0:
+            raise ConfigError("HierarchicalConfig.torso_layers must be >= 0")
+        bad = [p for p in self.pipelines if p not in _PIPELINES]
+        if bad or not self.pipelines:
+            raise ConfigError(f"HierarchicalConfig.pipelines: unknown {bad}; known: {list(_PIPELINES)}")
+
+
+_PIPELINES = ("forward", "reverse", "joint", "segments")
+
+
+class _Run:
+    """Book-keeping of one step: rng, counted score, layer log."""
+
+    def __init__(self, name, rng, state, score_fn, space, cfg):
+        if not isinstance(space, SearchSpace):
+            raise TypeError("space must be a pfmocap.sampling.SearchSpace")
+        if not isinstance(state, ParticleSet):
+            raise TypeError("state must be a pfmocap.sampling.ParticleSet")
+        if state.dim != space.dim:
+            raise ShapeError(f"state has D={state.dim} DOFs but the search space has D={space.dim}")
+        self.name, self.rng, self.state, self.space, self.cfg = name, rng, state, space, cfg
+        self.score = CountingScore(score_fn, space.dim, cfg.budget)
+        self.resample = get_resampler(cfg.resampler)
+        self.layers: list[LayerInfo] = []
+        self.free = space.free_dofs()
+
+    def evaluate(self, poses, stage, partition, dofs):
+        e = self.score(poses)
+        lw = weigh(e, self.cfg.beta, self.cfg.target_ess)
+        sig = self.space.sigma[dofs]
+        ok = sig > 0
+        spread = (float(np.mean(weighted_std(poses, lw.weights, dofs[ok]) / sig[ok]))
+                  if np.any(ok) else 0.0)
+        self.layers.append(LayerInfo(stage, partition, len(e), lw.beta, lw.ess, spread, float(e.min())))
+        return e, lw
+
+    def propagate(self, n, dofs=None):
+        """Motion-model layer: resample the posterior to ``n`` particles, diffuse ``dofs``
+        (default: every free DOF) by sigma, score."""
+        idx = self.resample(self.state.weights, n, self.rng)
+        sp = self.space
+        dofs = self.free if dofs is None else dofs
+        poses = diffuse(self.rng, self.state.poses[idx], sp.sigma[dofs], dofs, sp.lower, sp.upper)
+        e, lw = self.evaluate(poses, "motion", "all" if dofs is self.free else "torso", dofs)
+        return poses, e, lw
+
+    def anneal(self, poses, weights, n, dofs, layers, stage, partition, min_spread=None,
+               motion_first=False):
+        """``layers`` annealing layers of ``n`` particles on ``dofs``, starting from a weighted set.
+
+        ``motion_first``: the first layer applies the motion model (std ``sigma``) to ``dofs``
+        (factorized motion of partitioned sampling), the following ones the annealing noise.
+        """
+        c, sp = self.cfg, self.space
+        e = None
+        for m in range(1, layers + 1):
+            idx = self.resample(weights, n, self.rng)
+            if motion_first and m == 1:
+                new = diffuse(self.rng, poses[idx], sp.sigma[dofs], dofs, sp.lower, sp.upper)
+            else:
+                new = layer_noise(self.rng, c.variant, poses[idx], weights, poses, dofs, sp.sigma,
+                                  m - 1 if motion_first else m, sp.lower, sp.upper, c.alpha,
+                                  c.scale, c.floor)
+            e, lw = self.evaluate(new, stage, partition, dofs)
+            poses, weights = new, lw.weights
+            if min_spread is not None and self.layers[-1].spread < min_spread:
+                break
+        return poses, weights, e
+
+    def finish(self, poses, weights, errors, pipelines=()):
+        out = ParticleSet(poses, weights, errors)
+        best = out.best()
+        est = out.mean() if self.cfg.estimate == "mean" else best
+        info = StepInfo(self.name, self.score.used, self.cfg.budget, est, best,
+                        float(np.min(errors)), tuple(self.layers), tuple(pipelines))
+        return out, info
+
+
+def _coerce_config(cls, config):
+    if config is None:
+        return cls()
+    if isinstance(config, cls):
+        return config
+    if isinstance(config, dict):
+        return from_dict(cls, config, where=cls.__name__)
+    raise ConfigError(f"expected a {cls.__name__} or a dict, got {type(config).__name__}")
+
+
+@dataclass(frozen=True)
+class Sir:
+    """Sampling-importance-resampling (see module docstring)."""
+
+    config: SirConfig = SirConfig()
+    name = "sir"
+
+    def step(self, rng: np.random.Generator, state: ParticleSet, score_fn: ScoreFn,
+             space: SearchSpace) -> tuple[ParticleSet, StepInfo]:
+        c = self.config
+        run = _Run(self.name, rng, state, score_fn, space, c)
+        n = c.particles or c.budget
+        poses, e, lw = run.propagate(n)
+        for _ in range(c.budget // n - 1):
+            idx = run.resample(lw.weights, n, rng)
+            poses = diffuse(rng, poses[idx], space.sigma[run.free], run.free, space.lower, space.upper)
+            e, lw = run.evaluate(poses, "sir", "all", run.free)
+        return run.finish(poses, lw.weights, e)
+
+
+@dataclass(frozen=True)
+class Apf:
+    """Annealed particle filter with the constant / variance / covariance noise models."""
+
+    config: ApfConfig = ApfConfig()
+    name = "apf"
+
+    def step(self, rng: np.random.Generator, state: ParticleSet, score_fn: ScoreFn,
+             space: SearchSpace) -> tuple[ParticleSet, StepInfo]:
+        c = self.config
+        run = _Run(self.name, rng, state, score_fn, space, c)
+        n = c.budget // c.layers
+        poses, e, lw = run.propagate(n)
+        w = lw.weights
+        if c.layers > 1:
+            poses, w, e = run.anneal(poses, w, n, run.free, c.layers - 1, "anneal", "all")
+        return run.finish(poses, w, e)
+
+
+@dataclass(frozen=True)
+class Ps:
+    """Partitioned sampling (MacCormick & Isard) with a few annealing layers per partition."""
+
+    config: PsConfig = PsConfig()
+    name = "ps"
+
+    def step(self, rng: np.random.Generator, state: ParticleSet, score_fn: ScoreFn,
+             space: SearchSpace) -> tuple[ParticleSet, StepInfo]:
+        c = self.config
+        run = _Run(self.name, rng, state, score_fn, space, c)
+        parts = [(nm, idx[space.upper[idx] > space.lower[idx]]) for nm, idx in space.partitions]
+        parts = [(nm, idx) for nm, idx in parts if idx.size]
+        fact = c.factorized_motion
+        n_layers = (0 if fact else 1) + len(parts) * c.layers_per_partition
+        n = c.budget // n_layers
+        if n < 1:
+            raise ConfigError(f"PsConfig.budget {c.budget} is below one particle per layer "
+                              f"({n_layers} layers)")
+        if fact:
+            # partitions diffuse their own DOFs; DOFs outside every partition move now, unscored
+            idx = run.resample(state.weights, n, rng)
+            rest = np.setdiff1d(run.free, np.concatenate([p for _, p in parts]))
+            poses = diffuse(rng, state.poses[idx], space.sigma[rest], rest, space.lower, space.upper)
+            w = np.full(n, 1.0 / n)
+        else:
+            poses, e, lw = run.propagate(n)
+            w = lw.weights
+        for nm, idx in parts:
+            poses, w, e = run.anneal(poses, w, n, idx, c.layers_per_partition, "partition", nm,
+                                     motion_first=fact)
+        return run.finish(poses, w, e)
+
+
+def _limb_pipelines(group, kinds):
+    """Pipelines of one limb group: name -> ordered list of (partition label, names, n_segments)."""
+    out = {}
+    for kind in kinds:
+        if kind == "forward":
+            seq = [("+".join(limb), tuple(limb), len(limb)) for limb in group]
+        elif kind == "reverse":
+            seq = [("+".join(limb), tuple(limb), len(limb)) for limb in reversed(group)]
+        elif kind == "joint":
+            names = tuple(s for limb in group for s in limb)
+            seq = [("+".join(names), names, len(names))]
+        else:  # segments
+            seq = [(s, (s,), 1) for limb in group for s in limb]
+        key = tuple(names for _, names, _ in seq)
+        if key not in {tuple(nm for _, nm, _ in v) for v in out.values()}:
+            out[kind] = seq
+    return out
+
+
+@dataclass(frozen=True)
+class Hierarchical:
+    """Hierarchical sampling of Bandouch & Beetz: torso annealing, then parallel limb pipelines."""
+
+    config: HierarchicalConfig = HierarchicalConfig()
+    name = "hierarchical"
+
+    def plan(self, space: SearchSpace):
+        """The stage plan: (torso dofs, [per group: {pipeline: [(label, dofs, layers)]}], P)."""
+        c = self.config
+        h = space.hierarchy
+        if h is None:
+            raise ConfigError("hierarchical strategy: the search space has no hierarchy "
+                              "(torso partitions and limb groups)")
+        in_limbs = {s for g in h.limb_groups for limb in g for s in limb}
+        torso_names = [nm for nm in space.partition_names if nm not in in_limbs]
+        covered = np.zeros(space.dim, bool)
+        for _, idx in space.partitions:
+            covered[idx] = True
+        torso = np.union1d(space.dofs(*torso_names), np.flatnonzero(~covered))
+        free = space.upper > space.lower
+        torso = torso[free[torso]]
+        groups = []
+        longest = 0
+        for g in h.limb_groups:
+            pipes = {}
+            for kind, seq in _limb_pipelines(g, c.pipelines).items():
+                steps = []
+                for label, names, nseg in seq:
+                    d = space.dofs(*names)
+                    d = d[free[d]]
+                    if d.size:
+                        steps.append((label, d, c.layers_per_segment * nseg))
+                if steps:
+                    pipes[kind] = steps
+            if pipes:
+                groups.append(pipes)
+                longest += max(sum(s[2] for s in v) for v in pipes.values())
+        n_layers = 1 + (c.torso_layers if torso.size else 0) + longest
+        n = c.budget // n_layers
+        if n < max([1] + [len(p) for p in groups]):
+            raise ConfigError(f"HierarchicalConfig.budget {c.budget} is too small for {n_layers} layers "
+                              "and one particle per pipeline")
+        return torso, groups, n
+
+    def step(self, rng: np.random.Generator, state: ParticleSet, score_fn: ScoreFn,
+             space: SearchSpace) -> tuple[ParticleSet, StepInfo]:
+        c = self.config
+        torso, groups, n = self.plan(space)
+        run = _Run(self.name, rng, state, score_fn, space, c)
+        fact = c.factorized_motion
+        poses, e, lw = run.propagate(n, torso if fact else None)
+        w = lw.weights
+        if torso.size and c.torso_layers:
+            poses, w, e2 = run.anneal(poses, w, n, torso, c.torso_layers, "torso", "torso",
+                                      min_spread=c.torso_min_spread)
+            e = e2 if e2 is not None else e
+        infos = []
+        for gi, pipes in enumerate(groups):
+            k = len(pipes)
+            counts = [n // k + (1 if i < n % k else 0) for i in range(k)]
+            sets = []
+            for (kind, steps), m in zip(pipes.items(), counts):
+                used0 = run.score.used
+                p, pw = poses, w
+                pe = None
+                for label, dofs, layers in steps:
+                    p, pw, pe = run.anneal(p, pw, m, dofs, layers, f"limbs{gi}:{kind}", label,
+                                           motion_first=fact)
+                sets.append((kind, [s[0] for s in steps], p, pe, run.score.used - used0))
+            allp = np.concatenate([s[2] for s in sets])
+            e = np.concatenate([s[3] for s in sets])
+            lwm = weigh(e, c.beta, c.target_ess)
+            poses, w = allp, lwm.weights
+            start = 0
+            for kind, order, p, pe, used in sets:
+                stop = start + len(p)
+                surv = float(np.sum(w[start:stop]))
+                infos.append(PipelineInfo(gi, kind, tuple(order), len(p), used, float(pe.min()),
+                                          int(round(surv * n))))
+                start = stop
+        if c.spend_leftover:
+            extra = int(run.score.remaining) // n
+            if extra > 0:
+                poses, w, e = run.anneal(poses, w, n, run.free, extra, "leftover", "all")
+        return run.finish(poses, w, e, infos)
+
+
+STRATEGIES = {"sir": (Sir, SirConfig), "apf": (Apf, ApfConfig), "ps": (Ps, PsConfig),
+              "hierarchical": (Hierarchical, HierarchicalConfig)}
+
+
+def make_strategy(name: str, config=None, **overrides):
+    """A strategy by name (``sir``, ``apf``, ``ps``, ``hierarchical``).
+
+    ``config``: its config dataclass, a dict of overrides (TOML table) or None (defaults);
+    keyword ``overrides`` replace single fields, e.g. ``make_strategy("apf", budget=2000)``.
+    """
+    try:
+        cls, cfg_cls = STRATEGIES[name]
+    except KeyError:
+        raise ConfigError(f"unknown sampling strategy {name!r}; known: {sorted(STRATEGIES)}") from None
+    cfg = _coerce_config(cfg_cls, config)
+    if overrides:
+        cfg = override(cfg, overrides, where=cfg_cls.__name__)
+    return cls(cfg)
+
+
+__all__ = ["STRATEGIES", "Apf", "ApfConfig", "Hierarchical", "HierarchicalConfig", "Ps", "PsConfig",
+           "Sir", "SirConfig", "make_strategy"]

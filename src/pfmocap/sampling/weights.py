@@ -1,0 +1,112 @@
+"""Particle weights from errors, as in Bandouch & Beetz (sec. 3.1), with annealing exponents.
+
+``w_i = (1 - NORM(e)_i) ** beta`` where NORM maps the errors of the current set linearly onto
+[0, 1] between the lowest and the highest error (all-equal errors give uniform weights).
+The best particle always gets weight 1 before normalization, the worst 0; ``beta`` (the
+annealing exponent of a layer) sharpens the distribution.
+
+Adaptive beta (Deutscher & Reid): pick beta so the effective sample size
+``ESS(beta) = (sum w)^2 / sum w^2`` is a target fraction of P. With ``w = exp(-beta * l)``,
+``d log ESS / d beta = 2 (E_2beta[l] - E_beta[l]) <= 0`` (a tempered mean of ``l`` falls as the
+temperature falls), so ESS is monotone non-increasing in beta and a bisection (on log beta)
+finds the crossing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pfmocap.errors import ShapeError, check_array
+
+BETA_MIN = 1e-3
+BETA_MAX = 1e3
+
+
+def normalized_errors(errors: np.ndarray) -> np.ndarray:
+    """NORM(e): errors (P,) mapped linearly onto [0, 1] (all equal -> zeros)."""
+    e = check_array("errors", errors, (None,), "fiu").astype(float)
+    if e.size == 0 or not np.all(np.isfinite(e)):
+        raise ShapeError("errors: need a non-empty finite array")
+    lo, hi = e.min(), e.max()
+    if hi <= lo:
+        return np.zeros_like(e)
+    return (e - lo) / (hi - lo)
+
+
+def _weights_from_u(u: np.ndarray, beta: float) -> np.ndarray:
+    w = u**beta if beta != 1.0 else u.copy()
+    return w / w.sum()
+
+
+def weights_from_errors(errors: np.ndarray, beta: float = 1.0) -> np.ndarray:
+    """Normalized weights (P,) ``(1 - NORM(e)) ** beta`` from errors (P,)."""
+    if not beta >= 0:
+        raise ValueError(f"beta must be >= 0, got {beta}")
+    return _weights_from_u(1.0 - normalized_errors(errors), float(beta))
+
+
+def effective_sample_size(weights: np.ndarray) -> float:
+    """ESS = (sum w)^2 / sum w^2 of weights (P,)."""
+    w = check_array("weights", weights, (None,), "fiu").astype(float)
+    s2 = float(np.sum(w * w))
+    return float(w.sum() ** 2 / s2) if s2 > 0 else 0.0
+
+
+def _ess_grid(logu: np.ndarray, log_betas: np.ndarray) -> np.ndarray:
+    """ESS (K,) for each of K betas; ``logu`` (P,) has max 0 (the best particle)."""
+    w = np.exp(np.exp(log_betas)[:, None] * logu[None, :])
+    return w.sum(axis=1) ** 2 / np.einsum("kp,kp->k", w, w)
+
+
+def adaptive_beta(errors: np.ndarray, target_fraction: float = 0.5, *, beta_min: float = BETA_MIN,
+                  beta_max: float = BETA_MAX, rounds: int = 4, grid: int = 16) -> float:
+    """The beta in [beta_min, beta_max] with ESS(beta) = ``target_fraction * P``.
+
+    ESS is monotone in beta (module docstring), so a vectorized bisection finds the crossing:
+    each of ``rounds`` rounds evaluates ESS on ``grid`` log-spaced betas of the current bracket
+    and keeps the sub-interval where ESS crosses the target (bracket shrinks ``grid - 1`` times
+    per round), the result is interpolated linearly in log beta. When even ``beta_max`` keeps
+    the ESS above target it returns ``beta_max``; when ``beta_min`` is already below, ``beta_min``.
+    All-equal errors return 1.0 (the weights are uniform for every beta).
+    """
+    if not 0.0 < target_fraction <= 1.0:
+        raise ValueError(f"target_fraction must be in (0, 1], got {target_fraction}")
+    u = 1.0 - normalized_errors(errors)
+    if np.all(u == 1.0):
+        return 1.0
+    target = target_fraction * u.size
+    with np.errstate(divide="ignore"):
+        logu = np.log(u)  # -inf for the worst particle(s): weight 0 for every beta > 0
+    lo, hi = np.log(beta_min), np.log(beta_max)
+    ends = _ess_grid(logu, np.array([lo, hi]))
+    if ends[1] >= target:
+        return float(beta_max)
+    if ends[0] <= target:
+        return float(beta_min)
+    for _ in range(rounds):
+        lb = np.linspace(lo, hi, grid)
+        ess = _ess_grid(logu, lb)
+        k = int(np.searchsorted(-ess, -target))  # first grid point with ESS <= target
+        k = min(max(k, 1), grid - 1)
+        lo, hi = lb[k - 1], lb[k]
+        e_lo, e_hi = ess[k - 1], ess[k]
+    t = 0.0 if e_lo == e_hi else (e_lo - target) / (e_lo - e_hi)
+    return float(np.exp(lo + min(max(t, 0.0), 1.0) * (hi - lo)))
+
+
+@dataclass(frozen=True, eq=False)
+class LayerWeights:
+    """The weighting of one annealing layer: weights (P,), the beta used and the ESS."""
+
+    weights: np.ndarray
+    beta: float
+    ess: float
+
+
+def weigh(errors: np.ndarray, beta: float | None = None, target_fraction: float = 0.5) -> LayerWeights:
+    """Weights of one layer from errors (P,): fixed ``beta``, or adaptive when ``beta`` is None."""
+    b = adaptive_beta(errors, target_fraction) if beta is None else float(beta)
+    w = weights_from_errors(errors, b)
+    return LayerWeights(w, b, effective_sample_size(w))
