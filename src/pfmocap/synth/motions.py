@@ -135,7 +135,8 @@ def _place_feet(subject: Subject, a: _Angles, start_xy, heading0):
     heading = rot("z", np.full(F, heading0))
     L[:, JI["pelvis"]] = heading @ L[:, JI["pelvis"]]
     X0 = forward_kinematics(subject, L, np.zeros((F, 3)))
-    soles = X0[:, [JI["l_heel"], JI["l_toe"], JI["r_heel"], JI["r_toe"]]]
+    soles = X0[:, [JI["l_heel"], JI["l_toe"], JI["r_heel"], JI["r_toe"]]].copy()
+    soles[:, :, 2] -= lowest_point(subject, X0)[:, None]   # heights above the floor
     root = np.zeros((F, 3))
     root[0, :2] = start_xy
     for f in range(1, F):
