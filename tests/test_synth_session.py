@@ -16,7 +16,6 @@ from pfmocap.synth import SynthConfig, generate, plan, preset
 from pfmocap.synth import raycast as rc
 from pfmocap.synth.generate import _clearance
 from pfmocap.synth.render import ViewRenderer, make_view, render_view
-from pfmocap.synth.subject import JI
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +64,7 @@ def test_folder_contract_and_loading(kitchen):
 
 
 def test_ground_truth_is_the_plan(kitchen):
-    out, cfg, p = kitchen
+    out, _cfg, p = kitchen
     gt = read_joints_csv(out / "groundtruth" / "joints.csv").positions
     np.testing.assert_allclose(gt, p.joints, atol=1e-5)     # CSV precision
     np.testing.assert_allclose(gt[:, 0], 0.5 * (gt[:, 9] + gt[:, 12]), atol=1e-5)   # pelvis = hip midpoint
@@ -94,7 +93,7 @@ def test_joints_project_into_masks(kitchen):
 
 
 def test_table_hides_legs_in_two_views(kitchen):
-    out, cfg, p = kitchen
+    _out, cfg, p = kitchen
     gt = p.joints
     legs = [10, 11, 13, 14]   # knees and ankles
     hidden_frames = 0
@@ -111,7 +110,7 @@ def test_table_hides_legs_in_two_views(kitchen):
 
 
 def test_door_and_object_move(kitchen):
-    out, cfg, p = kitchen
+    _out, _cfg, p = kitchen
     doors = p.objects()[:, -1]
     assert np.ptp(doors[:, 2:5], axis=0).max() > 0.05          # the door's centre swings
     full = preset("test", frames=40, fps=10.0, seed=7)
@@ -133,7 +132,7 @@ def test_frames_differ_from_background_only_where_things_move(kitchen):
                                         np.random.default_rng(0), 0.0)
             moving = np.zeros(mask.shape, bool)
             for dyn in (dyn_now, dyn_bg):
-                d, i = rc.cast(view.origin, view.dirs, np.concatenate([dyn, p.scene.static]))
+                _d, i = rc.cast(view.origin, view.dirs, np.concatenate([dyn, p.scene.static]))
                 moving |= (i >= 0) & (i < len(dyn))
             moving |= shadow > 1e-4
             moving = cv2.dilate(moving.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
@@ -148,7 +147,7 @@ def test_frames_differ_from_background_only_where_things_move(kitchen):
 
 
 def test_fast_renderer_equals_reference(kitchen):
-    out, cfg, p = kitchen
+    _out, _cfg, p = kitchen
     f = 5
     person = p.person()[f]
     dyn = np.concatenate([person, p.objects([f])[0]])
@@ -166,7 +165,7 @@ def test_fast_renderer_equals_reference(kitchen):
 
 
 def test_occluder_polygons_cover_the_table(kitchen):
-    out, cfg, p = kitchen
+    out, _cfg, p = kitchen
     s = load_session(out)
     corners = np.concatenate([b.corners() for b in p.scene.tables])
     for r in s.occluders:

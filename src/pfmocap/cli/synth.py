@@ -42,8 +42,8 @@ def synth(out, preset_name, config_file, scene, rig, calibration, motion, bvh, f
         cfg = preset(preset_name) if preset_name else SynthConfig()
         if config_file:
             cfg = _config.load_config(cfg, config_file)
-        given = dict(scene=scene, rig=rig, calibration=calibration, motion=motion, bvh=bvh, frames=frames,
-                     fps=fps, seed=seed, scale=scale)
+        given = {"scene": scene, "rig": rig, "calibration": calibration, "motion": motion, "bvh": bvh, "frames": frames,
+                     "fps": fps, "seed": seed, "scale": scale}
         cfg = dataclasses.replace(cfg, **{k: v for k, v in given.items() if v is not None})
         t0 = time.perf_counter()
         path = generate(out, cfg, progress=not no_progress)

@@ -102,10 +102,8 @@ def _box(ox, oy, oz, dx, dy, dz, p):
             t2 = (1.0 - o) / d
             if t1 > t2:
                 t1, t2 = t2, t1
-            if t1 > tnear:
-                tnear = t1
-            if t2 < tfar:
-                tfar = t2
+            tnear = max(tnear, t1)
+            tfar = min(tfar, t2)
     if tnear > tfar or tnear <= 0.0:
         return np.inf
     return tnear

@@ -80,16 +80,16 @@ class SynthConfig:
 
 PRESETS: dict[str, tuple[str, dict]] = {
     "demo": ("kitchen, humaneva rig, reach, 60 frames at 30 Hz, half resolution (quick demo)",
-             dict(scene="kitchen", rig="humaneva", motion="reach", frames=60, fps=30.0, scale=2.0)),
+             {"scene": "kitchen", "rig": "humaneva", "motion": "reach", "frames": 60, "fps": 30.0, "scale": 2.0}),
     "humaneva-walk": ("lab, humaneva rig, walk loop, 120 frames at 60 Hz, full 656x490",
-                      dict(scene="lab", rig="humaneva", motion="walk", frames=120, fps=60.0)),
+                      {"scene": "lab", "rig": "humaneva", "motion": "walk", "frames": 120, "fps": 60.0}),
     "kitchen-reach": ("kitchen, humaneva rig, reach to the table, 240 frames at 60 Hz",
-                      dict(scene="kitchen", rig="humaneva", motion="reach", frames=240, fps=60.0)),
+                      {"scene": "kitchen", "rig": "humaneva", "motion": "reach", "frames": 240, "fps": 60.0}),
     "ring6-pickup": ("lab, ring6 rig, pickup, 120 frames at 30 Hz",
-                     dict(scene="lab", rig="ring6", motion="pickup", frames=120, fps=30.0)),
+                     {"scene": "lab", "rig": "ring6", "motion": "pickup", "frames": 120, "fps": 30.0}),
     "test": ("kitchen, humaneva rig, reach, 12 frames at 10 Hz, quarter resolution (unit tests)",
-             dict(scene="kitchen", rig="humaneva", motion="reach", frames=12, fps=10.0, scale=4.0,
-                  backgrounds=2)),
+             {"scene": "kitchen", "rig": "humaneva", "motion": "reach", "frames": 12, "fps": 10.0, "scale": 4.0,
+                  "backgrounds": 2}),
 }
 
 

@@ -13,14 +13,21 @@ import numpy as np
 from pfmocap import _config
 from pfmocap.cameras import CameraRig, read_calibration, write_calibration_toml
 from pfmocap.errors import ConfigError
-from pfmocap.io import (write_background_png, write_frame_png, write_gt_mask_png, write_joints_csv,
-                        write_occluders_toml, write_session_toml, write_subject_toml)
+from pfmocap.io import (
+    write_background_png,
+    write_frame_png,
+    write_gt_mask_png,
+    write_joints_csv,
+    write_occluders_toml,
+    write_session_toml,
+    write_subject_toml,
+)
 from pfmocap.synth import raycast as rc
 from pfmocap.synth.config import SynthConfig
 from pfmocap.synth.motions import Motion, make_motion
 from pfmocap.synth.render import ViewRenderer, make_view
 from pfmocap.synth.scenes import Material, Scene, make_rig, make_scene
-from pfmocap.synth.subject import JI, Subject, dress, draw_subject, eval_joints
+from pfmocap.synth.subject import JI, Subject, draw_subject, dress, eval_joints
 
 log = logging.getLogger(__name__)
 
@@ -175,7 +182,7 @@ def table_polygons(plan: Plan) -> list[dict]:
     return out
 
 
-def generate(out_dir, config: SynthConfig = SynthConfig(), rng: np.random.Generator | None = None,
+def generate(out_dir, config: SynthConfig | None = None, rng: np.random.Generator | None = None,
              progress: bool = False) -> Path:
     """Render the session of ``config`` into the folder ``out_dir`` and return its path.
 
@@ -183,6 +190,7 @@ def generate(out_dir, config: SynthConfig = SynthConfig(), rng: np.random.Genera
     init_joints.csv, subject.toml, groundtruth/joints.csv, groundtruth/masks/ and synth.toml
     (the resolved config). ``rng`` defaults to ``numpy.random.default_rng(config.seed)``.
     """
+    config = SynthConfig() if config is None else config
     if not isinstance(config, SynthConfig):
         raise ConfigError(f"synth: config must be a SynthConfig, got {type(config).__name__}")
     out = Path(out_dir)

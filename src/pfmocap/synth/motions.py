@@ -9,6 +9,7 @@ slide). A handled object (``reach``, ``pickup``) follows the hand between grasp 
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,7 +61,7 @@ def _envelope(t, points):
     """Piecewise smoothstep curve through ``points`` [(t, value), ...] (held outside)."""
     t = np.asarray(t, float)
     out = np.full(t.shape, float(points[0][1]))
-    for (t0, v0), (t1, v1) in zip(points[:-1], points[1:]):
+    for (t0, v0), (t1, v1) in itertools.pairwise(points):
         out = np.where(t >= t0, v0 + (v1 - v0) * smoothstep((t - t0) / max(t1 - t0, 1e-9)), out)
     return out
 
@@ -83,7 +84,7 @@ class _Angles:
         L = np.broadcast_to(np.eye(3), (F, len(JOINTS), 3, 3)).copy()
         L[:, JI["pelvis"]] = rot("z", self.yaw) @ rot("y", self.pitch) @ rot("x", self.roll)
         for s, sg in (("l", 1.0), ("r", -1.0)):
-            g = lambda n: getattr(self, f"{s}_{n}")  # noqa: E731
+            g = lambda n, s=s: getattr(self, f"{s}_{n}")
             L[:, JI[f"{s}_hip"]] = rot("y", -g("hip_flex")) @ rot("x", sg * g("hip_abd")) @ rot("z", sg * g("hip_rot"))
             L[:, JI[f"{s}_knee"]] = rot("y", g("knee"))
             L[:, JI[f"{s}_ankle"]] = rot("y", -g("ankle"))
@@ -164,7 +165,7 @@ def walk(subject: Subject, t, stage: Stage, rng) -> Motion:
     _gait(a, phase, amp)
     # estimate the walking speed on a straight line, then curve the path to the loop radius
     straight = _place_feet(subject, a, (0.0, 0.0), 0.0)
-    n = max(2, min(F, int(round(2 * period / max(t[1] - t[0], 1e-9))) if F > 1 else 2))
+    n = max(2, min(F, round(2 * period / max(t[1] - t[0], 1e-9)) if F > 1 else 2))
     seg = straight[:, JI["pelvis"], :2]
     speed = np.linalg.norm(seg[min(n, F) - 1] - seg[0]) / max(t[min(n, F) - 1] - t[0], 1e-9) if F > 1 else 1.2
     speed = speed if speed > 0.2 else 1.2

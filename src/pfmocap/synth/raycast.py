@@ -15,7 +15,7 @@ from pfmocap.errors import check_array
 from pfmocap.synth import _kernels as K
 from pfmocap.synth._kernels import BOX, CAPSULE, ELLIPSOID, NCOL, PLANE
 
-__all__ = ["NCOL", "capsule", "ellipsoid", "box", "plane", "cast", "cast_reference", "surface", "shadow"]
+__all__ = ["NCOL", "box", "capsule", "cast", "cast_reference", "ellipsoid", "plane", "shadow", "surface"]
 
 
 def capsule(a, b, radius: float, material: int) -> np.ndarray:

@@ -206,7 +206,7 @@ def dress(subject: Subject, X, material_base: int = 0) -> np.ndarray:
     r = subject.radii
     m = {k: material_base + v for k, v in (("skin", SKIN), ("hair", HAIR), ("shirt", SHIRT),
                                             ("trousers", TROUSERS), ("shoes", SHOES))}
-    P = lambda n: X[:, JI[n]]  # noqa: E731
+    P = lambda n: X[:, JI[n]]
     lat_hip = P("l_hip") - P("r_hip")
     lat_sh = P("l_shoulder") - P("r_shoulder")
     pelvis_R = _frame(lat_hip, P("spine") - P("pelvis"))
@@ -225,10 +225,7 @@ def dress(subject: Subject, X, material_base: int = 0) -> np.ndarray:
             pr.append(rc.capsule(x[f"{s}_shoulder"], mid, r["upper"] * 1.08, m["shirt"]))
             pr.append(rc.capsule(mid, x[f"{s}_elbow"], r["upper"], m["skin"]))
             pr.append(rc.capsule(x[f"{s}_elbow"], x[f"{s}_wrist"], r["fore"], m["skin"]))
-            hand_c = 0.5 * (x[f"{s}_wrist"] + x[f"{s}_hand"])
-            hl = max(np.linalg.norm(x[f"{s}_hand"] - x[f"{s}_wrist"]), 1e-3)
             pr.append(rc.capsule(x[f"{s}_wrist"], x[f"{s}_hand"], r["hand"] * 0.75, m["skin"]))
-            del hand_c, hl
         # torso: pelvis, belly, chest ellipsoids; neck capsule; head + hair ellipsoids
         pc = x["pelvis"] + pelvis_R[f] @ np.array([0.0, 0.0, 0.35 * r["pelvis"][2]])
         pr.append(rc.ellipsoid(pc, pelvis_R[f], r["pelvis"], m["trousers"]))
