@@ -1,0 +1,188 @@
+"""``pfmocap bench strategies``: sampling strategies at equal evaluation budgets (paper Fig. 3).
+
+On a synthetic HumanEva-like session (humaneva rig, lab scene, a CMU walk when the shared
+mocap data is present, else the built-in walk; >= 100 frames at 60 Hz), every configuration
+below is tracked with several seeds at the same per-frame budget (particles x layers score
+evaluations):
+
+* reduced DOF: ``sir``, ``apf`` (constant / variance / covariance diffusion), ``ps``, ``hierarchical``
+* full DOF: ``apf`` (covariance), ``ps``, ``hierarchical``
+* reduced DOF: ``hierarchical`` at a quarter of the budget
+
+and the HumanEva error (mean over joints per frame; mean, median, offset-corrected, lost
+fraction over frames) is reported as mean +- std over seeds, with the median seconds per
+frame. Writes ``results.md`` (table), ``results.json`` and ``error_per_frame.png``.
+Runs go in parallel worker processes (one numba thread each) with ``--jobs``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+import numpy as np
+
+
+@dataclass(frozen=True)
+class BenchRun:
+    """One tracked configuration."""
+
+    name: str
+    strategy: str
+    dof: str
+    budget_factor: float = 1.0
+    overrides: tuple = ()
+
+
+def default_runs() -> list[BenchRun]:
+    return [
+        BenchRun("sir", "sir", "reduced"),
+        BenchRun("apf-constant", "apf", "reduced", overrides=(("variant", "constant"),)),
+        BenchRun("apf-variance", "apf", "reduced", overrides=(("variant", "variance"),)),
+        BenchRun("apf-covariance", "apf", "reduced", overrides=(("variant", "covariance"),)),
+        BenchRun("ps", "ps", "reduced"),
+        BenchRun("hierarchical", "hierarchical", "reduced"),
+        BenchRun("apf-covariance full", "apf", "full", overrides=(("variant", "covariance"),)),
+        BenchRun("ps full", "ps", "full"),
+        BenchRun("hierarchical full", "hierarchical", "full"),
+        BenchRun("hierarchical 1/4 budget", "hierarchical", "reduced", budget_factor=0.25),
+    ]
+
+
+def _slug(name: str) -> str:
+    return name.replace(" ", "_").replace("/", "-")
+
+
+def run_config(run: BenchRun, seed: int, particles: int, layers: int):
+    """TrackConfig of one benchmark run."""
+    from pfmocap._config import override
+    from pfmocap.tracking.config import OutputConfig, TrackConfig
+
+    p = max(8, int(round(particles * run.budget_factor)))
+    cfg = TrackConfig(strategy=run.strategy, dof=run.dof, particles=p, layers=layers, seed=seed,
+                      output=OutputConfig(overlays=False))
+    if run.overrides:
+        cfg = override(cfg, {run.strategy: dict(run.overrides)}, where=run.name)
+    return cfg
+
+
+def _worker(args):
+    """Track one (run, seed) in a worker process; returns per-frame errors and timing."""
+    session_dir, out_dir, run, seed, particles, layers, threads = args
+    os.environ["PFMOCAP_THREADS"] = str(threads)
+    from pfmocap._threads import configure_threads
+    from pfmocap.evaluate import humaneva_error
+    from pfmocap.io.session import load_session
+    from pfmocap.tracking.tracker import track
+
+    configure_threads(threads)
+    session = load_session(session_dir)
+    cfg = run_config(run, seed, particles, layers)
+    t0 = time.perf_counter()
+    res = track(session, out_dir, cfg, progress=False, restart=True)
+    wall = time.perf_counter() - t0
+    gt = session.groundtruth
+    ev = humaneva_error(res.joints, gt.positions, pred_frames=res.frames, gt_frames=gt.frames)
+    return {"name": run.name, "seed": seed, "frames": res.frames.tolist(),
+            "per_frame_mm": np.asarray(ev.per_frame).tolist(), "mean_mm": ev.mean,
+            "median_mm": ev.median, "offset_corrected_mm": ev.offset_corrected,
+            "lost_fraction": ev.lost_fraction, "seconds_per_frame": res.seconds_per_frame,
+            "wall_s": wall, "budget": cfg.budget, "dof": run.dof, "strategy": run.strategy}
+
+
+def summarize(results: list[dict], runs: list[BenchRun]) -> tuple[str, dict]:
+    """Markdown table (mean +- std over seeds) and a JSON-friendly summary."""
+    lines = ["| configuration | DOF | budget | mean [mm] | median [mm] | offset-corr. [mm] | lost [%] "
+             "| s/frame | seeds |", "|---|---|---|---|---|---|---|---|---|"]
+    summary = {}
+    for run in runs:
+        rs = [r for r in results if r["name"] == run.name]
+        if not rs:
+            continue
+
+        def ms(key, scale=1.0):
+            v = np.array([r[key] for r in rs], float) * scale
+            return float(v.mean()), float(v.std())
+
+        s = {k: ms(k) for k in ("mean_mm", "median_mm", "offset_corrected_mm")}
+        s["lost_pct"] = ms("lost_fraction", 100.0)
+        s["seconds_per_frame"] = float(np.median([r["seconds_per_frame"] for r in rs]))
+        s["budget"] = rs[0]["budget"]
+        s["dof"] = rs[0]["dof"]
+        s["seeds"] = len(rs)
+        summary[run.name] = s
+        lines.append(
+            f"| {run.name} | {s['dof']} | {s['budget']} | {s['mean_mm'][0]:.1f} ± {s['mean_mm'][1]:.1f} "
+            f"| {s['median_mm'][0]:.1f} ± {s['median_mm'][1]:.1f} "
+            f"| {s['offset_corrected_mm'][0]:.1f} ± {s['offset_corrected_mm'][1]:.1f} "
+            f"| {s['lost_pct'][0]:.1f} ± {s['lost_pct'][1]:.1f} | {s['seconds_per_frame']:.2f} | {s['seeds']} |")
+    return "\n".join(lines), summary
+
+
+def plot(results: list[dict], runs: list[BenchRun], path: Path) -> None:
+    from pfmocap.viz.plots import plot_error_per_frame
+
+    series = {}
+    for run in runs:
+        rs = [r for r in results if r["name"] == run.name]
+        if rs:
+            errs = np.array([r["per_frame_mm"] for r in rs], float)
+            series[run.name] = (np.array(rs[0]["frames"]), errs.mean(axis=0), errs.std(axis=0))
+    plot_error_per_frame(path, series, title="HumanEva error per frame (mean ± std over seeds)")
+
+
+@click.command("strategies")
+@click.option("--session", "session_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Session to track (default: synthesize the humaneva-walk preset into OUT/session).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("bench_out"),
+              show_default=True, help="Output folder.")
+@click.option("--frames", type=int, default=100, show_default=True, help="Frames of the synthesized session.")
+@click.option("--seeds", type=int, default=3, show_default=True, help="Seeds per configuration.")
+@click.option("--particles", type=int, default=800, show_default=True)
+@click.option("--layers", type=int, default=10, show_default=True)
+@click.option("--only", multiple=True, help="Run only these configuration names (repeatable).")
+@click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (one thread each).")
+def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
+    """Compare sampling strategies at equal budgets; write results.md, results.json, a PNG."""
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    from pfmocap.io.session import load_session
+    from pfmocap.observe.segment import segment_session
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if session_dir is None:
+        from pfmocap.synth import generate, preset
+
+        session_dir = out_dir / "session"
+        if not (session_dir / "session.toml").exists():
+            click.echo(f"synthesizing the humaneva-walk session ({frames} frames) -> {session_dir}")
+            generate(session_dir, preset("humaneva-walk", frames=frames), progress=True)
+    session = load_session(session_dir)
+    if session.groundtruth is None:
+        raise click.ClickException(f"{session_dir}: needs groundtruth/joints.csv")
+    segment_session(session, progress=True)  # masks cached once, shared by every worker
+    runs = [r for r in default_runs() if not only or r.name in only]
+    tasks = [(session_dir, out_dir / "runs" / f"{_slug(r.name)}_s{s}", r, s, particles, layers, 1)
+             for r in runs for s in range(seeds)]
+    results = []
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+        for res in tqdm(ex.map(_worker, tasks), total=len(tasks), desc="bench strategies"):
+            results.append(res)
+    table, summary = summarize(results, runs)
+    header = (f"# Sampling strategies at equal budgets\n\nsession: {session_dir} ({len(session.frame_indices)} "
+              f"frames, {len(session.camera_names)} cameras, {session.fps:g} fps); budget "
+              f"{particles} x {layers} evaluations per frame; {seeds} seeds; wall {time.perf_counter() - t0:.0f} s; "
+              f"{jobs} worker(s) x 1 thread\n\n")
+    (out_dir / "results.md").write_text(header + table + "\n")
+    (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
+    plot(results, runs, out_dir / "error_per_frame.png")
+    click.echo(header + table)
+    click.echo(f"\nwrote {out_dir / 'results.md'}, {out_dir / 'results.json'}, {out_dir / 'error_per_frame.png'}")

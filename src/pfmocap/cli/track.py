@@ -1,0 +1,88 @@
+"""``pfmocap track SESSION -o OUT``: track the person frame by frame."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import click
+
+
+def parse_frames(text: str | None):
+    """``"A:B"`` (either side may be empty) -> (A or None, B or None); ``None`` -> None."""
+    if not text:
+        return None
+    if ":" not in text:
+        raise click.BadParameter(f"expected A:B, got {text!r}", param_hint="--frames")
+    a, b = text.split(":", 1)
+    try:
+        return (int(a) if a else None, int(b) if b else None)
+    except ValueError:
+        raise click.BadParameter(f"expected integers in A:B, got {text!r}", param_hint="--frames") from None
+
+
+def build_config(config_file, **overrides):
+    """Defaults <- TOML file <- command-line options (those given)."""
+    from pfmocap._config import load_config, override
+    from pfmocap.tracking.config import TrackConfig
+
+    cfg = load_config(TrackConfig, config_file)
+    given = {k: v for k, v in overrides.items() if v is not None}
+    return override(cfg, given, where="command line") if given else cfg
+
+
+@click.command()
+@click.argument("session_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("-o", "--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Output folder (joints.csv, pose.csv, motion.bvh, run.toml, overlays). "
+                   "A compatible earlier run there is resumed.")
+@click.option("--strategy", type=click.Choice(["sir", "apf", "ps", "hierarchical"]), default=None,
+              help="Sampling strategy [default: hierarchical].")
+@click.option("--particles", type=int, default=None, help="Particles per layer [default: 800].")
+@click.option("--layers", type=int, default=None,
+              help="Layers: the per-frame budget is particles x layers evaluations [default: 10].")
+@click.option("--dof", type=click.Choice(["full", "reduced"]), default=None,
+              help="Body model: reduced (38 DOF) or full (51 DOF) [default: reduced].")
+@click.option("--frames", "frames", default=None, help="Frame range A:B (B exclusive), e.g. 0:50.")
+@click.option("--seed", type=int, default=None, help="Random seed (runs are reproducible) [default: 0].")
+@click.option("--masks", type=click.Choice(["segment", "groundtruth"]), default=None,
+              help="Foreground masks: background subtraction, or the session's ground truth (ablation).")
+@click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              default=None, help="TOML file overriding the defaults (see docs/configuration.md).")
+@click.option("--restart", is_flag=True, help="Discard an earlier run in OUT instead of resuming it.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, masks, config_file,
+          restart, no_progress):
+    """Track the person of SESSION_DIR and write OUT.
+
+    Initializes body size and pose from init_joints.csv, then estimates every frame with the
+    chosen sampling strategy against the silhouette likelihood (occluder regions of
+    occluders.toml are ignored). Frames are appended as they are estimated: an interrupted
+    run keeps them and a rerun with the same OUT resumes.
+    """
+    from pfmocap.errors import PfmocapError
+    from pfmocap.io.session import load_session
+    from pfmocap.tracking.tracker import track as run_track
+
+    try:
+        cfg = build_config(config_file, strategy=strategy, particles=particles, layers=layers, dof=dof,
+                           seed=seed, masks=masks)
+        session = load_session(session_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        handler = logging.FileHandler(out_dir / "track.log")
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        logging.getLogger("pfmocap").addHandler(handler)
+        logging.getLogger("pfmocap").setLevel(min(logging.getLogger("pfmocap").level or 20, 20))
+        result = run_track(session, out_dir, cfg, frames=parse_frames(frames),
+                           progress=not no_progress, restart=restart)
+    except PfmocapError as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(f"tracked {len(result.frames)} frames ({result.seconds_per_frame:.2f} s/frame median) "
+               f"-> {out_dir}")
+    if session.groundtruth is not None:
+        from pfmocap.evaluate import humaneva_error
+
+        gt = session.groundtruth
+        ev = humaneva_error(result.joints, gt.positions, pred_frames=result.frames, gt_frames=gt.frames)
+        click.echo(f"HumanEva error: mean {ev.mean:.1f} mm, median {ev.median:.1f} mm, "
+                   f"offset-corrected {ev.offset_corrected:.1f} mm, lost {100 * ev.lost_fraction:.1f} %")

@@ -1,0 +1,110 @@
+"""The tracker's configuration: one frozen dataclass tree, defaults here and in the stage configs.
+
+``pfmocap track --config FILE.toml`` overrides any subset, e.g.::
+
+    strategy = "hierarchical"
+    particles = 800
+    layers = 10
+
+    [likelihood]
+    scale = 2
+
+    [hierarchical]
+    torso_layers = 4
+
+The resolved tree is written to ``OUT/run.toml`` by every run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from pfmocap.errors import ConfigError
+from pfmocap.observe.segment import SegmentConfig
+from pfmocap.observe.silhouette import LikelihoodConfig
+from pfmocap.sampling.strategies import ApfConfig, HierarchicalConfig, PsConfig, SirConfig
+
+
+@dataclass(frozen=True)
+class InitConfig:
+    """How the first frame is found.
+
+    ``frames``: extra sampling passes on the first frame (with the root translation std
+    widened to ``root_sigma_m`` and rotations widened by ``rot_sigma_scale``) so that a
+    start 0.3-0.5 m off still locks on. ``spread_m``: initial particle spread of the root.
+    """
+
+    passes: int = 6
+    root_sigma_m: float = 0.12
+    rot_sigma_scale: float = 3.0
+    spread_m: float = 0.05
+
+    def __post_init__(self):
+        if self.passes < 0 or self.root_sigma_m < 0 or self.spread_m < 0 or self.rot_sigma_scale <= 0:
+            raise ConfigError("init: passes, root_sigma_m, spread_m must be >= 0, rot_sigma_scale > 0")
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """What the tracker writes beside joints.csv / pose.csv / motion.bvh / run.toml.
+
+    ``overlay_every``: write a silhouette overlay of every camera each N frames (0: only the
+    last frame). ``overlays``: write overlays at all.
+    """
+
+    overlays: bool = True
+    overlay_every: int = 0
+
+    def __post_init__(self):
+        if self.overlay_every < 0:
+            raise ConfigError("output.overlay_every must be >= 0")
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """Everything that determines a tracking run (with the session and the frame range).
+
+    ``dof``: ``reduced`` (38 DOF) or ``full`` (51 DOF). ``strategy``: ``sir``, ``apf``, ``ps``
+    or ``hierarchical``; its own table (``[hierarchical]`` ...) tunes it, while the budget per
+    frame is always ``particles * layers`` evaluations. ``masks``: ``segment`` (background
+    subtraction, the real thing) or ``groundtruth`` (synthetic sessions only, for ablations).
+    ``chunk``: poses scored per call of the likelihood kernel (bounds memory).
+    """
+
+    dof: Literal["full", "reduced"] = "reduced"
+    strategy: Literal["sir", "apf", "ps", "hierarchical"] = "hierarchical"
+    particles: int = 800
+    layers: int = 10
+    seed: int = 0
+    masks: Literal["segment", "groundtruth"] = "segment"
+    chunk: int = 4096
+    likelihood: LikelihoodConfig = field(default_factory=LikelihoodConfig)
+    segment: SegmentConfig = field(default_factory=SegmentConfig)
+    init: InitConfig = field(default_factory=InitConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
+    sir: SirConfig = field(default_factory=SirConfig)
+    apf: ApfConfig = field(default_factory=ApfConfig)
+    ps: PsConfig = field(default_factory=PsConfig)
+    hierarchical: HierarchicalConfig = field(default_factory=HierarchicalConfig)
+
+    def __post_init__(self):
+        if self.particles < 1 or self.layers < 1 or self.chunk < 1:
+            raise ConfigError("particles, layers and chunk must be >= 1")
+
+    @property
+    def budget(self) -> int:
+        """Score evaluations per frame."""
+        return self.particles * self.layers
+
+    def strategy_config(self):
+        """The chosen strategy's config with this run's budget (and layers, for apf)."""
+        import dataclasses
+
+        cfg = getattr(self, self.strategy)
+        changes = {"budget": self.budget}
+        if self.strategy == "apf":
+            changes["layers"] = self.layers
+        if self.strategy == "sir":
+            changes["particles"] = min(cfg.particles or self.particles, self.budget)
+        return dataclasses.replace(cfg, **changes)

@@ -1,0 +1,91 @@
+"""The bridge from poses to errors: FK -> posed mesh -> silhouette likelihood.
+
+`sampling` sees only ``score_fn(poses (P, D)) -> errors (P,)``; this module builds that
+function for one frame's observation from the body model and the cameras.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pfmocap.body.kinematics import forward_kinematics, joint_positions
+from pfmocap.body.shape import BodySize
+from pfmocap.body.skeleton import Skeleton
+from pfmocap.body.surface import BodyMesh, build_mesh, posed_vertices
+from pfmocap.errors import check_array
+from pfmocap.observe.silhouette import ObservationFrame, silhouette_errors
+from pfmocap.render.project import CameraArrays
+from pfmocap.render.spans import render_masks
+
+
+@dataclass(frozen=True, eq=False)
+class BodyModel:
+    """A sized body: skeleton (DOFs), segment sizes and the surface mesh built from them."""
+
+    skeleton: Skeleton
+    size: BodySize
+    mesh: BodyMesh
+
+    @classmethod
+    def build(cls, skeleton: Skeleton, size: BodySize) -> "BodyModel":
+        return cls(skeleton, size, build_mesh(skeleton, size))
+
+    def transforms(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P, B, 4, 4) world bone transforms."""
+        return forward_kinematics(self.skeleton, self.size, poses)
+
+    def vertices(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P, V, 3) world vertices."""
+        return posed_vertices(self.mesh, self.transforms(poses))
+
+    def joints(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P, 15, 3) evaluation joints (model frame)."""
+        return joint_positions(self.skeleton, self.size, self.transforms(poses))
+
+    def masks(self, pose: np.ndarray, cams: CameraArrays) -> np.ndarray:
+        """(D,) pose -> (C, H, W) bool silhouettes (the fast path's coverage rule)."""
+        return render_masks(self.vertices(np.asarray(pose)[None]), self.mesh.part_ranges, cams)[0]
+
+
+class SilhouetteScore:
+    """``score_fn`` for one frame: silhouette XOR error summed over cameras.
+
+    Parameters
+    ----------
+    body : BodyModel
+    cams : CameraArrays
+        The C cameras at full resolution, in the model (z-up) frame.
+    obs : ObservationFrame
+        The frame's prepared foreground / blocking masks.
+    chunk : int
+        Poses per kernel call (bounds the (chunk, V, 3) vertex buffer).
+    """
+
+    def __init__(self, body: BodyModel, cams: CameraArrays, obs: ObservationFrame,
+                 chunk: int = 4096, near: float | None = None):
+        self.body = body
+        self.cams = cams
+        self.obs = obs
+        self.chunk = int(chunk)
+        self.near = near
+        self.calls = 0
+        self.evaluations = 0
+
+    def per_camera(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P, C) int64 errors."""
+        poses = check_array("poses", poses, (None, self.body.skeleton.n_dofs), "f")
+        out = np.empty((poses.shape[0], self.cams.n), np.int64)
+        kw = {} if self.near is None else {"near": self.near}
+        for s in range(0, poses.shape[0], self.chunk):
+            wv = self.body.vertices(poses[s:s + self.chunk])
+            out[s:s + self.chunk] = silhouette_errors(wv, self.body.mesh.part_ranges, self.cams,
+                                                      self.obs, **kw)
+        self.calls += 1
+        self.evaluations += poses.shape[0]
+        return out
+
+    def __call__(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P,) float errors (pixels, summed over cameras)."""
+        return self.per_camera(poses).sum(axis=1).astype(np.float64)
