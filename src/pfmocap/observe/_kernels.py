@@ -14,8 +14,8 @@ from numba import njit, prange
 from pfmocap.render._kernels import convex_hull, hull_row_spans, project_into
 
 
-@njit(cache=True)
-def _one_render(wv, part_ranges, K, dist, R, t, W, H, near, sum_b, sum_fb,
+@njit(cache=True, error_model="numpy")
+def _one_render(wv, part_ranges, K, dist, R, t, W, H, near, sums,
                 uv, z, pts, hull, fl, fr, sa, sb, row_n, row_a, row_b):
     """|P&B| and |P&F&B| of one pose in one camera (scratch arrays are caller's)."""
     Q = part_ranges.shape[0]
@@ -70,30 +70,31 @@ def _one_render(wv, part_ranges, K, dist, R, t, W, H, near, sum_b, sum_fb,
                 if b > cb:
                     cb = b
             else:
-                pb += sum_b[r, cb + 1] - sum_b[r, ca]
-                pfb += sum_fb[r, cb + 1] - sum_fb[r, ca]
+                pb += sums[r, cb + 1, 0] - sums[r, ca, 0]
+                pfb += sums[r, cb + 1, 1] - sums[r, ca, 1]
                 ca = a
                 cb = b
-        pb += sum_b[r, cb + 1] - sum_b[r, ca]
-        pfb += sum_fb[r, cb + 1] - sum_fb[r, ca]
+        pb += sums[r, cb + 1, 0] - sums[r, ca, 0]
+        pfb += sums[r, cb + 1, 1] - sums[r, ca, 1]
         row_n[r] = 0
     return pb, pfb
 
 
-@njit(cache=True, parallel=True)
-def silhouette_kernel(wv, part_ranges, K, dist, R, t, size, near, sum_b, sum_fb, count_fb,
+@njit(cache=True, parallel=True, error_model="numpy")
+def silhouette_kernel(wv, part_ranges, K, dist, R, t, size, near, sums, count_fb,
                       n_chunks, out):
     """out (P, C) int64 = |P&B| + |F&B| - 2 |P&F&B| per pose and camera.
 
     wv (P, V, 3) float64; part_ranges (Q, 2) int64; K (C, 3, 3); dist (C, 5); R (C, 3, 3);
-    t (C, 3); size (C, 2) int64 (w, h); sum_b, sum_fb (C, Hm, Wm + 1) int32 row prefix sums;
+    t (C, 3); size (C, 2) int64 (w, h); sums (C, Hm, Wm + 1, 2) int32 row prefix sums of B
+    and F & B (interleaved: one cache line serves both lookups);
     count_fb (C,) int64; n_chunks: pose chunks run in parallel, each with its own scratch.
     """
     P = wv.shape[0]
     V = wv.shape[1]
     C = K.shape[0]
     Q = part_ranges.shape[0]
-    Hm = sum_b.shape[1]
+    Hm = sums.shape[1]
     maxn = 1
     for q in range(Q):
         if part_ranges[q, 1] - part_ranges[q, 0] > maxn:
@@ -101,8 +102,8 @@ def silhouette_kernel(wv, part_ranges, K, dist, R, t, size, near, sum_b, sum_fb,
     # scratch, allocated once per call, indexed by chunk (no allocation in the parallel loop)
     uv = np.empty((n_chunks, V, 2))
     z = np.empty((n_chunks, V))
-    pts = np.empty((n_chunks, maxn, 2))
-    hull = np.empty((n_chunks, 2 * maxn + 1, 2))
+    pts = np.empty((n_chunks, maxn + 6, 2))
+    hull = np.empty((n_chunks, 2 * maxn + 6, 2))
     fl = np.empty((n_chunks, Hm))
     fr = np.empty((n_chunks, Hm))
     sa = np.empty((n_chunks, Hm), np.int64)
@@ -116,26 +117,26 @@ def silhouette_kernel(wv, part_ranges, K, dist, R, t, size, near, sum_b, sum_fb,
         for p in range(lo, hi):
             for c in range(C):
                 pb, pfb = _one_render(wv[p], part_ranges, K[c], dist[c], R[c], t[c],
-                                      size[c, 0], size[c, 1], near, sum_b[c], sum_fb[c],
+                                      size[c, 0], size[c, 1], near, sums[c],
                                       uv[k], z[k], pts[k], hull[k], fl[k], fr[k], sa[k], sb[k],
                                       row_n[k], row_a[k], row_b[k])
                 out[p, c] = pb + count_fb[c] - 2 * pfb
 
 
-@njit(cache=True, parallel=True)
-def row_prefix_sums(fg, block, sum_b, sum_fb):
-    """Per-row prefix sums of block and fg & block: (C, H, W) bool -> (C, H, W + 1) int32."""
+@njit(cache=True, parallel=True, error_model="numpy")
+def row_prefix_sums(fg, block, sums):
+    """Per-row prefix sums of block and fg & block: (C, H, W) bool -> sums (C, H, W + 1, 2) int32."""
     C, H, W = fg.shape
     for c in range(C):
         for r in prange(H):
             ab = 0
             afb = 0
-            sum_b[c, r, 0] = 0
-            sum_fb[c, r, 0] = 0
+            sums[c, r, 0, 0] = 0
+            sums[c, r, 0, 1] = 0
             for x in range(W):
                 if block[c, r, x]:
                     ab += 1
                     if fg[c, r, x]:
                         afb += 1
-                sum_b[c, r, x + 1] = ab
-                sum_fb[c, r, x + 1] = afb
+                sums[c, r, x + 1, 0] = ab
+                sums[c, r, x + 1, 1] = afb

@@ -65,18 +65,27 @@ class ObservationFrame:
     ----------
     fg : (C, H, W) bool foreground I_F (padded with False beyond each camera's size).
     block : (C, H, W) bool blocking layer I_B (True = pixel counts).
-    sum_b : (C, H, W + 1) int32 per-row prefix sums of block.
-    sum_fb : (C, H, W + 1) int32 per-row prefix sums of fg & block.
+    sums : (C, H, W + 1, 2) int32 per-row prefix sums of block ([..., 0]) and of fg & block
+        ([..., 1]), interleaved for the kernel; views ``sum_b``, ``sum_fb`` (C, H, W + 1).
     count_fb : (C,) int64 |F & B| per camera.
     scale : downsampling factor of these masks relative to the cameras' images.
     """
 
     fg: np.ndarray
     block: np.ndarray
-    sum_b: np.ndarray
-    sum_fb: np.ndarray
+    sums: np.ndarray
     count_fb: np.ndarray
     scale: int = 1
+
+    @property
+    def sum_b(self) -> np.ndarray:
+        """(C, H, W + 1) int32 per-row prefix sums of the blocking layer."""
+        return self.sums[..., 0]
+
+    @property
+    def sum_fb(self) -> np.ndarray:
+        """(C, H, W + 1) int32 per-row prefix sums of fg & block."""
+        return self.sums[..., 1]
 
     @classmethod
     def build(cls, fg, block=None, scale: int = 1) -> "ObservationFrame":
@@ -102,13 +111,12 @@ class ObservationFrame:
         C, H, W = f.shape
         if H * (W + 1) >= 2**31:
             raise ShapeError(f"fg: image {W}x{H} too large for int32 prefix sums")
-        sum_b = np.empty((C, H, W + 1), np.int32)
-        sum_fb = np.empty((C, H, W + 1), np.int32)
-        _kernels.row_prefix_sums(f, b, sum_b, sum_fb)
-        count_fb = sum_fb[:, :, -1].sum(axis=1, dtype=np.int64)
-        for a in (f, b, sum_b, sum_fb, count_fb):
+        sums = np.empty((C, H, W + 1, 2), np.int32)
+        _kernels.row_prefix_sums(f, b, sums)
+        count_fb = sums[:, :, -1, 1].sum(axis=1, dtype=np.int64)
+        for a in (f, b, sums, count_fb):
             a.setflags(write=False)
-        return cls(f, b, sum_b, sum_fb, count_fb, int(scale))
+        return cls(f, b, sums, count_fb, int(scale))
 
     @property
     def n_cameras(self) -> int:
@@ -162,7 +170,7 @@ def silhouette_errors(world_vertices, part_ranges, cams, obs: ObservationFrame,
     if P == 0:
         return out
     _kernels.silhouette_kernel(wv, pr, cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
-                               obs.sum_b, obs.sum_fb, obs.count_fb, _n_chunks(P), out)
+                               obs.sums, obs.count_fb, _n_chunks(P), out)
     return out
 
 

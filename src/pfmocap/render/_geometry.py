@@ -34,17 +34,22 @@ def camera_point(X, Y, Z, R, t):
     return xc, yc, zc
 
 
-def edge_x(ax, ay, bx, by, y):
-    """x where row ``y`` meets the edge a-b (endpoints in canonical (y, x) order, ay <= y <= by).
+def edge_slope(ax, ay, bx, by):
+    """dx/dy of a non-horizontal edge in canonical order (computed once per edge)."""
+    return (bx - ax) / (by - ay)
+
+
+def edge_x(ax, ay, bx, by, k, y):
+    """x where row ``y`` meets the edge a-b (canonical (y, x) order, ay <= y <= by, slope k).
 
     An endpoint on the row returns its own x exactly, so every edge through a vertex
-    agrees there; otherwise one fixed interpolation formula.
+    agrees there; otherwise one fixed formula ``ax + (y - ay) * k``.
     """
     if y == ay:
         return ax
     if y == by:
         return bx
-    return ax + (y - ay) * (bx - ax) / (by - ay)
+    return ax + (y - ay) * k
 
 
 def canonical(ax, ay, bx, by):

@@ -13,14 +13,15 @@ from numba import njit, prange
 
 from pfmocap.render import _geometry as g
 
-_distort = njit(cache=True)(g.distort_to_pixel)
-_edge_x = njit(cache=True)(g.edge_x)
-_canonical = njit(cache=True)(g.canonical)
-_pixel_span = njit(cache=True)(g.pixel_span)
-_row_range = njit(cache=True)(g.row_range)
+_distort = njit(cache=True, error_model="numpy")(g.distort_to_pixel)
+_edge_x = njit(cache=True, error_model="numpy")(g.edge_x)
+_edge_slope = njit(cache=True, error_model="numpy")(g.edge_slope)
+_canonical = njit(cache=True, error_model="numpy")(g.canonical)
+_pixel_span = njit(cache=True, error_model="numpy")(g.pixel_span)
+_row_range = njit(cache=True, error_model="numpy")(g.row_range)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def project_into(wv, K, dist, R, t, uv, z):
     """Project wv (V, 3) with one camera into uv (V, 2) and z (V,) (same ops as the reference)."""
     for v in range(wv.shape[0]):
@@ -31,80 +32,151 @@ def project_into(wv, K, dist, R, t, uv, z):
         yc = R[1, 0] * X + R[1, 1] * Y + R[1, 2] * Z + t[1]
         zc = R[2, 0] * X + R[2, 1] * Y + R[2, 2] * Z + t[2]
         z[v] = zc
-        if zc != 0.0:
-            u, w = _distort(xc / zc, yc / zc, K[0, 0], K[1, 1], K[0, 2], K[1, 2],
-                            dist[0], dist[1], dist[2], dist[3], dist[4])
-        else:
-            u = np.inf
-            w = np.inf
+        # zc <= near: garbage (inf / nan) that is never drawn
+        u, w = _distort(xc / zc, yc / zc, K[0, 0], K[1, 1], K[0, 2], K[1, 2],
+                        dist[0], dist[1], dist[2], dist[3], dist[4])
         uv[v, 0] = u
         uv[v, 1] = w
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cross(ox, oy, ax, ay, bx, by):
     return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
 
 
-@njit(cache=True)
-def convex_hull(uv, s, e, pts, hull):
-    """Convex hull of uv[s:e] (monotone chain); writes m vertices to hull (m, 2), returns m.
+@njit(cache=True, error_model="numpy")
+def _lex_less(ax, ay, bx, by):
+    return ax < bx or (ax == bx and ay < by)
 
-    pts (>= e - s, 2) and hull (>= 2 (e - s) + 1, 2) are caller scratch. Collinear and
-    duplicate points are dropped (m = 1 for a point, 2 for a segment).
-    """
-    n = e - s
-    # Akl-Toussaint: drop points strictly inside the quadrilateral of the x/y extremes
-    i0 = s
-    i1 = s
-    i2 = s
-    i3 = s
-    for i in range(s, e):
-        if uv[i, 0] < uv[i0, 0]:
-            i0 = i
-        if uv[i, 1] < uv[i1, 1]:
-            i1 = i
-        if uv[i, 0] > uv[i2, 0]:
-            i2 = i
-        if uv[i, 1] > uv[i3, 1]:
-            i3 = i
-    qx0 = uv[i0, 0]
-    qy0 = uv[i0, 1]
-    qx1 = uv[i1, 0]
-    qy1 = uv[i1, 1]
-    qx2 = uv[i2, 0]
-    qy2 = uv[i2, 1]
-    qx3 = uv[i3, 0]
-    qy3 = uv[i3, 1]
-    k = 0
-    for i in range(s, e):
-        x = uv[i, 0]
-        y = uv[i, 1]
-        # quad i0 (min x) -> i3 (max y) -> i2 (max x) -> i1 (min y) is counter-clockwise in y-down
-        # image coordinates seen as a right-handed plane; inside = all crosses strictly one sign
-        c0 = _cross(qx0, qy0, qx1, qy1, x, y)
-        c1 = _cross(qx1, qy1, qx2, qy2, x, y)
-        c2 = _cross(qx2, qy2, qx3, qy3, x, y)
-        c3 = _cross(qx3, qy3, qx0, qy0, x, y)
-        inside = (c0 > 0.0 and c1 > 0.0 and c2 > 0.0 and c3 > 0.0) or (
-            c0 < 0.0 and c1 < 0.0 and c2 < 0.0 and c3 < 0.0)
-        if not inside:
-            # insertion sort by (x, y)
-            j = k
-            while j > 0 and (pts[j - 1, 0] > x or (pts[j - 1, 0] == x and pts[j - 1, 1] > y)):
+
+@njit(cache=True, error_model="numpy")
+def _insert_sorted(pts, lo, k, x, y, desc):
+    """Insert (x, y) into pts[lo:lo+k] kept sorted by (x, y) (descending if desc)."""
+    j = lo + k
+    if desc:
+        while j > lo and _lex_less(pts[j - 1, 0], pts[j - 1, 1], x, y):
+            pts[j, 0] = pts[j - 1, 0]
+            pts[j, 1] = pts[j - 1, 1]
+            j -= 1
+    else:
+        while j > lo and _lex_less(x, y, pts[j - 1, 0], pts[j - 1, 1]):
+            pts[j, 0] = pts[j - 1, 0]
+            pts[j, 1] = pts[j - 1, 1]
+            j -= 1
+    pts[j, 0] = x
+    pts[j, 1] = y
+
+
+@njit(cache=True, error_model="numpy")
+def _ensure_sorted(pts, lo, hi, desc):
+    """Insertion sort of pts[lo:hi] (O(n) when already sorted: a safety net for ties)."""
+    for i in range(lo + 1, hi):
+        x = pts[i, 0]
+        y = pts[i, 1]
+        bad = _lex_less(pts[i - 1, 0], pts[i - 1, 1], x, y) if desc else _lex_less(x, y, pts[i - 1, 0], pts[i - 1, 1])
+        if bad:
+            j = i
+            while j > lo and (_lex_less(pts[j - 1, 0], pts[j - 1, 1], x, y) if desc
+                              else _lex_less(x, y, pts[j - 1, 0], pts[j - 1, 1])):
                 pts[j, 0] = pts[j - 1, 0]
                 pts[j, 1] = pts[j - 1, 1]
                 j -= 1
             pts[j, 0] = x
             pts[j, 1] = y
-            k += 1
-    n = k
-    if n == 1:
-        hull[0, 0] = pts[0, 0]
-        hull[0, 1] = pts[0, 1]
+
+
+@njit(cache=True, error_model="numpy")
+def convex_hull(uv, s, e, pts, hull):
+    """Convex hull of uv[s:e] (Andrew's monotone chain); writes m vertices to hull, returns m.
+
+    Counter-clockwise (in the x-right, y-up sense) from the (x, y)-smallest point; collinear
+    and duplicate points are dropped (m = 1 for a point, 2 for a segment). Akl-Toussaint
+    pre-filter: only points strictly outside the quadrilateral of the extreme points
+    (lexicographic min / max, min y, max y) are kept, bucketed by the quad edge they lie
+    beyond and sorted per bucket (buckets are ordered in x), so the sort costs little.
+    pts (>= e - s + 6, 2) and hull (>= 2 (e - s) + 6, 2) are scratch.
+    """
+    i0 = s
+    i1 = s
+    i2 = s
+    i3 = s
+    for i in range(s + 1, e):
+        x = uv[i, 0]
+        y = uv[i, 1]
+        if _lex_less(x, y, uv[i0, 0], uv[i0, 1]):
+            i0 = i
+        if _lex_less(uv[i2, 0], uv[i2, 1], x, y):
+            i2 = i
+        if y < uv[i1, 1]:
+            i1 = i
+        if y > uv[i3, 1]:
+            i3 = i
+    x0 = uv[i0, 0]
+    y0 = uv[i0, 1]
+    x1 = uv[i1, 0]
+    y1 = uv[i1, 1]
+    x2 = uv[i2, 0]
+    y2 = uv[i2, 1]
+    x3 = uv[i3, 0]
+    y3 = uv[i3, 1]
+    # bucket counts (pass 1), then sorted placement (pass 2)
+    n0 = 0
+    n1 = 0
+    n2 = 0
+    n3 = 0
+    for i in range(s, e):
+        x = uv[i, 0]
+        y = uv[i, 1]
+        if _cross(x0, y0, x1, y1, x, y) < 0.0:
+            n0 += 1
+        elif _cross(x1, y1, x2, y2, x, y) < 0.0:
+            n1 += 1
+        elif _cross(x2, y2, x3, y3, x, y) < 0.0:
+            n2 += 1
+        elif _cross(x3, y3, x0, y0, x, y) < 0.0:
+            n3 += 1
+    # lower list [i0, b0.., i1, b1.., i2], upper list [i2, b2.., i3, b3.., i0]
+    L = n0 + n1 + 3
+    U = n2 + n3 + 3
+    pts[0, 0] = x0
+    pts[0, 1] = y0
+    pts[n0 + 1, 0] = x1
+    pts[n0 + 1, 1] = y1
+    pts[L - 1, 0] = x2
+    pts[L - 1, 1] = y2
+    pts[L, 0] = x2
+    pts[L, 1] = y2
+    pts[L + n2 + 1, 0] = x3
+    pts[L + n2 + 1, 1] = y3
+    pts[L + U - 1, 0] = x0
+    pts[L + U - 1, 1] = y0
+    k0 = 0
+    k1 = 0
+    k2 = 0
+    k3 = 0
+    for i in range(s, e):
+        x = uv[i, 0]
+        y = uv[i, 1]
+        if _cross(x0, y0, x1, y1, x, y) < 0.0:
+            _insert_sorted(pts, 1, k0, x, y, False)
+            k0 += 1
+        elif _cross(x1, y1, x2, y2, x, y) < 0.0:
+            _insert_sorted(pts, n0 + 2, k1, x, y, False)
+            k1 += 1
+        elif _cross(x2, y2, x3, y3, x, y) < 0.0:
+            _insert_sorted(pts, L + 1, k2, x, y, True)
+            k2 += 1
+        elif _cross(x3, y3, x0, y0, x, y) < 0.0:
+            _insert_sorted(pts, L + n2 + 2, k3, x, y, True)
+            k3 += 1
+    _ensure_sorted(pts, 0, L, False)
+    _ensure_sorted(pts, L, L + U, True)
+    if x0 == x2 and y0 == y2:  # a single point
+        hull[0, 0] = x0
+        hull[0, 1] = y0
         return 1
     m = 0
-    for i in range(n):
+    for i in range(L):
         while m >= 2 and _cross(hull[m - 2, 0], hull[m - 2, 1], hull[m - 1, 0], hull[m - 1, 1],
                                 pts[i, 0], pts[i, 1]) <= 0.0:
             m -= 1
@@ -112,7 +184,7 @@ def convex_hull(uv, s, e, pts, hull):
         hull[m, 1] = pts[i, 1]
         m += 1
     lo = m + 1
-    for i in range(n - 2, -1, -1):
+    for i in range(L + 1, L + U):
         while m >= lo and _cross(hull[m - 2, 0], hull[m - 2, 1], hull[m - 1, 0], hull[m - 1, 1],
                                  pts[i, 0], pts[i, 1]) <= 0.0:
             m -= 1
@@ -122,12 +194,15 @@ def convex_hull(uv, s, e, pts, hull):
     return m - 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hull_row_spans(hull, m, H, W, xl, xr, sa, sb):
-    """Integer pixel span per row of the closed convex polygon hull[:m].
+    """Integer pixel span per row of the closed convex polygon hull[:m] (counter-clockwise).
 
     xl, xr (>= H,) float scratch; writes sa[r], sb[r] (a > b: empty row) for the rows
-    r0..r1 it returns (r0 > r1: nothing visible).
+    r0..r1 it returns (r0 > r1: nothing visible). Edges going up in y form the right
+    chain, edges going down the left one; every row of [r0, r1] meets both chains, so
+    each row gets exactly the min / max of its edge intersections (what the reference
+    computes over all edges) without initialisation or per-edge comparisons.
     """
     ymin = hull[0, 1]
     ymax = hull[0, 1]
@@ -139,47 +214,37 @@ def hull_row_spans(hull, m, H, W, xl, xr, sa, sb):
     r0, r1 = _row_range(ymin, ymax, H)
     if r0 > r1:
         return r0, r1
-    for r in range(r0, r1 + 1):
-        xl[r] = np.inf
-        xr[r] = -np.inf
-    for i in range(m):
+    if m == 1:
+        xl[r0] = hull[0, 0]
+        xr[r0] = hull[0, 0]
+    for i in range(m if m > 1 else 0):
         j = i + 1 if i + 1 < m else 0
         ax, ay, bx, by = _canonical(hull[i, 0], hull[i, 1], hull[j, 0], hull[j, 1])
         e0, e1 = _row_range(ay, by, H)
-        if e0 < r0:
-            e0 = r0
-        if e1 > r1:
-            e1 = r1
-        for r in range(e0, e1 + 1):
-            y = float(r)
-            if y == ay:
-                if ax < xl[r]:
-                    xl[r] = ax
-                if ax > xr[r]:
-                    xr[r] = ax
-            if y == by:
-                if bx < xl[r]:
-                    xl[r] = bx
-                if bx > xr[r]:
-                    xr[r] = bx
-            if y != ay and y != by:
-                x = _edge_x(ax, ay, bx, by, y)
-                if x < xl[r]:
-                    xl[r] = x
-                if x > xr[r]:
-                    xr[r] = x
-    for r in range(r0, r1 + 1):
-        if xl[r] <= xr[r]:
-            a, b = _pixel_span(xl[r], xr[r], W)
+        if ay == by:  # horizontal: only on an integer row, both endpoints
+            for r in range(e0, e1 + 1):
+                xl[r] = ax
+                xr[r] = bx
+            continue
+        k = _edge_slope(ax, ay, bx, by)
+        if hull[j, 1] > hull[i, 1]:
+            for r in range(e0, e1 + 1):
+                xr[r] = _edge_x(ax, ay, bx, by, k, float(r))
         else:
-            a = 1
-            b = 0
+            for r in range(e0, e1 + 1):
+                xl[r] = _edge_x(ax, ay, bx, by, k, float(r))
+    for r in range(r0, r1 + 1):
+        lo = xl[r]
+        hi = xr[r]
+        if hi < lo:
+            lo, hi = hi, lo
+        a, b = _pixel_span(lo, hi, W)
         sa[r] = a
         sb[r] = b
     return r0, r1
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def span_raster_kernel(wv, part_ranges, K, dist, R, t, size, near, y0, y1, xa, xb):
     """Fill the SpanRaster arrays: y0, y1 (P, C, Q) int32, xa, xb (P, C, Q, Hmax) int32."""
     P = wv.shape[0]
@@ -193,8 +258,8 @@ def span_raster_kernel(wv, part_ranges, K, dist, R, t, size, near, y0, y1, xa, x
             maxn = part_ranges[q, 1] - part_ranges[q, 0]
     uv = np.empty((P, V, 2))
     z = np.empty((P, V))
-    pts = np.empty((P, maxn, 2))
-    hull = np.empty((P, 2 * maxn + 1, 2))
+    pts = np.empty((P, maxn + 6, 2))
+    hull = np.empty((P, 2 * maxn + 6, 2))
     fl = np.empty((P, Hm))
     fr = np.empty((P, Hm))
     for p in prange(P):
@@ -221,7 +286,7 @@ def span_raster_kernel(wv, part_ranges, K, dist, R, t, size, near, y0, y1, xa, x
                     y1[p, c, q] = r1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hull_mask_2d_kernel(uv, part_ranges, mask):
     """OR the convex hull of every part uv[s:e] (2D pixels) into mask (H, W) bool."""
     H = mask.shape[0]
@@ -230,8 +295,8 @@ def hull_mask_2d_kernel(uv, part_ranges, mask):
     for q in range(part_ranges.shape[0]):
         if part_ranges[q, 1] - part_ranges[q, 0] > maxn:
             maxn = part_ranges[q, 1] - part_ranges[q, 0]
-    pts = np.empty((maxn, 2))
-    hull = np.empty((2 * maxn + 1, 2))
+    pts = np.empty((maxn + 6, 2))
+    hull = np.empty((2 * maxn + 6, 2))
     fl = np.empty(H)
     fr = np.empty(H)
     sa = np.empty(H, np.int32)

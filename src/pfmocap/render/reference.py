@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from pfmocap.errors import ShapeError, check_array
-from pfmocap.render._geometry import canonical, edge_x, pixel_span, row_range
+from pfmocap.render._geometry import canonical, edge_slope, edge_x, pixel_span, row_range
 from pfmocap.render.project import DEFAULT_NEAR, as_camera_arrays, check_part_ranges, project_mesh
 
 
@@ -24,17 +24,18 @@ def _fill_polygon_edges(mask: np.ndarray, pts: np.ndarray) -> None:
         return
     edges = [canonical(float(pts[i, 0]), float(pts[i, 1]), float(pts[(i + 1) % n, 0]), float(pts[(i + 1) % n, 1]))
              for i in range(n)]
+    slopes = [edge_slope(ax, ay, bx, by) if ay != by else 0.0 for ax, ay, bx, by in edges]
     for r in range(r0, r1 + 1):
         y = float(r)
         xl, xr = np.inf, -np.inf
-        for ax, ay, bx, by in edges:
+        for (ax, ay, bx, by), k in zip(edges, slopes):
             if ay <= y <= by:
                 if y == ay:
                     xl, xr = min(xl, ax), max(xr, ax)
                 if y == by:
                     xl, xr = min(xl, bx), max(xr, bx)
                 if y != ay and y != by:
-                    x = edge_x(ax, ay, bx, by, y)
+                    x = edge_x(ax, ay, bx, by, k, y)
                     xl, xr = min(xl, x), max(xr, x)
         if xl <= xr:
             a, b = pixel_span(xl, xr, W)
