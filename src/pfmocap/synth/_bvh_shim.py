@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -54,7 +55,7 @@ class BvhMotion:
 
 def read_bvh(path) -> BvhMotion:
     try:
-        tokens = open(path).read().split()
+        tokens = Path(path).read_text().split()
     except OSError as exc:
         raise SessionError(f"cannot read BVH: {exc}", path) from exc
     names, parents, offsets, channels, stack = [], [], [], [], []
