@@ -112,6 +112,20 @@ def test_fk_matches_reference(full, reduced):
         np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
 
 
+def test_fk_kernel_paths_match_numpy(full):
+    from pfmocap.body.kinematics import forward_kinematics_numpy
+
+    rng = np.random.default_rng(7)
+    size = BodySize.from_height(1.7)
+    q = random_poses(full, 300, rng)  # >= 256: the parallel kernel
+    ref = forward_kinematics_numpy(full, size, q)
+    np.testing.assert_allclose(forward_kinematics(full, size, q), ref, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(forward_kinematics(full, size, q[:5]), ref[:5], atol=1e-12, rtol=0)  # serial
+    np.testing.assert_allclose(forward_kinematics_reference(full, size, q[:5]), ref[:5], atol=1e-12, rtol=0)
+    with pytest.raises(ShapeError):
+        forward_kinematics(full, size, q[:, :38])
+
+
 def test_reduced_equals_full_with_frozen_defaults(full, reduced):
     rng = np.random.default_rng(4)
     size = BodySize.from_height(1.8)

@@ -3,6 +3,7 @@
 Model frame: z up, x forward, y left; metres and radians (see :mod:`pfmocap.body.skeleton`).
 """
 
+from pfmocap.body.fit import FitResult, estimate_height, fit_to_joints
 from pfmocap.body.kinematics import (
     JOINT_NAMES,
     forward_kinematics,
@@ -17,10 +18,13 @@ __all__ = [
     "JOINT_NAMES",
     "SIZE_COEFF_BOUNDS",
     "BodyMesh",
+    "FitResult",
     "BodySize",
     "Hierarchy",
     "Skeleton",
     "build_mesh",
+    "estimate_height",
+    "fit_to_joints",
     "forward_kinematics",
     "forward_kinematics_reference",
     "joint_positions",

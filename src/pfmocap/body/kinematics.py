@@ -15,6 +15,7 @@ from pfmocap.errors import check_array
 
 __all__ = [
     "forward_kinematics",
+    "forward_kinematics_numpy",
     "forward_kinematics_reference",
     "joint_positions",
     "JOINT_NAMES",
@@ -52,8 +53,55 @@ def _bone_plan(skeleton: Skeleton):
 _PLAN_CACHE: dict[str, list] = {}
 
 
+def _kernel_tables(skeleton: Skeleton):
+    tab = _KERNEL_CACHE.get(skeleton.variant)
+    if tab is None:
+        bone = np.asarray(skeleton.full_dof_bone)
+        order = np.argsort(bone, kind="stable").astype(np.int64)
+        start = np.searchsorted(bone[order], np.arange(skeleton.n_bones + 1)).astype(np.int64)
+        ax = np.argmax(np.abs(skeleton.dof_axis), axis=1).astype(np.int64)
+        sign = skeleton.dof_axis[np.arange(N_FULL_DOF), ax].astype(np.float64)
+        tab = (np.ascontiguousarray(skeleton.parents, dtype=np.int64), start, order, ax, sign,
+               np.ascontiguousarray(skeleton.dof_is_rot, dtype=np.bool_))
+        _KERNEL_CACHE[skeleton.variant] = tab
+    return tab
+
+
+_KERNEL_CACHE: dict[str, tuple] = {}
+_PARALLEL_MIN = 256  # smaller batches run serially (thread start-up costs more than it saves)
+
+
 def forward_kinematics(skeleton: Skeleton, size: BodySize, poses: np.ndarray) -> np.ndarray:
-    """World transforms of every bone for a batch of poses.
+    """World transforms of every bone for a batch of poses (numba kernel, parallel over P).
+
+    Parameters
+    ----------
+    skeleton : Skeleton
+    size : BodySize
+    poses : (P, D) float
+        Active-DOF poses of ``skeleton`` (``D = skeleton.n_dofs``).
+
+    Returns
+    -------
+    (P, B, 4, 4) float64
+        Bone-to-world homogeneous transforms (bone origin = its proximal joint centre).
+    """
+    from pfmocap.body._kernels import fk_kernel, fk_kernel_serial
+
+    q = check_array("poses", poses, (None, skeleton.n_dofs), "fiu")
+    full = np.ascontiguousarray(skeleton.expand(q.astype(np.float64)))
+    P, B = full.shape[0], skeleton.n_bones
+    parents, start, order, ax, sign, is_rot = _kernel_tables(skeleton)
+    off = np.ascontiguousarray(check_array("size.offsets", size.offsets, (B, 3), "f"), dtype=np.float64)
+    out = np.empty((P, B, 4, 4))
+    scratch = np.empty((P, 3, 3))
+    kern = fk_kernel if P >= _PARALLEL_MIN else fk_kernel_serial
+    kern(full, off, parents, start, order, ax, sign, is_rot, scratch, out)
+    return out
+
+
+def forward_kinematics_numpy(skeleton: Skeleton, size: BodySize, poses: np.ndarray) -> np.ndarray:
+    """Vectorized numpy version of :func:`forward_kinematics` (loops over bones only).
 
     Parameters
     ----------
