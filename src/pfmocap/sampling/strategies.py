@@ -72,7 +72,7 @@ class SirConfig:
 
     budget: int = 8000
     particles: int = 0
-    target_ess: float = 0.5
+    target_ess: float = 0.2
     beta: float | None = None
     resampler: Resampler = "systematic"
     estimate: Estimate = "mean"
@@ -94,11 +94,11 @@ class ApfConfig:
 
     budget: int = 8000
     layers: int = 10
-    variant: Variant = "covariance"
-    alpha: float = 0.6
+    variant: Variant = "constant"
+    alpha: float = 0.9
     scale: float = 0.5
-    floor: float = 0.02
-    target_ess: float = 0.5
+    floor: float = 0.3
+    target_ess: float = 0.2
     beta: float | None = None
     resampler: Resampler = "systematic"
     estimate: Estimate = "mean"
@@ -117,11 +117,11 @@ class PsConfig:
     budget: int = 8000
     layers_per_partition: int = 2
     factorized_motion: bool = True
-    variant: Variant = "covariance"
-    alpha: float = 0.6
+    variant: Variant = "constant"
+    alpha: float = 0.9
     scale: float = 1.0
-    floor: float = 0.02
-    target_ess: float = 0.5
+    floor: float = 0.3
+    target_ess: float = 0.2
     beta: float | None = None
     resampler: Resampler = "systematic"
     estimate: Estimate = "mean"
@@ -147,12 +147,13 @@ class HierarchicalConfig:
     layers_per_segment: int = 1
     factorized_motion: bool = True
     pipelines: tuple[str, ...] = ("forward", "reverse", "joint", "segments")
-    variant: Variant = "covariance"
-    alpha: float = 0.6
-    scale: float = 1.0
-    floor: float = 0.02
+    torso_variant: Variant = "constant"
+    variant: Variant = "constant"
+    alpha: float = 0.9
+    scale: float = 0.7
+    floor: float = 0.3
     spend_leftover: bool = True
-    target_ess: float = 0.5
+    target_ess: float = 0.2
     beta: float | None = None
     resampler: Resampler = "systematic"
     estimate: Estimate = "mean"
@@ -207,20 +208,21 @@ class _Run:
         return poses, e, lw
 
     def anneal(self, poses, weights, n, dofs, layers, stage, partition, min_spread=None,
-               motion_first=False):
+               motion_first=False, variant=None, n_last=None):
         """``layers`` annealing layers of ``n`` particles on ``dofs``, starting from a weighted set.
 
         ``motion_first``: the first layer applies the motion model (std ``sigma``) to ``dofs``
         (factorized motion of partitioned sampling), the following ones the annealing noise.
+        ``n_last``: particle count of the last layer (absorbs the budget remainder).
         """
         c, sp = self.cfg, self.space
         e = None
         for m in range(1, layers + 1):
-            idx = self.resample(weights, n, self.rng)
+            idx = self.resample(weights, n_last if (m == layers and n_last) else n, self.rng)
             if motion_first and m == 1:
                 new = diffuse(self.rng, poses[idx], sp.sigma[dofs], dofs, sp.lower, sp.upper)
             else:
-                new = layer_noise(self.rng, c.variant, poses[idx], weights, poses, dofs, sp.sigma,
+                new = layer_noise(self.rng, variant or c.variant, poses[idx], weights, poses, dofs, sp.sigma,
                                   m - 1 if motion_first else m, sp.lower, sp.upper, c.alpha,
                                   c.scale, c.floor)
             e, lw = self.evaluate(new, stage, partition, dofs)
@@ -260,9 +262,10 @@ class Sir:
         c = self.config
         run = _Run(self.name, rng, state, score_fn, space, c)
         n = c.particles or c.budget
-        poses, e, lw = run.propagate(n)
-        for _ in range(c.budget // n - 1):
-            idx = run.resample(lw.weights, n, rng)
+        rounds = c.budget // n
+        poses, e, lw = run.propagate(n if rounds > 1 else c.budget)
+        for r in range(1, rounds):
+            idx = run.resample(lw.weights, n if r < rounds - 1 else c.budget - run.score.used, rng)
             poses = diffuse(rng, poses[idx], space.sigma[run.free], run.free, space.lower, space.upper)
             e, lw = run.evaluate(poses, "sir", "all", run.free)
         return run.finish(poses, lw.weights, e)
@@ -280,10 +283,11 @@ class Apf:
         c = self.config
         run = _Run(self.name, rng, state, score_fn, space, c)
         n = c.budget // c.layers
-        poses, e, lw = run.propagate(n)
+        poses, e, lw = run.propagate(n if c.layers > 1 else c.budget)
         w = lw.weights
         if c.layers > 1:
-            poses, w, e = run.anneal(poses, w, n, run.free, c.layers - 1, "anneal", "all")
+            poses, w, e = run.anneal(poses, w, n, run.free, c.layers - 1, "anneal", "all",
+                                     n_last=c.budget - n * (c.layers - 1))
         return run.finish(poses, w, e)
 
 
@@ -315,9 +319,11 @@ class Ps:
         else:
             poses, e, lw = run.propagate(n)
             w = lw.weights
-        for nm, idx in parts:
+        for k, (nm, idx) in enumerate(parts):
+            last = k == len(parts) - 1
             poses, w, e = run.anneal(poses, w, n, idx, c.layers_per_partition, "partition", nm,
-                                     motion_first=fact)
+                                     motion_first=fact,
+                                     n_last=n + c.budget - n * n_layers if last else None)
         return run.finish(poses, w, e)
 
 
@@ -395,7 +401,7 @@ class Hierarchical:
         w = lw.weights
         if torso.size and c.torso_layers:
             poses, w, e2 = run.anneal(poses, w, n, torso, c.torso_layers, "torso", "torso",
-                                      min_spread=c.torso_min_spread)
+                                      min_spread=c.torso_min_spread, variant=c.torso_variant)
             e = e2 if e2 is not None else e
         infos = []
         for gi, pipes in enumerate(groups):
@@ -422,9 +428,11 @@ class Hierarchical:
                                           int(round(surv * n))))
                 start = stop
         if c.spend_leftover:
-            extra = int(run.score.remaining) // n
+            left = int(run.score.remaining)
+            extra = left // n
             if extra > 0:
-                poses, w, e = run.anneal(poses, w, n, run.free, extra, "leftover", "all")
+                poses, w, e = run.anneal(poses, w, n, run.free, extra, "leftover", "all",
+                                         n_last=left - n * (extra - 1))
         return run.finish(poses, w, e, infos)
 
 

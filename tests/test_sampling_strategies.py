@@ -1,0 +1,150 @@
+"""Strategies: interface, determinism, budgets, and tracking a 38-DOF body-like toy problem."""
+
+import numpy as np
+import pytest
+
+from pfmocap._config import to_dict
+from pfmocap.errors import ConfigError, ShapeError
+from pfmocap.sampling import (STRATEGIES, ApfConfig, HierarchicalConfig, ParticleSet, SearchSpace,
+                              make_strategy)
+from pfmocap.sampling.toy import make_toy_body, toy_sequence, track_toy
+
+NAMES = sorted(STRATEGIES)
+BODY = make_toy_body()
+
+
+def _counting(score):
+    calls = []
+
+    def fn(poses):
+        calls.append(len(poses))
+        return score(poses)
+
+    return fn, calls
+
+
+def _step(name, seed, budget=600, **kw):
+    strat = make_strategy(name, budget=budget, **kw)
+    targets = toy_sequence(BODY, 1, np.random.default_rng(42))
+    state = ParticleSet.from_pose(targets[0], 50)
+    fn, calls = _counting(BODY.score_against(targets[1]))
+    out, info = strat.step(np.random.default_rng(seed), state, fn, BODY.space)
+    return out, info, calls
+
+
+def test_make_strategy_by_name_and_config():
+    assert set(NAMES) == {"sir", "apf", "ps", "hierarchical"}
+    s = make_strategy("apf", {"layers": 5, "variant": "variance"})
+    assert s.config == ApfConfig(layers=5, variant="variance") and s.name == "apf"
+    s = make_strategy("hierarchical", HierarchicalConfig(budget=1234), torso_layers=2)
+    assert s.config.budget == 1234 and s.config.torso_layers == 2
+    # round trip through the TOML-able dict view
+    assert make_strategy("hierarchical", to_dict(s.config)).config == s.config
+    with pytest.raises(ConfigError, match="unknown sampling strategy"):
+        make_strategy("mcmc")
+    with pytest.raises(ConfigError):
+        make_strategy("apf", {"layerz": 3})
+    with pytest.raises(ConfigError):
+        make_strategy("apf", variant="wiggly")
+    with pytest.raises(ConfigError):
+        make_strategy("apf", budget=5, layers=10)
+    with pytest.raises(ConfigError):
+        make_strategy("hierarchical", pipelines=("sideways",))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_determinism_under_seed(name):
+    a, ia, _ = _step(name, 7)
+    b, ib, _ = _step(name, 7)
+    c, ic, _ = _step(name, 8)
+    np.testing.assert_array_equal(a.poses, b.poses)
+    np.testing.assert_array_equal(a.weights, b.weights)
+    np.testing.assert_array_equal(ia.estimate, ib.estimate)
+    assert not np.array_equal(a.poses, c.poses)
+    assert not np.array_equal(ia.estimate, ic.estimate)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("budget", [300, 1000, 2021])
+def test_budget_respected_within_one_layer(name, budget):
+    out, info, calls = _step(name, 0, budget=budget)
+    used = sum(calls)
+    assert used == info.evaluations <= budget
+    assert budget - used < max(calls)  # less than one layer of particles left unused
+    if name != "hierarchical":  # the last layer absorbs the remainder: exact
+        assert used == budget
+    assert info.budget == budget and len(info.layers) == len(calls)
+    assert [layer.particles for layer in info.layers] == calls
+    assert np.all(out.poses >= BODY.space.lower) and np.all(out.poses <= BODY.space.upper)
+    assert out.weights.sum() == pytest.approx(1.0) and out.errors is not None
+    assert info.best_error == pytest.approx(out.errors.min())
+    assert info.estimate.shape == (BODY.dim,)
+
+
+def test_layer_info_adaptive_ess_and_estimates():
+    _, info, _ = _step("apf", 1, budget=1000)
+    assert len(info.layers) == 10
+    # every layer's beta was chosen so the ESS is target_ess * P
+    np.testing.assert_allclose(info.ess, 0.2 * 100, rtol=0.02)
+    assert np.all(info.betas > 0)
+    out, info_b, _ = _step("apf", 1, budget=1000, estimate="best")
+    np.testing.assert_array_equal(info_b.estimate, out.poses[np.argmin(out.errors)])
+    np.testing.assert_allclose(info.estimate, out.weights @ out.poses)
+
+
+def test_hierarchical_plan_and_pipelines():
+    strat = make_strategy("hierarchical", budget=1300)
+    torso, groups, n = strat.plan(BODY.space)
+    np.testing.assert_array_equal(torso, BODY.space.dofs("root", "upper_torso", "head"))
+    assert [sorted(g) for g in groups] == [sorted(["forward", "reverse", "joint", "segments"])] * 2
+    # 1 motion layer + 4 torso layers + 4 layers per limb group (2 limbs x 2 segments)
+    assert n == 1300 // 13
+    assert [(lab, lay) for lab, _, lay in groups[0]["joint"]] == [("l_thigh+l_shank+r_thigh+r_shank", 4)]
+    assert [lab for lab, _, _ in groups[1]["reverse"]] == ["r_upper_arm+r_forearm", "l_upper_arm+l_forearm"]
+    _, info, _ = _step("hierarchical", 0, budget=1300, torso_min_spread=0.0)
+    assert len(info.pipelines) == 8
+    for g in (0, 1):
+        pipes = [p for p in info.pipelines if p.group == g]
+        assert sum(p.particles for p in pipes) == n
+        assert all(p.evaluations == 4 * p.particles for p in pipes)
+    # a space without hierarchy is a clear error
+    flat = SearchSpace(BODY.space.lower, BODY.space.upper, BODY.space.sigma, BODY.space.partitions)
+    with pytest.raises(ConfigError, match="hierarchy"):
+        strat.step(np.random.default_rng(0), ParticleSet.from_pose(np.zeros(38), 5), lambda p: p[:, 0] ** 2, flat)
+
+
+def test_wrong_state_dimension_is_a_shape_error():
+    strat = make_strategy("apf", budget=100)
+    with pytest.raises(ShapeError):
+        strat.step(np.random.default_rng(0), ParticleSet.from_pose(np.zeros(5), 3), lambda p: p[:, 0] ** 2,
+                   BODY.space)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_strategy_beats_the_prior(name):
+    # one frame from the true previous pose: the estimate must be closer to the new target
+    # than the previous pose is (that is what the likelihood is for)
+    gains = []
+    for seed in range(3):
+        targets = toy_sequence(BODY, 1, np.random.default_rng(200 + seed), step_factor=1.5)
+        prior = BODY.point_error(targets[0], targets[1])
+        err = track_toy(make_strategy(name, budget=1000), BODY, targets, np.random.default_rng(seed), 50)
+        gains.append(err[0] / prior)
+    assert np.mean(gains) < 0.8, gains
+
+
+def test_hierarchical_beats_apf_and_ps_at_equal_budget():
+    # scarce budget (400 evaluations for 38 DOFs) over a 6-frame random walk, 6 seeds;
+    # paired per seed (same targets, same rng seed) to cancel the targets' difficulty
+    seeds = range(6)
+    res = {k: [] for k in ("hierarchical", "apf", "ps")}
+    for seed in seeds:
+        targets = toy_sequence(BODY, 6, np.random.default_rng(100 + seed), step_factor=1.5)
+        for k in res:
+            res[k].append(track_toy(make_strategy(k, budget=400), BODY, targets,
+                                    np.random.default_rng(seed)).mean())
+    h = np.array(res["hierarchical"])
+    for other in ("apf", "ps"):
+        d = np.array(res[other]) - h
+        # the mean paired gain exceeds 2 standard errors of the paired differences
+        assert d.mean() > 2.0 * d.std(ddof=1) / np.sqrt(len(d)), (other, res)
