@@ -3,6 +3,7 @@
 Model frame: z up, x forward, y left; metres and radians (see :mod:`pfmocap.body.skeleton`).
 """
 
+from pfmocap.body.bvh import BvhMotion, motion_to_bvh, read_bvh, write_bvh
 from pfmocap.body.fit import FitResult, estimate_height, fit_to_joints
 from pfmocap.body.kinematics import (
     JOINT_NAMES,
@@ -20,6 +21,7 @@ __all__ = [
     "BodyMesh",
     "FitResult",
     "BodySize",
+    "BvhMotion",
     "Hierarchy",
     "Skeleton",
     "build_mesh",
@@ -29,7 +31,10 @@ __all__ = [
     "forward_kinematics_reference",
     "joint_positions",
     "make_skeleton",
+    "motion_to_bvh",
     "n_size_coeffs",
     "posed_vertices",
+    "read_bvh",
     "size_from_coefficients",
+    "write_bvh",
 ]
