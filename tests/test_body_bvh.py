@@ -5,8 +5,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pfmocap.body import BodySize, forward_kinematics, joint_positions, make_skeleton, size_from_coefficients
-from pfmocap.body.bvh import BvhMotion, motion_to_bvh, read_bvh, write_bvh
+from pfmocap.body import (
+    forward_kinematics,
+    joint_positions,
+    make_skeleton,
+    size_from_coefficients,
+)
+from pfmocap.body.bvh import motion_to_bvh, read_bvh, write_bvh
 from pfmocap.body.kinematics import JOINT_NAMES
 from pfmocap.errors import SessionError
 

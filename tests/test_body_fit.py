@@ -28,7 +28,7 @@ def model_joints(sk, r):
 @pytest.mark.parametrize("variant,seed", [("reduced", 0), ("reduced", 1), ("full", 2)])
 def test_noiseless_recovery(variant, seed):
     sk = make_skeleton(variant)
-    size, q, J = synthetic(sk, np.random.default_rng(seed))
+    size, _q, J = synthetic(sk, np.random.default_rng(seed))
     r = fit_to_joints(sk, J)
     assert r.pose.shape == (sk.n_dofs,) and r.residual_m.shape == (15,)
     assert np.all(r.pose >= sk.lower) and np.all(r.pose <= sk.upper)
@@ -39,12 +39,13 @@ def test_noiseless_recovery(variant, seed):
     for b in ("l_shank", "r_foot", "l_forearm", "r_hand"):  # thigh, shank, upper arm, forearm lengths
         assert r.size.segment_length(b) == pytest.approx(size.segment_length(b), abs=0.01)
     size2, pose2, res2 = r  # unpacks
+    assert pose2 is r.pose and res2 is r.residual_m
     assert size2 is r.size
 
 
 def test_known_height_and_missing_joints():
     sk = make_skeleton("reduced")
-    size, q, J = synthetic(sk, np.random.default_rng(3))
+    size, _q, J = synthetic(sk, np.random.default_rng(3))
     Jm = J.copy()
     Jm[[2, 8]] = np.nan  # head and right wrist unknown
     r = fit_to_joints(sk, Jm, height_m=size.height)
@@ -56,7 +57,7 @@ def test_known_height_and_missing_joints():
 def test_noisy_recovery():
     sk = make_skeleton("reduced")
     rng = np.random.default_rng(4)
-    size, q, J = synthetic(sk, rng)
+    size, _q, J = synthetic(sk, rng)
     r = fit_to_joints(sk, J + rng.normal(0, 0.03, J.shape), noise_m=0.03)
     err = np.linalg.norm(model_joints(sk, r) - J, axis=1)
     assert err.mean() < 0.05 and err.max() < 0.10  # 3 cm per axis ~ 5 cm per joint of noise
@@ -65,7 +66,7 @@ def test_noisy_recovery():
 
 def test_height_estimate_and_errors():
     sk = make_skeleton("full")
-    size, q, J = synthetic(sk, np.random.default_rng(5))
+    size, _q, J = synthetic(sk, np.random.default_rng(5))
     assert estimate_height(J) == pytest.approx(size.height, rel=0.1)
     bad = np.full((15, 3), np.nan)
     bad[:3] = J[:3]

@@ -18,7 +18,7 @@ from pfmocap.body.shape import BodySize
 from pfmocap.body.skeleton import N_FULL_DOF, Skeleton
 from pfmocap.errors import ConfigError, SessionError, check_array
 
-__all__ = ["BvhMotion", "read_bvh", "write_bvh", "motion_to_bvh", "CHANNEL_NAMES"]
+__all__ = ["CHANNEL_NAMES", "BvhMotion", "motion_to_bvh", "read_bvh", "write_bvh"]
 
 CHANNEL_NAMES = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 _CANON = {c.lower(): c for c in CHANNEL_NAMES}
@@ -65,7 +65,7 @@ class BvhMotion:
         """(J + 1,) start column of every joint's channels in ``motion``."""
         return np.concatenate([[0], np.cumsum([len(c) for c in self.channels])]).astype(np.int64)
 
-    def scaled(self, factor: float) -> "BvhMotion":
+    def scaled(self, factor: float) -> BvhMotion:
         """The same motion with every length (offsets, position channels) times ``factor``."""
         m = self.motion.copy()
         start = self.channel_offsets()

@@ -26,7 +26,7 @@ from pfmocap.body.shape import N_SIZE_COEFFS, SIZE_COEFF_BOUNDS, BodySize, size_
 from pfmocap.body.skeleton import Skeleton
 from pfmocap.errors import SessionError, check_array
 
-__all__ = ["FitResult", "fit_to_joints", "estimate_height"]
+__all__ = ["FitResult", "estimate_height", "fit_to_joints"]
 
 log = logging.getLogger(__name__)
 

@@ -14,12 +14,12 @@ from pfmocap.body.skeleton import N_FULL_DOF, Skeleton
 from pfmocap.errors import check_array
 
 __all__ = [
+    "JOINT_BONES",
+    "JOINT_NAMES",
     "forward_kinematics",
     "forward_kinematics_numpy",
     "forward_kinematics_reference",
     "joint_positions",
-    "JOINT_NAMES",
-    "JOINT_BONES",
 ]
 
 #: The 15 evaluation joints, session-format order.

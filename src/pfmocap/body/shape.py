@@ -30,7 +30,7 @@ import numpy as np
 from pfmocap.body.skeleton import BONE_NAMES
 from pfmocap.errors import ConfigError, check_array
 
-__all__ = ["BodySize", "size_from_coefficients", "n_size_coeffs", "SIZE_COEFF_BOUNDS", "N_SIZE_COEFFS"]
+__all__ = ["N_SIZE_COEFFS", "SIZE_COEFF_BOUNDS", "BodySize", "n_size_coeffs", "size_from_coefficients"]
 
 N_SIZE_COEFFS = 5
 SIZE_COEFF_BOUNDS = np.array([[-3.0, 3.0]] * N_SIZE_COEFFS)
@@ -109,7 +109,7 @@ class BodySize:
     sex: str | None = None
 
     @classmethod
-    def from_height(cls, height_m: float = 1.75, sex: str | None = None) -> "BodySize":
+    def from_height(cls, height_m: float = 1.75, sex: str | None = None) -> BodySize:
         """The average body of a given height (all size coefficients zero)."""
         return size_from_coefficients(np.zeros(N_SIZE_COEFFS), height_m, sex)
 

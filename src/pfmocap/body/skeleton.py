@@ -56,7 +56,7 @@ import numpy as np
 
 from pfmocap.errors import ConfigError, check_array
 
-__all__ = ["Hierarchy", "Skeleton", "make_skeleton", "BONE_NAMES", "BONE_PARENTS", "N_FULL_DOF"]
+__all__ = ["BONE_NAMES", "BONE_PARENTS", "N_FULL_DOF", "Hierarchy", "Skeleton", "make_skeleton"]
 
 _D = math.pi / 180.0
 
