@@ -11,15 +11,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from pfmocap.render._kernels import convex_hull, hull_row_spans, project_into
+from pfmocap.render._kernels import convex_hull, hull_row_spans, project_into, split_xyz
 
 
 @njit(cache=True, error_model="numpy")
-def _one_render(wv, part_ranges, K, dist, R, t, W, H, near, sums,
-                uv, z, pts, hull, fl, fr, sa, sb, row_n, row_a, row_b):
-    """|P&B| and |P&F&B| of one pose in one camera (scratch arrays are caller's)."""
+def _one_render(xyz, part_ranges, K, dist, R, t, W, H, near, sums,
+                uvz, pts, hull, fl, fr, sa, sb, row_n, row_a, row_b):
+    """|P&B| and |P&F&B| of one pose (xyz (3, V) world SoA) in one camera (scratch is caller's)."""
     Q = part_ranges.shape[0]
-    project_into(wv, K, dist, R, t, uv, z)
+    z = uvz[2]
+    project_into(xyz[0], xyz[1], xyz[2], K, dist, R, t, uvz[0], uvz[1], z)
     rmin = H
     rmax = -1
     for q in range(Q):
@@ -34,7 +35,7 @@ def _one_render(wv, part_ranges, K, dist, R, t, W, H, near, sums,
                 break
         if not ok:
             continue
-        m = convex_hull(uv, s, e, pts, hull)
+        m = convex_hull(uvz[0], uvz[1], s, e, pts, hull)
         r0, r1 = hull_row_spans(hull, m, H, W, fl, fr, sa, sb)
         for r in range(r0, r1 + 1):
             a = sa[r]
@@ -100,9 +101,9 @@ def silhouette_kernel(wv, part_ranges, K, dist, R, t, size, near, sums, count_fb
         if part_ranges[q, 1] - part_ranges[q, 0] > maxn:
             maxn = part_ranges[q, 1] - part_ranges[q, 0]
     # scratch, allocated once per call, indexed by chunk (no allocation in the parallel loop)
-    uv = np.empty((n_chunks, V, 2))
-    z = np.empty((n_chunks, V))
-    pts = np.empty((n_chunks, maxn + 6, 2))
+    xyz = np.empty((n_chunks, 3, V))
+    uvz = np.empty((n_chunks, 3, V))
+    pts = np.empty((n_chunks, 5 * maxn + 6, 2))
     hull = np.empty((n_chunks, 2 * maxn + 6, 2))
     fl = np.empty((n_chunks, Hm))
     fr = np.empty((n_chunks, Hm))
@@ -115,10 +116,11 @@ def silhouette_kernel(wv, part_ranges, K, dist, R, t, size, near, sums, count_fb
         lo = (k * P) // n_chunks
         hi = ((k + 1) * P) // n_chunks
         for p in range(lo, hi):
+            split_xyz(wv[p], xyz[k, 0], xyz[k, 1], xyz[k, 2])
             for c in range(C):
-                pb, pfb = _one_render(wv[p], part_ranges, K[c], dist[c], R[c], t[c],
+                pb, pfb = _one_render(xyz[k], part_ranges, K[c], dist[c], R[c], t[c],
                                       size[c, 0], size[c, 1], near, sums[c],
-                                      uv[k], z[k], pts[k], hull[k], fl[k], fr[k], sa[k], sb[k],
+                                      uvz[k], pts[k], hull[k], fl[k], fr[k], sa[k], sb[k],
                                       row_n[k], row_a[k], row_b[k])
                 out[p, c] = pb + count_fb[c] - 2 * pfb
 

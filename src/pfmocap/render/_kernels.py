@@ -22,21 +22,50 @@ _row_range = njit(cache=True, error_model="numpy")(g.row_range)
 
 
 @njit(cache=True, error_model="numpy")
-def project_into(wv, K, dist, R, t, uv, z):
-    """Project wv (V, 3) with one camera into uv (V, 2) and z (V,) (same ops as the reference)."""
+def split_xyz(wv, X, Y, Z):
+    """Copy wv (V, 3) into the structure-of-arrays scratch X, Y, Z (V,) (vectorizable projection)."""
     for v in range(wv.shape[0]):
-        X = wv[v, 0]
-        Y = wv[v, 1]
-        Z = wv[v, 2]
-        xc = R[0, 0] * X + R[0, 1] * Y + R[0, 2] * Z + t[0]
-        yc = R[1, 0] * X + R[1, 1] * Y + R[1, 2] * Z + t[1]
-        zc = R[2, 0] * X + R[2, 1] * Y + R[2, 2] * Z + t[2]
+        X[v] = wv[v, 0]
+        Y[v] = wv[v, 1]
+        Z[v] = wv[v, 2]
+
+
+@njit(cache=True, error_model="numpy")
+def project_into(X, Y, Z, K, dist, R, t, ux, uy, z):
+    """Project world points X, Y, Z (V,) with one camera into ux, uy, z (V,) (same ops as the reference)."""
+    fx = K[0, 0]
+    fy = K[1, 1]
+    cx = K[0, 2]
+    cy = K[1, 2]
+    k1 = dist[0]
+    k2 = dist[1]
+    p1 = dist[2]
+    p2 = dist[3]
+    k3 = dist[4]
+    r00 = R[0, 0]
+    r01 = R[0, 1]
+    r02 = R[0, 2]
+    r10 = R[1, 0]
+    r11 = R[1, 1]
+    r12 = R[1, 2]
+    r20 = R[2, 0]
+    r21 = R[2, 1]
+    r22 = R[2, 2]
+    t0 = t[0]
+    t1 = t[1]
+    t2 = t[2]
+    for v in range(X.shape[0]):
+        xw = X[v]
+        yw = Y[v]
+        zw = Z[v]
+        xc = r00 * xw + r01 * yw + r02 * zw + t0
+        yc = r10 * xw + r11 * yw + r12 * zw + t1
+        zc = r20 * xw + r21 * yw + r22 * zw + t2
         z[v] = zc
         # zc <= near: garbage (inf / nan) that is never drawn
-        u, w = _distort(xc / zc, yc / zc, K[0, 0], K[1, 1], K[0, 2], K[1, 2],
-                        dist[0], dist[1], dist[2], dist[3], dist[4])
-        uv[v, 0] = u
-        uv[v, 1] = w
+        a, b = _distort(xc / zc, yc / zc, fx, fy, cx, cy, k1, k2, p1, p2, k3)
+        ux[v] = a
+        uy[v] = b
 
 
 @njit(cache=True, error_model="numpy")
@@ -86,110 +115,111 @@ def _ensure_sorted(pts, lo, hi, desc):
 
 
 @njit(cache=True, error_model="numpy")
-def convex_hull(uv, s, e, pts, hull):
-    """Convex hull of uv[s:e] (Andrew's monotone chain); writes m vertices to hull, returns m.
+def convex_hull(ux, uy, s, e, pts, hull):
+    """Convex hull of the points (ux, uy)[s:e] (Andrew's monotone chain); writes m vertices to
+    hull, returns m.
 
     Counter-clockwise (in the x-right, y-up sense) from the (x, y)-smallest point; collinear
     and duplicate points are dropped (m = 1 for a point, 2 for a segment). Akl-Toussaint
     pre-filter: only points strictly outside the quadrilateral of the extreme points
     (lexicographic min / max, min y, max y) are kept, bucketed by the quad edge they lie
-    beyond and sorted per bucket (buckets are ordered in x), so the sort costs little.
-    pts (>= e - s + 6, 2) and hull (>= 2 (e - s) + 6, 2) are scratch.
+    beyond and insertion-sorted per bucket (the buckets are ordered in x, a final O(n)
+    pass guards ties). Scratch: pts (>= 5 (e - s) + 6, 2), hull (>= 2 (e - s) + 6, 2).
     """
-    i0 = s
-    i1 = s
-    i2 = s
-    i3 = s
+    n = e - s
+    x0 = ux[s]
+    y0 = uy[s]
+    x1 = x0
+    y1 = y0
+    x2 = x0
+    y2 = y0
+    x3 = x0
+    y3 = y0
     for i in range(s + 1, e):
-        x = uv[i, 0]
-        y = uv[i, 1]
-        if _lex_less(x, y, uv[i0, 0], uv[i0, 1]):
-            i0 = i
-        if _lex_less(uv[i2, 0], uv[i2, 1], x, y):
-            i2 = i
-        if y < uv[i1, 1]:
-            i1 = i
-        if y > uv[i3, 1]:
-            i3 = i
-    x0 = uv[i0, 0]
-    y0 = uv[i0, 1]
-    x1 = uv[i1, 0]
-    y1 = uv[i1, 1]
-    x2 = uv[i2, 0]
-    y2 = uv[i2, 1]
-    x3 = uv[i3, 0]
-    y3 = uv[i3, 1]
-    # bucket counts (pass 1), then sorted placement (pass 2)
-    n0 = 0
-    n1 = 0
-    n2 = 0
-    n3 = 0
-    for i in range(s, e):
-        x = uv[i, 0]
-        y = uv[i, 1]
-        if _cross(x0, y0, x1, y1, x, y) < 0.0:
-            n0 += 1
-        elif _cross(x1, y1, x2, y2, x, y) < 0.0:
-            n1 += 1
-        elif _cross(x2, y2, x3, y3, x, y) < 0.0:
-            n2 += 1
-        elif _cross(x3, y3, x0, y0, x, y) < 0.0:
-            n3 += 1
-    # lower list [i0, b0.., i1, b1.., i2], upper list [i2, b2.., i3, b3.., i0]
-    L = n0 + n1 + 3
-    U = n2 + n3 + 3
-    pts[0, 0] = x0
-    pts[0, 1] = y0
-    pts[n0 + 1, 0] = x1
-    pts[n0 + 1, 1] = y1
-    pts[L - 1, 0] = x2
-    pts[L - 1, 1] = y2
-    pts[L, 0] = x2
-    pts[L, 1] = y2
-    pts[L + n2 + 1, 0] = x3
-    pts[L + n2 + 1, 1] = y3
-    pts[L + U - 1, 0] = x0
-    pts[L + U - 1, 1] = y0
+        x = ux[i]
+        y = uy[i]
+        if x < x0 or (x == x0 and y < y0):
+            x0 = x
+            y0 = y
+        if x > x2 or (x == x2 and y > y2):
+            x2 = x
+            y2 = y
+        if y < y1:
+            x1 = x
+            y1 = y
+        if y > y3:
+            x3 = x
+            y3 = y
+    if x0 == x2 and y0 == y2:  # a single point
+        hull[0, 0] = x0
+        hull[0, 1] = y0
+        return 1
+    base = n + 6
     k0 = 0
     k1 = 0
     k2 = 0
     k3 = 0
     for i in range(s, e):
-        x = uv[i, 0]
-        y = uv[i, 1]
+        x = ux[i]
+        y = uy[i]
         if _cross(x0, y0, x1, y1, x, y) < 0.0:
-            _insert_sorted(pts, 1, k0, x, y, False)
+            _insert_sorted(pts, base, k0, x, y, False)
             k0 += 1
         elif _cross(x1, y1, x2, y2, x, y) < 0.0:
-            _insert_sorted(pts, n0 + 2, k1, x, y, False)
+            _insert_sorted(pts, base + n, k1, x, y, False)
             k1 += 1
         elif _cross(x2, y2, x3, y3, x, y) < 0.0:
-            _insert_sorted(pts, L + 1, k2, x, y, True)
+            _insert_sorted(pts, base + 2 * n, k2, x, y, True)
             k2 += 1
         elif _cross(x3, y3, x0, y0, x, y) < 0.0:
-            _insert_sorted(pts, L + n2 + 2, k3, x, y, True)
+            _insert_sorted(pts, base + 3 * n, k3, x, y, True)
             k3 += 1
+    # lower list [i0, b0.., i1, b1.., i2], upper list [i2, b2.., i3, b3.., i0]
+    L = k0 + k1 + 3
+    U = k2 + k3 + 3
+    pts[0, 0] = x0
+    pts[0, 1] = y0
+    for j in range(k0):
+        pts[1 + j, 0] = pts[base + j, 0]
+        pts[1 + j, 1] = pts[base + j, 1]
+    pts[k0 + 1, 0] = x1
+    pts[k0 + 1, 1] = y1
+    for j in range(k1):
+        pts[k0 + 2 + j, 0] = pts[base + n + j, 0]
+        pts[k0 + 2 + j, 1] = pts[base + n + j, 1]
+    pts[L - 1, 0] = x2
+    pts[L - 1, 1] = y2
+    pts[L, 0] = x2
+    pts[L, 1] = y2
+    for j in range(k2):
+        pts[L + 1 + j, 0] = pts[base + 2 * n + j, 0]
+        pts[L + 1 + j, 1] = pts[base + 2 * n + j, 1]
+    pts[L + k2 + 1, 0] = x3
+    pts[L + k2 + 1, 1] = y3
+    for j in range(k3):
+        pts[L + k2 + 2 + j, 0] = pts[base + 3 * n + j, 0]
+        pts[L + k2 + 2 + j, 1] = pts[base + 3 * n + j, 1]
+    pts[L + U - 1, 0] = x0
+    pts[L + U - 1, 1] = y0
     _ensure_sorted(pts, 0, L, False)
     _ensure_sorted(pts, L, L + U, True)
-    if x0 == x2 and y0 == y2:  # a single point
-        hull[0, 0] = x0
-        hull[0, 1] = y0
-        return 1
     m = 0
     for i in range(L):
-        while m >= 2 and _cross(hull[m - 2, 0], hull[m - 2, 1], hull[m - 1, 0], hull[m - 1, 1],
-                                pts[i, 0], pts[i, 1]) <= 0.0:
+        px = pts[i, 0]
+        py = pts[i, 1]
+        while m >= 2 and _cross(hull[m - 2, 0], hull[m - 2, 1], hull[m - 1, 0], hull[m - 1, 1], px, py) <= 0.0:
             m -= 1
-        hull[m, 0] = pts[i, 0]
-        hull[m, 1] = pts[i, 1]
+        hull[m, 0] = px
+        hull[m, 1] = py
         m += 1
     lo = m + 1
     for i in range(L + 1, L + U):
-        while m >= lo and _cross(hull[m - 2, 0], hull[m - 2, 1], hull[m - 1, 0], hull[m - 1, 1],
-                                 pts[i, 0], pts[i, 1]) <= 0.0:
+        px = pts[i, 0]
+        py = pts[i, 1]
+        while m >= lo and _cross(hull[m - 2, 0], hull[m - 2, 1], hull[m - 1, 0], hull[m - 1, 1], px, py) <= 0.0:
             m -= 1
-        hull[m, 0] = pts[i, 0]
-        hull[m, 1] = pts[i, 1]
+        hull[m, 0] = px
+        hull[m, 1] = py
         m += 1
     return m - 1
 
@@ -256,17 +286,19 @@ def span_raster_kernel(wv, part_ranges, K, dist, R, t, size, near, y0, y1, xa, x
     for q in range(Q):
         if part_ranges[q, 1] - part_ranges[q, 0] > maxn:
             maxn = part_ranges[q, 1] - part_ranges[q, 0]
-    uv = np.empty((P, V, 2))
-    z = np.empty((P, V))
-    pts = np.empty((P, maxn + 6, 2))
+    xyz = np.empty((P, 3, V))
+    uvz = np.empty((P, 3, V))
+    pts = np.empty((P, 5 * maxn + 6, 2))
     hull = np.empty((P, 2 * maxn + 6, 2))
     fl = np.empty((P, Hm))
     fr = np.empty((P, Hm))
     for p in prange(P):
+        split_xyz(wv[p], xyz[p, 0], xyz[p, 1], xyz[p, 2])
         for c in range(C):
             W = size[c, 0]
             H = size[c, 1]
-            project_into(wv[p], K[c], dist[c], R[c], t[c], uv[p], z[p])
+            project_into(xyz[p, 0], xyz[p, 1], xyz[p, 2], K[c], dist[c], R[c], t[c],
+                         uvz[p, 0], uvz[p, 1], uvz[p, 2])
             for q in range(Q):
                 s = part_ranges[q, 0]
                 e = part_ranges[q, 1]
@@ -274,12 +306,12 @@ def span_raster_kernel(wv, part_ranges, K, dist, R, t, size, near, y0, y1, xa, x
                 y1[p, c, q] = -1
                 ok = e > s
                 for v in range(s, e):
-                    if not (z[p, v] > near):
+                    if not (uvz[p, 2, v] > near):
                         ok = False
                         break
                 if not ok:
                     continue
-                m = convex_hull(uv[p], s, e, pts[p], hull[p])
+                m = convex_hull(uvz[p, 0], uvz[p, 1], s, e, pts[p], hull[p])
                 r0, r1 = hull_row_spans(hull[p], m, H, W, fl[p], fr[p], xa[p, c, q], xb[p, c, q])
                 if r0 <= r1:
                     y0[p, c, q] = r0
@@ -287,15 +319,15 @@ def span_raster_kernel(wv, part_ranges, K, dist, R, t, size, near, y0, y1, xa, x
 
 
 @njit(cache=True, error_model="numpy")
-def hull_mask_2d_kernel(uv, part_ranges, mask):
-    """OR the convex hull of every part uv[s:e] (2D pixels) into mask (H, W) bool."""
+def hull_mask_2d_kernel(ux, uy, part_ranges, mask):
+    """OR the convex hull of every part (ux, uy)[s:e] (2D pixels) into mask (H, W) bool."""
     H = mask.shape[0]
     W = mask.shape[1]
     maxn = 1
     for q in range(part_ranges.shape[0]):
         if part_ranges[q, 1] - part_ranges[q, 0] > maxn:
             maxn = part_ranges[q, 1] - part_ranges[q, 0]
-    pts = np.empty((maxn + 6, 2))
+    pts = np.empty((5 * maxn + 6, 2))
     hull = np.empty((2 * maxn + 6, 2))
     fl = np.empty(H)
     fr = np.empty(H)
@@ -306,7 +338,7 @@ def hull_mask_2d_kernel(uv, part_ranges, mask):
         e = part_ranges[q, 1]
         if e <= s:
             continue
-        m = convex_hull(uv, s, e, pts, hull)
+        m = convex_hull(ux, uy, s, e, pts, hull)
         r0, r1 = hull_row_spans(hull, m, H, W, fl, fr, sa, sb)
         for r in range(r0, r1 + 1):
             for x in range(sa[r], sb[r] + 1):

@@ -106,7 +106,7 @@ def rasterize_hulls_2d(uv, part_ranges, size) -> np.ndarray:
     uv = np.ascontiguousarray(check_array("uv", uv, (None, 2), "fiu"), dtype=np.float64)
     pr = check_part_ranges(part_ranges, uv.shape[0])
     mask = np.zeros((int(size[1]), int(size[0])), bool)
-    _kernels.hull_mask_2d_kernel(uv, pr, mask)
+    _kernels.hull_mask_2d_kernel(uv[:, 0].copy(), uv[:, 1].copy(), pr, mask)
     return mask
 
 
