@@ -247,6 +247,12 @@ def test_posed_vertices_matches_per_vertex_transform(full, reduced):
     hom = np.concatenate([mesh.vertices, np.ones((mesh.n_vertices, 1))], 1)
     ref = np.einsum("pvij,vj->pvi", T[:, mesh.vertex_bone], hom)[..., :3]
     np.testing.assert_allclose(W, ref, atol=1e-12)
+    from pfmocap.body.surface import posed_vertices_numpy
+
+    q40 = random_poses(reduced, 40, rng)  # parallel kernel path
+    T40 = forward_kinematics(reduced, size, q40)
+    np.testing.assert_allclose(posed_vertices(mesh, T40), posed_vertices_numpy(mesh, T40), atol=1e-12, rtol=0)
+    np.testing.assert_allclose(posed_vertices_numpy(mesh, T), ref, atol=1e-12, rtol=0)
     # rest pose: body stands on the floor and is as tall as the size says
     W0 = posed_vertices(mesh, forward_kinematics(full, size, full.default[None]))[0]
     J0 = joint_positions(full, size, forward_kinematics(full, size, full.default[None]))[0]

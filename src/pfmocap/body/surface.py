@@ -20,7 +20,7 @@ from pfmocap.body.shape import BodySize
 from pfmocap.body.skeleton import Skeleton
 from pfmocap.errors import check_array
 
-__all__ = ["BodyMesh", "build_mesh", "posed_vertices"]
+__all__ = ["BodyMesh", "build_mesh", "posed_vertices", "posed_vertices_numpy"]
 
 
 def _ro(a, dtype=None) -> np.ndarray:
@@ -215,7 +215,7 @@ def build_mesh(skeleton: Skeleton, size: BodySize) -> BodyMesh:
 
 
 def posed_vertices(mesh: BodyMesh, transforms: np.ndarray) -> np.ndarray:
-    """World positions of every mesh vertex for a batch of bone transforms.
+    """World positions of every mesh vertex for a batch of bone transforms (numba, parallel over P).
 
     Parameters
     ----------
@@ -227,12 +227,39 @@ def posed_vertices(mesh: BodyMesh, transforms: np.ndarray) -> np.ndarray:
     -------
     (P, V, 3) float64
     """
-    T = check_array("transforms", transforms, (None, None, 4, 4), "f")
-    if T.shape[1] <= int(mesh.part_bone.max()):
-        check_array("transforms", transforms, (None, int(mesh.part_bone.max()) + 1, 4, 4))
+    from pfmocap.body._kernels import posed_kernel, posed_kernel_serial
+
+    T = _check_transforms(mesh, transforms)
+    T = np.ascontiguousarray(T, dtype=np.float64)
+    out = np.empty((T.shape[0], mesh.n_vertices, 3))
+    kern = posed_kernel if T.shape[0] >= 16 else posed_kernel_serial
+    kern(T, np.ascontiguousarray(mesh.vertices), np.ascontiguousarray(mesh.vertex_bone), out)
+    return out
+
+
+def posed_vertices_numpy(mesh: BodyMesh, transforms: np.ndarray) -> np.ndarray:
+    """numpy reference of :func:`posed_vertices` (one matrix product per part).
+
+    Parameters
+    ----------
+    transforms : (P, B, 4, 4) float
+
+    Returns
+    -------
+    (P, V, 3) float64
+    """
+    T = _check_transforms(mesh, transforms)
     P = T.shape[0]
     out = np.empty((P, mesh.n_vertices, 3))
     for (a, b), bone in zip(mesh.part_ranges, mesh.part_bone):
         R = T[:, bone, :3, :3]  # (P, 3, 3)
         out[:, a:b] = mesh.vertices[a:b] @ R.transpose(0, 2, 1) + T[:, bone, None, :3, 3]
     return out
+
+
+def _check_transforms(mesh: BodyMesh, transforms) -> np.ndarray:
+    nb = int(mesh.part_bone.max()) + 1
+    T = check_array("transforms", transforms, (None, None, 4, 4), "f")
+    if T.shape[1] < nb:
+        check_array("transforms", transforms, (None, nb, 4, 4))
+    return T
