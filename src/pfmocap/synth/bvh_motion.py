@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pfmocap.body.bvh import read_bvh
 from pfmocap.errors import SessionError
 from pfmocap.synth.motions import Motion, Stage
 from pfmocap.synth.subject import JI, JOINTS, Subject, lowest_point
@@ -43,14 +44,6 @@ for _s, _c, _cc in (("l", "Left", "L"), ("r", "Right", "R")):
 UNIT_CANDIDATES = (1.0, 0.01, 0.0254, 0.0254 / 0.45, 0.001)
 
 
-def _read(path):
-    try:
-        from pfmocap.body.bvh import read_bvh
-    except ImportError:  # TEMPORARY until pfmocap.body.bvh lands
-        from pfmocap.synth._bvh_shim import read_bvh
-    return read_bvh(path)
-
-
 @dataclass(frozen=True)
 class BvhResult:
     """The subject resized to the BVH person and its motion."""
@@ -76,7 +69,7 @@ def bvh_motion(path, subject: Subject, fps: float, frames: int, stage: Stage, sc
                skip: int = 0) -> BvhResult:
     """Read ``path`` and map it onto ``subject``'s joints at ``fps`` for ``frames`` frames."""
     path = Path(path)
-    b = _read(path)
+    b = read_bvh(path)
     names = list(b.joint_names)
     P = np.asarray(b.global_positions(), float)
     idx = {}
