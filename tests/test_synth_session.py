@@ -22,7 +22,7 @@ from pfmocap.synth.render import ViewRenderer, make_view, render_view
 def kitchen(tmp_path_factory):
     cfg = preset("test", frames=12, fps=10.0, seed=7)
     out = generate(tmp_path_factory.mktemp("kitchen") / "s", cfg)
-    return out, cfg, plan(cfg, np.random.default_rng(cfg.seed).spawn(3)[0])
+    return out, cfg, plan(cfg)
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +114,7 @@ def test_door_and_object_move(kitchen):
     doors = p.objects()[:, -1]
     assert np.ptp(doors[:, 2:5], axis=0).max() > 0.05          # the door's centre swings
     full = preset("test", frames=40, fps=10.0, seed=7)
-    obj = plan(full, np.random.default_rng(7).spawn(3)[0]).motion.obj_pos
+    obj = plan(full).motion.obj_pos
     assert np.linalg.norm(obj[-1] - obj[0]) > 0.1               # the object ends elsewhere
 
 
@@ -190,6 +190,13 @@ def test_ring_rig_and_determinism(ring, tmp_path):
     np.testing.assert_array_equal(read_joints_csv(again / "groundtruth" / "joints.csv").positions, a)
     np.testing.assert_array_equal(cv2.imread(str(again / "frames" / "C1" / "000001.png")),
                                   cv2.imread(str(out / "frames" / "C1" / "000001.png")))
+
+
+def test_resolved_config_round_trip(kitchen):
+    from pfmocap import _config
+
+    out, cfg, _ = kitchen
+    assert _config.load_config(SynthConfig, out / "synth.toml") == cfg
 
 
 def test_config_errors():

@@ -137,8 +137,11 @@ def _place(subject: Subject, scene: Scene, motion: Motion, margin: float = 0.03)
 
 
 def plan(config: SynthConfig, rng: np.random.Generator | None = None) -> Plan:
-    """Draw subject, scene, rig and motion of ``config`` (no images)."""
-    rng = np.random.default_rng(config.seed) if rng is None else rng
+    """Draw subject, scene, rig and motion of ``config`` (no images).
+
+    Without ``rng`` this is the plan that ``generate(out, config)`` renders.
+    """
+    rng = np.random.default_rng(config.seed).spawn(3)[0] if rng is None else rng
     r_sub, r_scene, r_rig, r_mot = rng.spawn(4)
     subject = draw_subject(r_sub, config.height or None, config.sex or None)
     if config.calibration:

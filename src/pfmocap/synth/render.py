@@ -7,6 +7,7 @@ ground-truth masks agree with ``Camera.project`` of the true geometry.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import cv2
@@ -16,6 +17,7 @@ from pfmocap.cameras import Camera
 from pfmocap.errors import check_array
 from pfmocap.synth import raycast as rc
 
+log = logging.getLogger(__name__)
 AMBIENT, DIFFUSE, SHADOW = 0.38, 0.62, 0.55
 
 
@@ -33,6 +35,10 @@ def make_view(camera: Camera) -> View:
     w, h = camera.size
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
     origin, dirs = camera.rays(np.stack([u.ravel(), v.ravel()], axis=1))
+    bad = ~np.all(np.isfinite(dirs), axis=1)
+    if bad.any():  # beyond the fold of the distortion model: these pixels see nothing (black)
+        log.warning("synth: camera %s: %d pixels lie beyond the lens model's fold, left black", camera.name,
+                    int(bad.sum()))
     return View(camera, np.asarray(origin, float), np.ascontiguousarray(dirs.reshape(h, w, 3)))
 
 
