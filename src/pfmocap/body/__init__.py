@@ -3,6 +3,7 @@
 Model frame: z up, x forward, y left; metres and radians (see :mod:`pfmocap.body.skeleton`).
 """
 
+from pfmocap.body.asf import read_asf_amc
 from pfmocap.body.bvh import BvhMotion, motion_to_bvh, read_bvh, write_bvh
 from pfmocap.body.fit import FitResult, estimate_height, fit_to_joints
 from pfmocap.body.kinematics import (
@@ -34,6 +35,7 @@ __all__ = [
     "motion_to_bvh",
     "n_size_coeffs",
     "posed_vertices",
+    "read_asf_amc",
     "read_bvh",
     "size_from_coefficients",
     "write_bvh",
