@@ -6,8 +6,17 @@ import numpy as np
 import pytest
 
 from pfmocap.errors import ConfigError
-from pfmocap.observe.segment import (BackgroundModel, SegmentConfig, Segmenter, clean_mask, estimate_background,
-                                     iou, raw_foreground, segment_image, segment_session)
+from pfmocap.observe.segment import (
+    BackgroundModel,
+    SegmentConfig,
+    Segmenter,
+    clean_mask,
+    estimate_background,
+    iou,
+    raw_foreground,
+    segment_image,
+    segment_session,
+)
 
 H, W = 96, 128
 
@@ -44,7 +53,7 @@ def test_single_plate_shadow_rejected():
 
 def test_several_plates_per_pixel_spread():
     rng = np.random.default_rng(1)
-    plates, frame, person, shadow = _scene(rng, n_plates=4)
+    plates, frame, person, _shadow = _scene(rng, n_plates=4)
     model = BackgroundModel.from_plates(plates)
     assert model.spread.shape == (H, W, 3) and np.all(model.spread >= SegmentConfig().min_sigma)
     assert iou(segment_image(frame, model), person) > 0.9
@@ -119,10 +128,15 @@ def test_config_validation():
 
 def test_cli_segment_session(tmp_path):
     from click.testing import CliRunner
-
     from conftest import calibration_text
+
     from pfmocap.cli import main
-    from pfmocap.io.session import write_background_png, write_frame_png, write_gt_mask_png, write_session_toml
+    from pfmocap.io.session import (
+        write_background_png,
+        write_frame_png,
+        write_gt_mask_png,
+        write_session_toml,
+    )
 
     rng = np.random.default_rng(3)
     root = tmp_path / "s"

@@ -4,8 +4,15 @@ import numpy as np
 import pytest
 
 from pfmocap.errors import ConfigError, ShapeError
-from pfmocap.observe import (LikelihoodConfig, ObservationFrame, dense_errors, downsample_mask, silhouette_errors,
-                             silhouette_errors_naive, silhouette_errors_reference)
+from pfmocap.observe import (
+    LikelihoodConfig,
+    ObservationFrame,
+    dense_errors,
+    downsample_mask,
+    silhouette_errors,
+    silhouette_errors_naive,
+    silhouette_errors_reference,
+)
 from pfmocap.observe.blocking import BlockingLayer
 from pfmocap.render import reference_masks
 from pfmocap.render.synthetic import random_poses, ring_rig, standin_body
@@ -31,7 +38,7 @@ def _occluders(cams):
 
 @pytest.mark.parametrize("kind", ["fg", "empty", "full", "occluded"])
 def test_fast_equals_reference(setup, kind):
-    v, pr, tri, cams, wv, fg = setup
+    _v, pr, tri, cams, wv, fg = setup
     f = {"fg": fg, "empty": np.zeros_like(fg), "full": np.ones_like(fg), "occluded": fg}[kind]
     block = BlockingLayer.from_cameras(cams, _occluders(cams)).mask if kind == "occluded" else None
     obs = ObservationFrame.build(f, block)
@@ -48,7 +55,7 @@ def test_fast_equals_reference(setup, kind):
 
 @pytest.mark.parametrize("scale", [2, 4])
 def test_downsampled_scale(setup, scale):
-    v, pr, tri, cams, wv, fg = setup
+    _v, pr, tri, cams, wv, fg = setup
     block = BlockingLayer.from_cameras(cams, _occluders(cams)).mask
     obs = ObservationFrame.build(fg, block, scale=scale)
     assert obs.fg.shape[1:] == (-(-SIZE[1] // scale), -(-SIZE[0] // scale))
@@ -109,7 +116,7 @@ def test_random_convex_parts_many_poses():
 
 
 def test_naive_baseline_close_to_exact(setup):
-    v, pr, tri, cams, wv, fg = setup
+    _v, pr, tri, cams, wv, fg = setup
     obs = ObservationFrame.build(fg)
     fast = silhouette_errors(wv[:2], pr, cams, obs)
     naive = silhouette_errors_naive(wv[:2], tri, cams, obs)
@@ -122,7 +129,7 @@ def test_naive_baseline_close_to_exact(setup):
 
 
 def test_errors_and_config(setup):
-    v, pr, tri, cams, wv, fg = setup
+    _v, pr, _tri, cams, wv, fg = setup
     obs = ObservationFrame.build(fg[:2])
     with pytest.raises(ShapeError):
         silhouette_errors(wv, pr, cams, obs)

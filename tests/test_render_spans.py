@@ -5,8 +5,16 @@ import numpy as np
 import pytest
 
 from pfmocap.errors import ShapeError
-from pfmocap.render import (CameraArrays, project_mesh, project_points, rasterize_hulls_2d, rasterize_spans,
-                            rasterize_triangles, reference_masks, render_masks)
+from pfmocap.render import (
+    CameraArrays,
+    project_mesh,
+    project_points,
+    rasterize_hulls_2d,
+    rasterize_spans,
+    rasterize_triangles,
+    reference_masks,
+    render_masks,
+)
 from pfmocap.render.synthetic import assemble, convex_solid, random_poses, ring_rig, standin_body
 
 SIZE = (160, 120)
@@ -43,19 +51,27 @@ def test_scaled_cameras_pixel_centre_convention(cams):
         np.testing.assert_array_equal(cams.scaled(s).size, -(-cams.size // s))
 
 
-def test_from_rig_duck_typed(cams):
-    class Cam:
-        def __init__(self, c):
-            self.K, self.dist, self.R, self.t = cams.K[c], cams.dist[c, :4], cams.R[c], cams.t[c]
-            self.size, self.name = tuple(cams.size[c]), cams.names[c]
+def test_from_rig_duck_typed_and_camera_rig(cams):
+    from types import SimpleNamespace
 
-    class Rig:
-        cameras = [Cam(c) for c in range(cams.n)]
-
-    ca = CameraArrays.from_rig(Rig())
+    duck = SimpleNamespace(cameras=[SimpleNamespace(K=cams.K[c], dist=cams.dist[c, :4], R=cams.R[c], t=cams.t[c],
+                                                    size=tuple(cams.size[c]), name=cams.names[c])
+                                    for c in range(cams.n)])
+    ca = CameraArrays.from_rig(duck)
     assert ca.names == cams.names
     np.testing.assert_array_equal(ca.dist[:, 4], 0.0)
     np.testing.assert_array_equal(ca.K, cams.K)
+    cameras = pytest.importorskip("pfmocap.cameras")
+    rig = cameras.CameraRig(tuple(cameras.Camera(cams.names[c], tuple(int(v) for v in cams.size[c]), cams.K[c],
+                                                 cams.dist[c], cams.R[c], cams.t[c]) for c in range(cams.n)))
+    X = np.random.default_rng(12).normal([0, 0, 1], 0.5, (1, 40, 3))
+    uv, _ = project_points(X, rig)
+    np.testing.assert_allclose(uv[0], rig.project(X[0]), atol=1e-6)
+    for s in (2, 4):  # the same downsampling convention as Camera.scaled
+        np.testing.assert_allclose(CameraArrays.from_rig(rig).scaled(s).K, CameraArrays.from_rig(rig.scaled(s)).K,
+                                   atol=1e-12)
+        np.testing.assert_array_equal(CameraArrays.from_rig(rig).scaled(s).size,
+                                      CameraArrays.from_rig(rig.scaled(s)).size)
 
 
 def test_spans_equal_triangle_reference_random_poses(body, cams):

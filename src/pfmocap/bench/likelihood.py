@@ -18,7 +18,13 @@ import numpy as np
 def _body(rng: np.random.Generator, n_particles: int):
     """(world vertices of the particles (P, V, 3), of the observed pose (1, V, 3), part_ranges, triangles, label)."""
     try:
-        from pfmocap.body import BodySize, build_mesh, forward_kinematics, make_skeleton, posed_vertices
+        from pfmocap.body import (
+            BodySize,
+            build_mesh,
+            forward_kinematics,
+            make_skeleton,
+            posed_vertices,
+        )
     except ImportError:
         from pfmocap.render.synthetic import random_poses, standin_body
 
@@ -57,8 +63,12 @@ def run(particles: int = 800, layers: int = 10, repeats: int = 3, naive_poses: i
     """Run the benchmark and return the measured numbers (microseconds per render)."""
     import numba
 
-    from pfmocap.observe.silhouette import (ObservationFrame, silhouette_errors, silhouette_errors_naive,
-                                            silhouette_errors_reference)
+    from pfmocap.observe.silhouette import (
+        ObservationFrame,
+        silhouette_errors,
+        silhouette_errors_naive,
+        silhouette_errors_reference,
+    )
     from pfmocap.render import render_masks
     from pfmocap.render.synthetic import ring_rig
 

@@ -5,9 +5,15 @@
 - ``silhouette``: e_S = sum_c COUNT((I_P XOR I_F) AND I_B), exact reference and fast numba path.
 """
 
-from pfmocap.observe.silhouette import (LikelihoodConfig, ObservationFrame, dense_errors, downsample_mask,
-                                        silhouette_errors, silhouette_errors_naive,
-                                        silhouette_errors_reference)
+from pfmocap.observe.silhouette import (
+                                        LikelihoodConfig,
+                                        ObservationFrame,
+                                        dense_errors,
+                                        downsample_mask,
+                                        silhouette_errors,
+                                        silhouette_errors_naive,
+                                        silhouette_errors_reference,
+)
 
 __all__ = [
     "LikelihoodConfig", "ObservationFrame", "dense_errors", "downsample_mask", "silhouette_errors",

@@ -52,10 +52,8 @@ def _one_render(xyz, part_ranges, K, dist, R, t, W, H, near, sums,
             row_b[r, k] = b
             row_n[r] += 1
         if r0 <= r1:
-            if r0 < rmin:
-                rmin = r0
-            if r1 > rmax:
-                rmax = r1
+            rmin = min(rmin, r0)
+            rmax = max(rmax, r1)
     pb = 0
     pfb = 0
     for r in range(rmin, rmax + 1):
@@ -68,8 +66,7 @@ def _one_render(xyz, part_ranges, K, dist, R, t, W, H, near, sums,
             a = row_a[r, k]
             b = row_b[r, k]
             if a <= cb + 1:
-                if b > cb:
-                    cb = b
+                cb = max(cb, b)
             else:
                 pb += sums[r, cb + 1, 0] - sums[r, ca, 0]
                 pfb += sums[r, cb + 1, 1] - sums[r, ca, 1]
@@ -98,8 +95,7 @@ def silhouette_kernel(wv, part_ranges, K, dist, R, t, size, near, sums, count_fb
     Hm = sums.shape[1]
     maxn = 1
     for q in range(Q):
-        if part_ranges[q, 1] - part_ranges[q, 0] > maxn:
-            maxn = part_ranges[q, 1] - part_ranges[q, 0]
+        maxn = max(maxn, part_ranges[q, 1] - part_ranges[q, 0])
     # scratch, allocated once per call, indexed by chunk (no allocation in the parallel loop)
     xyz = np.empty((n_chunks, 3, V))
     uvz = np.empty((n_chunks, 3, V))

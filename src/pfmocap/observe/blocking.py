@@ -53,7 +53,7 @@ class BlockingLayer:
     names: tuple
 
     @classmethod
-    def static(cls, names, sizes, occluders=()) -> "BlockingLayer":
+    def static(cls, names, sizes, occluders=()) -> BlockingLayer:
         """All-ones layer with the occluder polygons unset.
 
         Parameters
@@ -84,21 +84,21 @@ class BlockingLayer:
         return cls((("static", mask),), size, names)
 
     @classmethod
-    def from_cameras(cls, cams, occluders=()) -> "BlockingLayer":
+    def from_cameras(cls, cams, occluders=()) -> BlockingLayer:
         """Static layer for a CameraArrays / CameraRig (``.names`` or camera ``.name``, sizes)."""
         from pfmocap.render.project import as_camera_arrays
 
         ca = as_camera_arrays(cams)
         return cls.static(ca.names, ca.size, occluders)
 
-    def with_dynamic(self, mask, name: str = "dynamic") -> "BlockingLayer":
+    def with_dynamic(self, mask, name: str = "dynamic") -> BlockingLayer:
         """A new layer stack with ``mask (C, H, W)`` (True = counts) ANDed in."""
         base = self.layers[0][1]
         m = check_array(f"{name} mask", mask, base.shape, "bui").astype(bool)
         m.setflags(write=False)
         return BlockingLayer(self.layers + ((name, m),), self.size, self.names)
 
-    def without(self, name: str) -> "BlockingLayer":
+    def without(self, name: str) -> BlockingLayer:
         """The stack without the layers called ``name`` (e.g. drop last frame's dynamic mask)."""
         keep = tuple(l for l in self.layers if l[0] != name or l is self.layers[0])
         return BlockingLayer(keep, self.size, self.names)

@@ -71,7 +71,7 @@ class BackgroundModel:
     spread: np.ndarray | None = None
 
     @classmethod
-    def from_plates(cls, plates, min_sigma: float = SegmentConfig.min_sigma) -> "BackgroundModel":
+    def from_plates(cls, plates, min_sigma: float = SegmentConfig.min_sigma) -> BackgroundModel:
         """Model from a list of (H, W, 3) plates: mean and robust spread (>= 2 plates)."""
         if len(plates) == 0:
             raise ShapeError("plates: at least one background plate is needed")

@@ -88,7 +88,7 @@ class ObservationFrame:
         return self.sums[..., 1]
 
     @classmethod
-    def build(cls, fg, block=None, scale: int = 1) -> "ObservationFrame":
+    def build(cls, fg, block=None, scale: int = 1) -> ObservationFrame:
         """Prepare from full-resolution masks.
 
         Parameters

@@ -5,12 +5,26 @@ part's projected vertices, per row ``ceil(xl)..floor(xr)``. The reference raster
 mesh triangle densely (numpy); the fast path computes one span per row and part (numba).
 """
 
-from pfmocap.render.project import (DEFAULT_NEAR, CameraArrays, as_camera_arrays, project_mesh,
-                                    project_points)
+from pfmocap.render.project import (
+                                    DEFAULT_NEAR,
+                                    CameraArrays,
+                                    as_camera_arrays,
+                                    project_mesh,
+                                    project_points,
+)
 from pfmocap.render.reference import rasterize_triangles, reference_masks
 from pfmocap.render.spans import SpanRaster, rasterize_hulls_2d, rasterize_spans, render_masks
 
 __all__ = [
-    "DEFAULT_NEAR", "CameraArrays", "as_camera_arrays", "project_points", "project_mesh",
-    "rasterize_triangles", "reference_masks", "SpanRaster", "rasterize_hulls_2d", "rasterize_spans", "render_masks",
+                                    "DEFAULT_NEAR",
+                                    "CameraArrays",
+                                    "SpanRaster",
+                                    "as_camera_arrays",
+                                    "project_mesh",
+                                    "project_points",
+                                    "rasterize_hulls_2d",
+                                    "rasterize_spans",
+                                    "rasterize_triangles",
+                                    "reference_masks",
+                                    "render_masks",
 ]

@@ -63,10 +63,8 @@ def pixel_span(xl, xr, width):
     """Integer pixel columns ``ceil(xl)..floor(xr)`` clipped to ``[0, width-1]`` (a > b: empty)."""
     a = math.ceil(max(xl, -1.0))
     b = math.floor(min(xr, float(width)))
-    if a < 0:
-        a = 0
-    if b > width - 1:
-        b = width - 1
+    a = max(a, 0)
+    b = min(b, width - 1)
     return a, b
 
 
@@ -74,8 +72,6 @@ def row_range(ymin, ymax, height):
     """Integer rows ``ceil(ymin)..floor(ymax)`` clipped to ``[0, height-1]``."""
     a = math.ceil(max(ymin, -1.0))
     b = math.floor(min(ymax, float(height)))
-    if a < 0:
-        a = 0
-    if b > height - 1:
-        b = height - 1
+    a = max(a, 0)
+    b = min(b, height - 1)
     return a, b

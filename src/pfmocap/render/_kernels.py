@@ -237,10 +237,8 @@ def hull_row_spans(hull, m, H, W, xl, xr, sa, sb):
     ymin = hull[0, 1]
     ymax = hull[0, 1]
     for i in range(1, m):
-        if hull[i, 1] < ymin:
-            ymin = hull[i, 1]
-        if hull[i, 1] > ymax:
-            ymax = hull[i, 1]
+        ymin = min(ymin, hull[i, 1])
+        ymax = max(ymax, hull[i, 1])
     r0, r1 = _row_range(ymin, ymax, H)
     if r0 > r1:
         return r0, r1
@@ -284,8 +282,7 @@ def span_raster_kernel(wv, part_ranges, K, dist, R, t, size, near, y0, y1, xa, x
     Hm = xa.shape[3]
     maxn = 1
     for q in range(Q):
-        if part_ranges[q, 1] - part_ranges[q, 0] > maxn:
-            maxn = part_ranges[q, 1] - part_ranges[q, 0]
+        maxn = max(maxn, part_ranges[q, 1] - part_ranges[q, 0])
     xyz = np.empty((P, 3, V))
     uvz = np.empty((P, 3, V))
     pts = np.empty((P, 5 * maxn + 6, 2))
@@ -325,8 +322,7 @@ def hull_mask_2d_kernel(ux, uy, part_ranges, mask):
     W = mask.shape[1]
     maxn = 1
     for q in range(part_ranges.shape[0]):
-        if part_ranges[q, 1] - part_ranges[q, 0] > maxn:
-            maxn = part_ranges[q, 1] - part_ranges[q, 0]
+        maxn = max(maxn, part_ranges[q, 1] - part_ranges[q, 0])
     pts = np.empty((5 * maxn + 6, 2))
     hull = np.empty((2 * maxn + 6, 2))
     fl = np.empty(H)

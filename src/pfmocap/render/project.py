@@ -61,7 +61,7 @@ class CameraArrays:
         return self.K.shape[0]
 
     @classmethod
-    def from_rig(cls, rig) -> "CameraArrays":
+    def from_rig(cls, rig) -> CameraArrays:
         """Stack a ``CameraRig`` (duck-typed: ``.cameras[i].K/.dist/.R/.t/.size``, optional ``.name``)."""
         cams = list(rig.cameras if hasattr(rig, "cameras") else rig)
         if not cams:
@@ -76,7 +76,7 @@ class CameraArrays:
             names=tuple(str(getattr(c, "name", f"cam{i}")) for i, c in enumerate(cams)),
         )
 
-    def scaled(self, s: int) -> "CameraArrays":
+    def scaled(self, s: int) -> CameraArrays:
         """Cameras for images downsampled by ``s``: pixel centres map as x' = (x + 0.5)/s - 0.5.
 
         The image size becomes ``ceil(size / s)`` (the downsampled masks pad the last block).
