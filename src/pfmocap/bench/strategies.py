@@ -17,6 +17,7 @@ Runs go in parallel worker processes (one numba thread each) with ``--jobs``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -25,6 +26,10 @@ from pathlib import Path
 
 import click
 import numpy as np
+
+
+#: CMU subject 2 walk (02_01) on the iClone rig, 60 fps, T-pose first (the shared mocap data).
+CMU_WALK = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "mocap" / "cmu" / "iclone_002_01.bvh"
 
 
 @dataclass(frozen=True)
@@ -162,8 +167,12 @@ def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
 
         session_dir = out_dir / "session"
         if not (session_dir / "session.toml").exists():
-            click.echo(f"synthesizing the humaneva-walk session ({frames} frames) -> {session_dir}")
-            generate(session_dir, preset("humaneva-walk", frames=frames), progress=True)
+            cfg = preset("humaneva-walk", frames=frames)
+            if CMU_WALK.is_file():  # a real CMU walk (subject 2) when the shared mocap data is here
+                cfg = dataclasses.replace(cfg, bvh=str(CMU_WALK), bvh_skip=1)
+            click.echo(f"synthesizing the humaneva-walk session ({frames} frames, motion "
+                       f"{cfg.bvh or cfg.motion}) -> {session_dir}")
+            generate(session_dir, cfg, progress=True)
     session = load_session(session_dir)
     if session.groundtruth is None:
         raise click.ClickException(f"{session_dir}: needs groundtruth/joints.csv")

@@ -1,0 +1,98 @@
+"""Tracker: outputs per the session format, determinism, resume, limits, convergence."""
+
+import numpy as np
+import pytest
+
+from pfmocap._config import load_toml
+from pfmocap.errors import ConfigError
+from pfmocap.export.pose_csv import read_pose_csv
+from pfmocap.io.joints import read_joints_csv
+from pfmocap.io.session import load_session
+from pfmocap.tracking import TrackConfig, track
+from pfmocap.tracking.config import InitConfig, OutputConfig
+from pfmocap.tracking.frames import world_to_model
+
+SMALL = dict(particles=120, layers=4, masks="groundtruth", init=InitConfig(passes=2),
+             output=OutputConfig(overlays=False))
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    from pfmocap.synth import generate, preset
+
+    root = tmp_path_factory.mktemp("track") / "s"
+    generate(root, preset("test", scene="lab", motion="walk", frames=6, fps=30.0, seed=3, backgrounds=1))
+    return load_session(root)
+
+
+def test_outputs_follow_the_session_format(session, tmp_path):
+    cfg = TrackConfig(**{**SMALL, "output": OutputConfig(overlays=True)})
+    res = track(session, tmp_path / "out", cfg, progress=False)
+    out = tmp_path / "out"
+    for name in ("joints.csv", "pose.csv", "motion.bvh", "run.toml", "overlay_000005.png"):
+        assert (out / name).is_file(), name
+    joints = read_joints_csv(out / "joints.csv")
+    np.testing.assert_array_equal(joints.frames, session.frame_indices)
+    assert np.isfinite(joints.positions).all()
+    pose = read_pose_csv(out / "pose.csv")
+    assert pose.poses.shape == (6, 38)
+    # the resolved config is written beside the output and reads back to the same config
+    from pfmocap._config import from_dict
+
+    assert from_dict(TrackConfig, load_toml(out / "run.toml")["config"]) == cfg
+    np.testing.assert_allclose(res.joints, joints.positions)
+
+
+def test_poses_respect_joint_limits(session, tmp_path):
+    from pfmocap.body.skeleton import make_skeleton
+
+    res = track(session, tmp_path / "o", TrackConfig(**SMALL), progress=False)
+    sk = make_skeleton("reduced")
+    assert np.all(res.poses >= sk.lower - 1e-6) and np.all(res.poses <= sk.upper + 1e-6)
+
+
+def test_same_seed_same_result_other_seed_differs(session, tmp_path):
+    a = track(session, tmp_path / "a", TrackConfig(**SMALL), frames=(0, 3), progress=False)
+    b = track(session, tmp_path / "b", TrackConfig(**SMALL), frames=(0, 3), progress=False)
+    c = track(session, tmp_path / "c", TrackConfig(**SMALL, seed=1), frames=(0, 3), progress=False)
+    np.testing.assert_array_equal(a.poses, b.poses)
+    assert not np.allclose(a.poses, c.poses)
+
+
+def test_resume_equals_uninterrupted_run(session, tmp_path):
+    cfg = TrackConfig(**SMALL)
+    full = track(session, tmp_path / "full", cfg, progress=False)
+    part = track(session, tmp_path / "part", cfg, frames=(0, 3), progress=False)
+    assert len(part.frames) == 3 and part.resumed_from is None
+    resumed = track(session, tmp_path / "part", cfg, progress=False)
+    assert resumed.resumed_from == 3
+    np.testing.assert_array_equal(resumed.frames, full.frames)
+    np.testing.assert_allclose(resumed.poses, full.poses, atol=1e-7)  # pose.csv keeps 7 decimals
+
+
+def test_resume_refuses_another_configuration(session, tmp_path):
+    track(session, tmp_path / "o", TrackConfig(**SMALL), frames=(0, 2), progress=False)
+    with pytest.raises(ConfigError, match="different configuration"):
+        track(session, tmp_path / "o", TrackConfig(**{**SMALL, "particles": 64}), progress=False)
+    res = track(session, tmp_path / "o", TrackConfig(**{**SMALL, "particles": 64}), frames=(0, 2),
+                progress=False, restart=True)
+    assert res.resumed_from is None and len(res.frames) == 2
+
+
+def test_locks_on_from_an_offset_start(session, tmp_path):
+    """Initial pelvis 0.4 m off (posture right): within a few frames the tracker is back on."""
+    cfg = TrackConfig(particles=200, layers=6, masks="groundtruth", output=OutputConfig(overlays=False))
+    res = track(session, tmp_path / "o", cfg, progress=False, init_pose_offset=(0.3, -0.25, 0.0))
+    gt = session.groundtruth.positions
+    pelvis_err = np.linalg.norm(res.joints[:, 0] - gt[res.frames, 0], axis=1)
+    assert pelvis_err[-1] < 0.08, pelvis_err
+
+
+@pytest.mark.parametrize("up", ["x", "y", "z", "-x", "-y", "-z"])
+def test_world_to_model_takes_up_to_z(up):
+    A = world_to_model(up)
+    v = np.zeros(3)
+    v["xyz".index(up[-1])] = -1.0 if up.startswith("-") else 1.0
+    np.testing.assert_allclose(A @ v, [0, 0, 1])
+    np.testing.assert_allclose(A @ A.T, np.eye(3))
+    assert np.isclose(np.linalg.det(A), 1.0)
