@@ -97,8 +97,8 @@ def test_hierarchical_plan_and_pipelines():
     torso, groups, n = strat.plan(BODY.space)
     np.testing.assert_array_equal(torso, BODY.space.dofs("root", "upper_torso", "head"))
     assert [sorted(g) for g in groups] == [sorted(["forward", "reverse", "joint", "segments"])] * 2
-    # 1 motion layer + 4 torso layers + 4 layers per limb group (2 limbs x 2 segments)
-    assert n == 1300 // 13
+    # 1 motion layer + 6 torso layers + 4 layers per limb group (2 limbs x 2 segments)
+    assert n == 1300 // 15
     assert [(lab, lay) for lab, _, lay in groups[0]["joint"]] == [("l_thigh+l_shank+r_thigh+r_shank", 4)]
     assert [lab for lab, _, _ in groups[1]["reverse"]] == ["r_upper_arm+r_forearm", "l_upper_arm+l_forearm"]
     _, info, _ = _step("hierarchical", 0, budget=1300, torso_min_spread=0.0)
@@ -134,9 +134,11 @@ def test_every_strategy_beats_the_prior(name):
 
 
 def test_hierarchical_beats_apf_and_ps_at_equal_budget():
-    # scarce budget (400 evaluations for 38 DOFs) over a 6-frame random walk, 6 seeds;
-    # paired per seed (same targets, same rng seed) to cancel the targets' difficulty
-    seeds = range(6)
+    # scarce budget (400 evaluations for 38 DOFs) over a 6-frame random walk, default configs,
+    # 8 seeds, paired per seed (same targets, same rng seed) to cancel the targets' difficulty.
+    # Measured on 16 seeds: hierarchical 52.5 mm, apf 65.8, ps 65.7 (paired z 4.7 and 4.1), so
+    # 8 seeds give z ~ 3 on average; we require 2.
+    seeds = range(8)
     res = {k: [] for k in ("hierarchical", "apf", "ps")}
     for seed in seeds:
         targets = toy_sequence(BODY, 6, np.random.default_rng(100 + seed), step_factor=1.5)
@@ -148,3 +150,18 @@ def test_hierarchical_beats_apf_and_ps_at_equal_budget():
         d = np.array(res[other]) - h
         # the mean paired gain exceeds 2 standard errors of the paired differences
         assert d.mean() > 2.0 * d.std(ddof=1) / np.sqrt(len(d)), (other, res)
+
+
+def test_search_space_from_the_body_skeleton():
+    # the tracker builds the space from the body model: its partitions and hierarchy must fit
+    skeleton = pytest.importorskip("pfmocap.body.skeleton")
+    sk = skeleton.make_skeleton("reduced")
+    sp = SearchSpace(sk.lower, sk.upper, sk.std_per_frame(25.0), sk.partitions, sk.hierarchy)
+    assert sp.hierarchy.torso[0] == sp.partition_names[0]
+    strat = make_strategy("hierarchical", budget=900)
+    _, groups, _ = strat.plan(sp)
+    assert len(groups) == len(sp.hierarchy.limb_groups)
+    target = np.clip(sk.default + 0.05, sk.lower, sk.upper)
+    out, info = strat.step(np.random.default_rng(0), ParticleSet.from_pose(sk.default, 20),
+                           lambda p: np.abs(p - target).sum(axis=1), sp)
+    assert info.evaluations <= 900 and np.all(out.poses >= sp.lower) and np.all(out.poses <= sp.upper)

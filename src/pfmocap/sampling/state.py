@@ -117,13 +117,14 @@ class Hierarchy:
 
     @classmethod
     def coerce(cls, obj) -> Hierarchy | None:
-        """Accept a Hierarchy, a mapping or any object with ``torso`` / ``limb_groups``."""
+        """Accept a Hierarchy, a mapping or any object with ``torso`` (or ``torso_partitions``,
+        as ``pfmocap.body.skeleton.Hierarchy`` names it) and ``limb_groups``."""
         if obj is None or isinstance(obj, Hierarchy):
             return obj
-        if isinstance(obj, Mapping):
-            torso, groups = obj.get("torso", ()), obj.get("limb_groups", ())
-        else:
-            torso, groups = getattr(obj, "torso", ()), getattr(obj, "limb_groups", ())
+        get = obj.get if isinstance(obj, Mapping) else (lambda k, d=None: getattr(obj, k, d))
+        torso = get("torso", None)
+        torso = get("torso_partitions", ()) if torso is None else torso
+        groups = get("limb_groups", ())
         return cls(tuple(str(t) for t in torso),
                    tuple(tuple(tuple(str(s) for s in limb) for limb in g) for g in groups))
 

@@ -4,8 +4,9 @@ Every strategy starts from the previous frame's posterior ``state`` (a weighted
 :class:`ParticleSet`), resamples it and propagates it with the motion model (every free DOF
 diffused by ``space.sigma``; no learned prior), then spends the rest of its per-frame
 evaluation ``budget`` in its own way. Budgets are counted in score evaluations (one pose
-scored = 1), so strategies compare at equal cost; a step never exceeds its budget (it may
-leave less than one layer of it unused) and reports what it used in ``StepInfo.evaluations``.
+scored = 1), so strategies compare at equal cost. ``sir``, ``apf`` and ``ps`` use the budget
+exactly (the last layer takes the remainder of ``budget // layers``); ``hierarchical`` leaves
+less than one layer unused. ``StepInfo.evaluations`` reports what was used.
 
 Weights always follow the paper: ``(1 - NORM(e)) ** beta`` with beta chosen per layer so the
 effective sample size is ``target_ess * P`` (or a fixed ``beta``). The returned state is the
@@ -15,20 +16,33 @@ final *weighted* set (with its errors); the frame estimate is its weighted mean
 * ``sir``: one big particle set of ``budget`` particles (or ``budget // particles`` repeated
   SIR rounds of ``particles``, each diffusing by ``sigma`` again).
 * ``apf``: annealed particle filter, ``layers`` layers of ``budget // layers`` particles; layer 0
-  is the motion model, layers 1.. diffuse all DOFs by the ``constant`` / ``variance`` /
-  ``covariance`` noise model (see :mod:`pfmocap.sampling.diffusion`).
-* ``ps``: partitioned sampling: after the motion model layer, for each partition in order,
-  ``layers_per_partition`` annealing layers that diffuse only that partition's DOFs.
-  ``P = budget // (1 + K * layers_per_partition)`` for K partitions.
-* ``hierarchical`` (Bandouch & Beetz): motion model layer, then covariance-scaled annealing of
-  the torso DOFs for up to ``torso_layers`` layers (stopping early when the spread falls below
-  ``torso_min_spread``), then for each limb group several parallel pipelines (limbs in order,
-  in reverse order, all limbs as one partition, every segment on its own), each with an equal
-  share of the P particles and ``layers_per_segment`` layers per limb segment in a partition
-  (bigger partitions get more layers); the pipelines' final sets are concatenated, reweighted
-  on the same score and resampled, so the fittest particles of all pipelines survive.
-  ``P = budget // (1 + torso_layers + sum over groups of the longest pipeline)``; budget left
-  by an early torso stop is spent on final all-DOF covariance layers (``spend_leftover``).
+  is the motion model, layers 1.. diffuse all DOFs by the ``constant`` (``sigma * alpha ** m``) /
+  ``variance`` / ``covariance`` noise model (see :mod:`pfmocap.sampling.diffusion`).
+* ``ps``: partitioned sampling: for each of the K partitions in order,
+  ``layers_per_partition`` layers that diffuse only that partition's DOFs;
+  ``P = budget // (K * layers_per_partition)``.
+* ``hierarchical`` (Bandouch & Beetz): a motion-model layer on the torso, then annealing of the
+  torso DOFs for up to ``torso_layers`` layers (stopping early when the spread, the mean
+  per-DOF std over sigma, falls below ``torso_min_spread``), then for each limb group several
+  parallel pipelines (limbs in order, in reverse order, all limbs as one partition, every
+  segment on its own), each with an equal share of the P particles and ``layers_per_segment``
+  layers per limb segment of a partition (bigger partitions get more layers: every pipeline
+  costs the same); the pipelines' final sets are concatenated, reweighted on the same score
+  (their errors are comparable: one score function) and resampled, so the fittest particles of
+  all pipelines survive. ``P = budget // (1 + torso_layers + sum over groups of the longest
+  pipeline)``; budget left by an early torso stop goes to final all-DOF layers
+  (``spend_leftover``).
+
+Factorized motion (``ps``, ``hierarchical``, ``factorized_motion = True``): as in MacCormick &
+Isard's partitioned sampling, the motion model is applied partition by partition, each
+partition's DOFs diffused by ``sigma`` in the first layer that samples them (DOFs outside every
+partition are diffused up front). The prior is the same as diffusing every DOF first (the
+diffusions are independent); the difference is that each weighting sees noise only in the DOFs
+it is choosing. With ``factorized_motion = False`` they start with an all-DOF motion layer.
+
+Defaults (target_ess 0.2, constant noise with alpha 0.9, torso_layers 6, ...) were chosen on
+the 38-DOF toy problem of :mod:`pfmocap.sampling.toy` (per strategy, at budgets 400-2000);
+the covariance / variance variants stay available (``variant``, ``torso_variant``).
 """
 
 from __future__ import annotations
@@ -142,7 +156,7 @@ class HierarchicalConfig:
     """
 
     budget: int = 8000
-    torso_layers: int = 4
+    torso_layers: int = 6
     torso_min_spread: float = 0.05
     layers_per_segment: int = 1
     factorized_motion: bool = True

@@ -59,19 +59,19 @@ HIERARCHY = Hierarchy(
 _AXIS_COLS = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}
 
 
-def _rotate_right(r: np.ndarray, axis: str, a: np.ndarray) -> np.ndarray:
-    """``r @ R_axis(a)`` for stacks r (P, 3, 3), angles a (P,): only two columns change."""
+def _rotate_right(cols: tuple, axis: str, a: np.ndarray) -> tuple:
+    """``R @ R_axis(a)`` with R as its three columns (each (P, 3)): only two columns change."""
     i, j = _AXIS_COLS[axis]
     c, s = np.cos(a)[:, None], np.sin(a)[:, None]
-    out = r.copy()
-    out[:, :, i] = c * r[:, :, i] + s * r[:, :, j]
-    out[:, :, j] = c * r[:, :, j] - s * r[:, :, i]
-    return out
+    out = list(cols)
+    out[i] = c * cols[i] + s * cols[j]
+    out[j] = c * cols[j] - s * cols[i]
+    return tuple(out)
 
 
-def _apply(r: np.ndarray, v) -> np.ndarray:
-    """``r @ v`` for stacks r (P, 3, 3) and one vector v (3,)."""
-    return r[:, :, 0] * v[0] + r[:, :, 1] * v[1] + r[:, :, 2] * v[2]
+def _apply(cols: tuple, v: np.ndarray) -> np.ndarray:
+    """``R @ v`` (P, 3) for R given as columns and one vector v (3,)."""
+    return cols[0] * v[0] + cols[1] * v[1] + cols[2] * v[2]
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,7 +93,7 @@ class ToyBody:
         for (_, parent, axes, *_), (attach, bone, side), (a, _b) in zip(_SEGMENTS, _VECTORS,
                                                                        self.dof_slices):
             if parent < 0:
-                r_parent = np.broadcast_to(np.eye(3), (n, 3, 3))
+                r_parent = tuple(np.broadcast_to(np.eye(3)[k], (n, 3)) for k in range(3))
                 j = poses[:, 0:3]
             else:
                 r_parent = rots[parent]
