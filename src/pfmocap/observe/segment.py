@@ -34,12 +34,12 @@ class SegmentConfig:
     median_frames : frames sampled for the temporal-median background when there are no plates.
     """
 
-    threshold: float = 4.0
+    threshold: float = 2.5
     min_sigma: float = 3.0
     shadow_min_ratio: float = 0.4
     shadow_max_ratio: float = 0.95
     shadow_chroma: float = 0.03
-    open_radius: int = 1
+    open_radius: int = 0
     close_radius: int = 2
     min_component_frac: float = 0.0005
     max_hole_frac: float = 0.002
