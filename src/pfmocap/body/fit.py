@@ -285,10 +285,15 @@ def fit_to_joints(
     for n in range(restarts):
         if not stuck(best):
             break
-        xs = best.x.copy()
-        span = hi[limb] - lo[limb]
-        xs[limb] = np.clip(best.x[limb] + rng.normal(0, 0.15 * (1 + n), limb.size) * span, lo[limb], hi[limb])
-        xs[:K] = np.clip(rng.normal(0, 1.0, K), lo[:K], hi[:K])
+        if n % 2 == 0:  # from the analytic start, root orientation and size jittered
+            xs = x0.copy()
+            xs[K + 3:K + 6] += rng.normal(0, 0.25, 3)
+        else:  # around the best so far, limbs jittered
+            xs = best.x.copy()
+            span = hi[limb] - lo[limb]
+            xs[limb] = best.x[limb] + rng.normal(0, 0.15 * (1 + n // 2), limb.size) * span
+        xs[:K] = rng.normal(0, 1.0, K)
+        xs = np.clip(xs, lo, hi)
         res = solve(xs)
         if res.cost < best.cost:
             best = res

@@ -98,7 +98,7 @@ def _dofs() -> list[tuple]:
         # root: translation (m) then yaw (about up), pitch, roll
         ("root_tx", "pelvis", "t", _X, -50.0, 50.0, 0.0, 0.04, False),
         ("root_ty", "pelvis", "t", _Y, -50.0, 50.0, 0.0, 0.04, False),
-        ("root_tz", "pelvis", "t", _Z, -5.0, 5.0, 0.0, 0.02, False),
+        ("root_tz", "pelvis", "t", _Z, -10.0, 10.0, 0.0, 0.02, False),
         ("root_yaw", "pelvis", "r", _Z, -360.0, 360.0, 0.0, 0.06 / _D, False),
         ("root_pitch", "pelvis", "r", _Y, -90.0, 90.0, 0.0, 0.03 / _D, False),  # + = lean forward
         ("root_roll", "pelvis", "r", _X, -180.0, 180.0, 0.0, 0.03 / _D, False),
