@@ -261,3 +261,11 @@ def test_posed_vertices_matches_per_vertex_transform(full, reduced):
     assert abs(W0[:, 2].min() - floor) < 0.005
     with pytest.raises(ShapeError):
         posed_vertices(mesh, T[:, :5])
+
+
+def test_benchmark_runs_on_a_tiny_batch():
+    from pfmocap.body.benchmark import run
+
+    res = run(n_particles=3, repeats=1)
+    assert set(res) == {f"{v} {w}" for v in ("full", "reduced") for w in ("fk", "fk_numpy", "posed_vertices")}
+    assert all(0 < best <= med for best, med in res.values())
