@@ -4,10 +4,25 @@ import numpy as np
 import pytest
 
 from pfmocap.errors import ConfigError, ShapeError
-from pfmocap.sampling import (BudgetError, CountingScore, ParticleSet, ScoreError, SearchSpace,
-                              adaptive_beta, diffuse, diffuse_cov, effective_sample_size,
-                              multinomial, normalized_errors, reflect_into, residual, stratified,
-                              systematic, weigh, weights_from_errors)
+from pfmocap.sampling import (
+    BudgetError,
+    CountingScore,
+    ParticleSet,
+    ScoreError,
+    SearchSpace,
+    adaptive_beta,
+    diffuse,
+    diffuse_cov,
+    effective_sample_size,
+    multinomial,
+    normalized_errors,
+    reflect_into,
+    residual,
+    stratified,
+    systematic,
+    weigh,
+    weights_from_errors,
+)
 from pfmocap.sampling.diffusion import layer_noise, weighted_cov
 
 RESAMPLERS = {"multinomial": multinomial, "stratified": stratified, "systematic": systematic,
@@ -245,3 +260,21 @@ def test_counting_score_enforces_budget_and_checks_output():
     for bad in (lambda p: -np.ones(len(p)), lambda p: np.full(len(p), np.nan), lambda p: np.ones(3)):
         with pytest.raises(ScoreError):
             CountingScore(bad, dim=2)(np.zeros((2, 2)))
+
+
+def test_reflect_matches_full_fold_reference():
+    rng = np.random.default_rng(12)
+    lo, hi = np.array([-1.0, 0.0, 2.0, 0.5]), np.array([1.0, 0.3, 2.0, 3.0])
+    x = rng.normal(size=(2000, 4)) * 4.0
+    width = hi - lo
+    ref = np.empty_like(x)
+    for k in range(4):  # plain per-column fold of every value
+        if width[k] == 0:
+            ref[:, k] = lo[k]
+            continue
+        v = np.mod(x[:, k] - lo[k], 2 * width[k])
+        ref[:, k] = lo[k] + np.minimum(v, 2 * width[k] - v)
+    out = reflect_into(x, lo, hi)
+    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-12)
+    assert np.all(out >= lo) and np.all(out <= hi)
+    assert not np.shares_memory(out, x)

@@ -5,8 +5,14 @@ import pytest
 
 from pfmocap._config import to_dict
 from pfmocap.errors import ConfigError, ShapeError
-from pfmocap.sampling import (STRATEGIES, ApfConfig, HierarchicalConfig, ParticleSet, SearchSpace,
-                              make_strategy)
+from pfmocap.sampling import (
+    STRATEGIES,
+    ApfConfig,
+    HierarchicalConfig,
+    ParticleSet,
+    SearchSpace,
+    make_strategy,
+)
 from pfmocap.sampling.toy import make_toy_body, toy_sequence, track_toy
 
 NAMES = sorted(STRATEGIES)
@@ -107,6 +113,8 @@ def test_hierarchical_plan_and_pipelines():
         pipes = [p for p in info.pipelines if p.group == g]
         assert sum(p.particles for p in pipes) == n
         assert all(p.evaluations == 4 * p.particles for p in pipes)
+        # each merge reweights the union of its pipelines: their weight shares sum to 1
+        assert sum(p.weight_share for p in pipes) == pytest.approx(1.0)
     # a space without hierarchy is a clear error
     flat = SearchSpace(BODY.space.lower, BODY.space.upper, BODY.space.sigma, BODY.space.partitions)
     with pytest.raises(ConfigError, match="hierarchy"):
@@ -142,9 +150,9 @@ def test_hierarchical_beats_apf_and_ps_at_equal_budget():
     res = {k: [] for k in ("hierarchical", "apf", "ps")}
     for seed in seeds:
         targets = toy_sequence(BODY, 6, np.random.default_rng(100 + seed), step_factor=1.5)
-        for k in res:
-            res[k].append(track_toy(make_strategy(k, budget=400), BODY, targets,
-                                    np.random.default_rng(seed)).mean())
+        for k, errs in res.items():
+            errs.append(track_toy(make_strategy(k, budget=400), BODY, targets,
+                                  np.random.default_rng(seed)).mean())
     h = np.array(res["hierarchical"])
     for other in ("apf", "ps"):
         d = np.array(res[other]) - h

@@ -216,8 +216,8 @@ def format_table(res: EvalResult) -> str:
         return "   n/a" if not np.isfinite(v) else f"{v:6.1f}"
 
     lines = [
-        f"frames matched      {res.matched} (pred {res.pred_frames}, gt {res.gt_frames}; "
-        f"evaluated {res.evaluated})",
+        (f"frames matched      {res.matched} (pred {res.pred_frames}, gt {res.gt_frames}; "
+         f"evaluated {res.evaluated})"),
         f"mean error          {mm(res.mean)} mm",
         f"median error        {mm(res.median)} mm",
         f"offset-corrected    {mm(res.offset_corrected)} mm (median {mm(res.offset_corrected_median).strip()} mm)",

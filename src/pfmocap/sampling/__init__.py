@@ -5,15 +5,46 @@ strategies (``sir``, ``apf``, ``ps``, ``hierarchical``) and their budget split.
 """
 
 from pfmocap.sampling.diffusion import diffuse, diffuse_cov, reflect_into
-from pfmocap.sampling.resampling import (RESAMPLERS, get_resampler, multinomial, residual,
-                                         stratified, systematic)
-from pfmocap.sampling.state import (BudgetError, CountingScore, Hierarchy, LayerInfo, ParticleSet,
-                                    PipelineInfo, ScoreError, ScoreFn, SearchSpace, StepInfo)
-from pfmocap.sampling.strategies import (STRATEGIES, Apf, ApfConfig, Hierarchical,
-                                         HierarchicalConfig, Ps, PsConfig, Sir, SirConfig,
-                                         make_strategy)
-from pfmocap.sampling.weights import (LayerWeights, adaptive_beta, effective_sample_size,
-                                      normalized_errors, weigh, weights_from_errors)
+from pfmocap.sampling.resampling import (
+                                         RESAMPLERS,
+                                         get_resampler,
+                                         multinomial,
+                                         residual,
+                                         stratified,
+                                         systematic,
+)
+from pfmocap.sampling.state import (
+                                         BudgetError,
+                                         CountingScore,
+                                         Hierarchy,
+                                         LayerInfo,
+                                         ParticleSet,
+                                         PipelineInfo,
+                                         ScoreError,
+                                         ScoreFn,
+                                         SearchSpace,
+                                         StepInfo,
+)
+from pfmocap.sampling.strategies import (
+                                         STRATEGIES,
+                                         Apf,
+                                         ApfConfig,
+                                         Hierarchical,
+                                         HierarchicalConfig,
+                                         Ps,
+                                         PsConfig,
+                                         Sir,
+                                         SirConfig,
+                                         make_strategy,
+)
+from pfmocap.sampling.weights import (
+                                         LayerWeights,
+                                         adaptive_beta,
+                                         effective_sample_size,
+                                         normalized_errors,
+                                         weigh,
+                                         weights_from_errors,
+)
 
 __all__ = [
     "RESAMPLERS", "STRATEGIES", "Apf", "ApfConfig", "BudgetError", "CountingScore", "Hierarchical",

@@ -21,24 +21,30 @@ from pfmocap.errors import ShapeError, check_array
 
 
 def reflect_into(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Fold values ``x`` (..., d) into ``[lower, upper]`` (d,) by mirroring at the bounds."""
-    x = np.asarray(x, dtype=float)
-    width = upper - lower
-    out = np.empty_like(x)
-    np.subtract(x, lower, out=out)
-    free = width > 0
-    if np.all(free):
-        period = 2.0 * width
-        np.mod(out, period, out=out)
-        np.minimum(out, period - out, out=out)
-        out += lower
-    else:
+    """Fold values ``x`` (N, d) into ``[lower, upper]`` (d,) by mirroring at the bounds.
+
+    Only the (few) values outside the limits are folded; frozen DOFs (``lower == upper``)
+    are set to their value. Returns a new array.
+    """
+    x = check_array("x", x, (None, np.shape(lower)[0]), "fiu")
+    return _reflect_inplace(np.array(x, dtype=float), lower, upper)
+
+
+def _reflect_inplace(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    lower = np.asarray(lower, float)
+    upper = np.asarray(upper, float)
+    bad = (x < lower) | (x > upper)
+    if bad.any():
+        rows, cols = np.nonzero(bad)
+        lo, width = lower[cols], (upper - lower)[cols]
+        v = x[rows, cols] - lo
+        free = width > 0
         period = np.where(free, 2.0 * width, 1.0)
-        np.mod(out, period, out=out)
-        np.minimum(out, period - out, out=out)
-        out = np.where(free, out + lower, lower)
-    # rounding at the bounds (mod of an exact multiple) can land a hair outside
-    return np.clip(out, lower, upper)
+        v = np.mod(v, period)
+        v = np.minimum(v, period - v)
+        # rounding at the bounds (mod of an exact multiple) can land a hair outside
+        x[rows, cols] = np.where(free, np.clip(v + lo, lo, lo + width), lo)
+    return x
 
 
 def _check(poses, dofs, lower, upper):
@@ -70,14 +76,21 @@ def diffuse(rng: np.random.Generator, poses: np.ndarray, std: np.ndarray, dofs: 
     """
     poses, dofs, lower, upper = _check(poses, dofs, lower, upper)
     std = check_array("std", std, (dofs.size,), "fiu")
-    out = poses.copy()
     if dofs.size == 0:
-        return out
+        return poses.copy()
     noise = rng.standard_normal((poses.shape[0], dofs.size))
     noise *= std
+    if _is_all(dofs, poses.shape[1]):  # no fancy indexing on the common all-DOF path
+        noise += poses
+        return _reflect_inplace(noise, lower, upper)
+    out = poses.copy()
     noise += poses[:, dofs]
-    out[:, dofs] = reflect_into(noise, lower[dofs], upper[dofs])
+    out[:, dofs] = _reflect_inplace(noise, lower[dofs], upper[dofs])
     return out
+
+
+def _is_all(dofs: np.ndarray, d: int) -> bool:
+    return dofs.size == d and dofs[0] == 0 and dofs[-1] == d - 1 and bool(np.all(np.diff(dofs) == 1))
 
 
 def diffuse_cov(rng: np.random.Generator, poses: np.ndarray, cov: np.ndarray, dofs: np.ndarray,
@@ -102,7 +115,7 @@ def diffuse_cov(rng: np.random.Generator, poses: np.ndarray, cov: np.ndarray, do
     chol = cholesky_jittered(cov, jitter)
     noise = rng.standard_normal((poses.shape[0], dofs.size)) @ chol.T
     noise += poses[:, dofs]
-    out[:, dofs] = reflect_into(noise, lower[dofs], upper[dofs])
+    out[:, dofs] = _reflect_inplace(noise, lower[dofs], upper[dofs])
     return out
 
 

@@ -254,7 +254,7 @@ class PipelineInfo:
     particles: int
     evaluations: int
     best_error: float
-    survivors: int  # particles of this pipeline drawn into the merged set
+    weight_share: float  # fraction of the merged set's weight on this pipeline's particles
 
 
 @dataclass(frozen=True, eq=False)

@@ -56,8 +56,15 @@ from pfmocap._config import from_dict, override
 from pfmocap.errors import ConfigError, ShapeError
 from pfmocap.sampling.diffusion import diffuse, layer_noise, weighted_std
 from pfmocap.sampling.resampling import get_resampler
-from pfmocap.sampling.state import (CountingScore, LayerInfo, ParticleSet, PipelineInfo, ScoreFn,
-                                    SearchSpace, StepInfo)
+from pfmocap.sampling.state import (
+    CountingScore,
+    LayerInfo,
+    ParticleSet,
+    PipelineInfo,
+    ScoreFn,
+    SearchSpace,
+    StepInfo,
+)
 from pfmocap.sampling.weights import weigh
 
 Variant = Literal["constant", "variance", "covariance"]
@@ -439,7 +446,7 @@ class Hierarchical:
                 stop = start + len(p)
                 surv = float(np.sum(w[start:stop]))
                 infos.append(PipelineInfo(gi, kind, tuple(order), len(p), used, float(pe.min()),
-                                          int(round(surv * n))))
+                                          surv))
                 start = stop
         if c.spend_leftover:
             left = int(run.score.remaining)

@@ -61,33 +61,39 @@ def _ess_grid(logu: np.ndarray, log_betas: np.ndarray) -> np.ndarray:
 
 
 def adaptive_beta(errors: np.ndarray, target_fraction: float = 0.5, *, beta_min: float = BETA_MIN,
-                  beta_max: float = BETA_MAX, rounds: int = 4, grid: int = 16) -> float:
+                  beta_max: float = BETA_MAX, rounds: int = 3, grid: int = 16) -> float:
     """The beta in [beta_min, beta_max] with ESS(beta) = ``target_fraction * P``.
 
     ESS is monotone in beta (module docstring), so a vectorized bisection finds the crossing:
     each of ``rounds`` rounds evaluates ESS on ``grid`` log-spaced betas of the current bracket
-    and keeps the sub-interval where ESS crosses the target (bracket shrinks ``grid - 1`` times
-    per round), the result is interpolated linearly in log beta. When even ``beta_max`` keeps
-    the ESS above target it returns ``beta_max``; when ``beta_min`` is already below, ``beta_min``.
-    All-equal errors return 1.0 (the weights are uniform for every beta).
+    (the first round on the whole range, ends included) and keeps the sub-interval where ESS
+    crosses the target; the result is interpolated linearly in log beta (ESS within ~0.5 % of
+    target). When even ``beta_max`` keeps the ESS above target it returns ``beta_max``; when
+    ``beta_min`` is already below, ``beta_min``. All-equal errors return 1.0 (the weights are
+    uniform for every beta).
     """
+    return _adaptive_beta_u(1.0 - normalized_errors(errors), target_fraction, beta_min, beta_max,
+                            rounds, grid)
+
+
+def _adaptive_beta_u(u, target_fraction, beta_min=BETA_MIN, beta_max=BETA_MAX, rounds=3, grid=16):
     if not 0.0 < target_fraction <= 1.0:
         raise ValueError(f"target_fraction must be in (0, 1], got {target_fraction}")
-    u = 1.0 - normalized_errors(errors)
     if np.all(u == 1.0):
         return 1.0
     target = target_fraction * u.size
     with np.errstate(divide="ignore"):
         logu = np.log(u)  # -inf for the worst particle(s): weight 0 for every beta > 0
     lo, hi = np.log(beta_min), np.log(beta_max)
-    ends = _ess_grid(logu, np.array([lo, hi]))
-    if ends[1] >= target:
-        return float(beta_max)
-    if ends[0] <= target:
-        return float(beta_min)
-    for _ in range(rounds):
-        lb = np.linspace(lo, hi, grid)
+    frac = np.linspace(0.0, 1.0, grid)
+    for r in range(rounds):
+        lb = lo + (hi - lo) * frac
         ess = _ess_grid(logu, lb)
+        if r == 0:
+            if ess[-1] >= target:
+                return float(beta_max)
+            if ess[0] <= target:
+                return float(beta_min)
         k = int(np.searchsorted(-ess, -target))  # first grid point with ESS <= target
         k = min(max(k, 1), grid - 1)
         lo, hi = lb[k - 1], lb[k]
@@ -107,6 +113,12 @@ class LayerWeights:
 
 def weigh(errors: np.ndarray, beta: float | None = None, target_fraction: float = 0.5) -> LayerWeights:
     """Weights of one layer from errors (P,): fixed ``beta``, or adaptive when ``beta`` is None."""
-    b = adaptive_beta(errors, target_fraction) if beta is None else float(beta)
-    w = weights_from_errors(errors, b)
-    return LayerWeights(w, b, effective_sample_size(w))
+    u = 1.0 - normalized_errors(errors)
+    if beta is None:
+        b = _adaptive_beta_u(u, target_fraction)
+    elif not beta >= 0:
+        raise ValueError(f"beta must be >= 0, got {beta}")
+    else:
+        b = float(beta)
+    w = _weights_from_u(u, b)
+    return LayerWeights(w, b, float(1.0 / np.dot(w, w)))
