@@ -168,3 +168,28 @@ def test_shape_errors(cams):
         project_points(np.zeros((3, 2)), cams)
     with pytest.raises(ShapeError):
         rasterize_spans(np.zeros((1, 4, 3)), [[0, 5]], cams)
+
+
+def test_convex_hull_kernel_vs_scipy():
+    from scipy.spatial import ConvexHull
+
+    from pfmocap.render._kernels import convex_hull
+
+    rng = np.random.default_rng(13)
+    pts = np.empty((5 * 70 + 6, 2))
+    hull = np.empty((2 * 70 + 6, 2))
+    for trial in range(200):
+        n = int(rng.integers(3, 70))
+        if trial % 3 == 0:  # rings (like the body parts) with jitter
+            a = rng.uniform(0, 2 * np.pi, n)
+            p = np.stack([rng.uniform(5, 40) * np.cos(a), rng.uniform(5, 40) * np.sin(a)], 1) + rng.normal(0, 1, (n, 2))
+        else:
+            p = rng.normal(0, rng.uniform(1, 50), (n, 2))
+        m = convex_hull(p[:, 0].copy(), p[:, 1].copy(), 0, n, pts, hull)
+        want = p[ConvexHull(p).vertices]
+        got = hull[:m]
+        assert m == len(want), trial
+        # same vertex set, counter-clockwise (positive signed area)
+        assert {tuple(v) for v in got} == {tuple(v) for v in want}
+        x, y = got[:, 0], got[:, 1]
+        assert np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)) > 0

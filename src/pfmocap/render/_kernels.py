@@ -247,15 +247,32 @@ def hull_row_spans(hull, m, H, W, xl, xr, sa, sb):
         xr[r0] = hull[0, 0]
     for i in range(m if m > 1 else 0):
         j = i + 1 if i + 1 < m else 0
-        ax, ay, bx, by = _canonical(hull[i, 0], hull[i, 1], hull[j, 0], hull[j, 1])
-        e0, e1 = _row_range(ay, by, H)
-        if ay == by:  # horizontal: only on an integer row, both endpoints
+        yi = hull[i, 1]
+        yj = hull[j, 1]
+        if yi == yj:  # horizontal: only on an integer row, both endpoints
+            e0, e1 = _row_range(yi, yi, H)
+            xi = hull[i, 0]
+            xj = hull[j, 0]
             for r in range(e0, e1 + 1):
-                xl[r] = ax
-                xr[r] = bx
+                xl[r] = min(xi, xj)
+                xr[r] = max(xi, xj)
+            continue
+        # canonical (y, x) order of a non-horizontal edge = increasing y
+        if yj > yi:
+            ax = hull[i, 0]
+            ay = yi
+            bx = hull[j, 0]
+            by = yj
+        else:
+            ax = hull[j, 0]
+            ay = yj
+            bx = hull[i, 0]
+            by = yi
+        e0, e1 = _row_range(ay, by, H)
+        if e0 > e1:
             continue
         k = _edge_slope(ax, ay, bx, by)
-        if hull[j, 1] > hull[i, 1]:
+        if yj > yi:  # going up in y: the right chain
             for r in range(e0, e1 + 1):
                 xr[r] = _edge_x(ax, ay, bx, by, k, float(r))
         else:
