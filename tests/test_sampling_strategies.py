@@ -173,3 +173,17 @@ def test_search_space_from_the_body_skeleton():
     out, info = strat.step(np.random.default_rng(0), ParticleSet.from_pose(sk.default, 20),
                            lambda p: np.abs(p - target).sum(axis=1), sp)
     assert info.evaluations <= 900 and np.all(out.poses >= sp.lower) and np.all(out.poses <= sp.upper)
+
+
+def test_repeated_sir_and_early_torso_stop_keep_the_budget():
+    _, info, calls = _step("sir", 0, budget=1000, particles=150)
+    assert calls == [150] * 5 + [250] and info.evaluations == 1000
+    # a torso threshold that always fires: one torso layer, the rest goes to all-DOF layers
+    _, info, calls = _step("hierarchical", 0, budget=1500, torso_min_spread=1e9)
+    stages = [layer.stage for layer in info.layers]
+    assert stages.count("torso") == 1 and "leftover" in stages
+    assert 1500 - max(calls) < sum(calls) <= 1500
+    d = info.as_dict()
+    assert d["evaluations"] == sum(calls) and len(d["estimate"]) == BODY.dim
+    with pytest.raises(ValueError):
+        info.estimate[0] = 1.0

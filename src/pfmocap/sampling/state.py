@@ -274,6 +274,10 @@ class StepInfo:
     layers: tuple[LayerInfo, ...] = ()
     pipelines: tuple[PipelineInfo, ...] = ()
 
+    def __post_init__(self):
+        object.__setattr__(self, "estimate", _frozen(np.asarray(self.estimate, float)))
+        object.__setattr__(self, "best_pose", _frozen(np.asarray(self.best_pose, float)))
+
     @property
     def betas(self) -> np.ndarray:
         return np.array([layer.beta for layer in self.layers])
