@@ -16,10 +16,11 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: install
-	$(BIN)/pfmocap demo --out demo_out
+	OPENBLAS_NUM_THREADS=1 $(BIN)/pfmocap demo --out demo_out
 
+# one BLAS thread: the small SVDs of the body fit thrash with several on 2 cores
 test: install
-	$(BIN)/python -m pytest
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest
 
 bench: install
 	$(BIN)/pfmocap bench likelihood
