@@ -178,6 +178,7 @@ def test_convex_hull_kernel_vs_scipy():
     rng = np.random.default_rng(13)
     pts = np.empty((5 * 70 + 6, 2))
     hull = np.empty((2 * 70 + 6, 2))
+    codes = np.empty(70)
     for trial in range(200):
         n = int(rng.integers(3, 70))
         if trial % 3 == 0:  # rings (like the body parts) with jitter
@@ -185,7 +186,7 @@ def test_convex_hull_kernel_vs_scipy():
             p = np.stack([rng.uniform(5, 40) * np.cos(a), rng.uniform(5, 40) * np.sin(a)], 1) + rng.normal(0, 1, (n, 2))
         else:
             p = rng.normal(0, rng.uniform(1, 50), (n, 2))
-        m = convex_hull(p[:, 0].copy(), p[:, 1].copy(), 0, n, pts, hull)
+        m = convex_hull(p[:, 0].copy(), p[:, 1].copy(), 0, n, pts, hull, codes)
         want = p[ConvexHull(p).vertices]
         got = hull[:m]
         assert m == len(want), trial

@@ -16,7 +16,7 @@ from pfmocap.render._kernels import convex_hull, hull_row_spans, project_into, s
 
 @njit(cache=True, error_model="numpy")
 def _one_render(xyz, part_ranges, K, dist, R, t, W, H, near, sums,
-                uvz, pts, hull, fl, fr, sa, sb, row_n, row_a, row_b):
+                uvz, pts, hull, codes, fl, fr, sa, sb, row_n, row_a, row_b):
     """|P&B| and |P&F&B| of one pose (xyz (3, V) world SoA) in one camera (scratch is caller's)."""
     Q = part_ranges.shape[0]
     z = uvz[2]
@@ -35,7 +35,7 @@ def _one_render(xyz, part_ranges, K, dist, R, t, W, H, near, sums,
                 break
         if not ok:
             continue
-        m = convex_hull(uvz[0], uvz[1], s, e, pts, hull)
+        m = convex_hull(uvz[0], uvz[1], s, e, pts, hull, codes)
         r0, r1 = hull_row_spans(hull, m, H, W, fl, fr, sa, sb)
         for r in range(r0, r1 + 1):
             a = sa[r]
@@ -100,6 +100,7 @@ def silhouette_kernel(wv, part_ranges, K, dist, R, t, size, near, sums, count_fb
     xyz = np.empty((n_chunks, 3, V))
     uvz = np.empty((n_chunks, 3, V))
     pts = np.empty((n_chunks, 5 * maxn + 6, 2))
+    codes = np.empty((n_chunks, maxn))
     hull = np.empty((n_chunks, 2 * maxn + 6, 2))
     fl = np.empty((n_chunks, Hm))
     fr = np.empty((n_chunks, Hm))
@@ -116,7 +117,7 @@ def silhouette_kernel(wv, part_ranges, K, dist, R, t, size, near, sums, count_fb
             for c in range(C):
                 pb, pfb = _one_render(xyz[k], part_ranges, K[c], dist[c], R[c], t[c],
                                       size[c, 0], size[c, 1], near, sums[c],
-                                      uvz[k], pts[k], hull[k], fl[k], fr[k], sa[k], sb[k],
+                                      uvz[k], pts[k], hull[k], codes[k], fl[k], fr[k], sa[k], sb[k],
                                       row_n[k], row_a[k], row_b[k])
                 out[p, c] = pb + count_fb[c] - 2 * pfb
 

@@ -115,7 +115,7 @@ def _ensure_sorted(pts, lo, hi, desc):
 
 
 @njit(cache=True, error_model="numpy")
-def convex_hull(ux, uy, s, e, pts, hull):
+def convex_hull(ux, uy, s, e, pts, hull, codes):
     """Convex hull of the points (ux, uy)[s:e] (Andrew's monotone chain); writes m vertices to
     hull, returns m.
 
@@ -124,7 +124,8 @@ def convex_hull(ux, uy, s, e, pts, hull):
     pre-filter: only points strictly outside the quadrilateral of the extreme points
     (lexicographic min / max, min y, max y) are kept, bucketed by the quad edge they lie
     beyond and insertion-sorted per bucket (the buckets are ordered in x, a final O(n)
-    pass guards ties). Scratch: pts (>= 5 (e - s) + 6, 2), hull (>= 2 (e - s) + 6, 2).
+    pass guards ties). Scratch: pts (>= 5 (e - s) + 6, 2), hull (>= 2 (e - s) + 6, 2),
+    codes (>= e - s,) float64.
     """
     n = e - s
     x0 = ux[s]
@@ -155,23 +156,41 @@ def convex_hull(ux, uy, s, e, pts, hull):
         hull[0, 1] = y0
         return 1
     base = n + 6
+    # classify (branch-free, vectorizable): bucket of the first quad edge a point lies
+    # strictly beyond, 4 = inside
+    for i in range(s, e):
+        x = ux[i]
+        y = uy[i]
+        code = 4.0
+        if _cross(x3, y3, x0, y0, x, y) < 0.0:
+            code = 3.0
+        if _cross(x2, y2, x3, y3, x, y) < 0.0:
+            code = 2.0
+        if _cross(x1, y1, x2, y2, x, y) < 0.0:
+            code = 1.0
+        if _cross(x0, y0, x1, y1, x, y) < 0.0:
+            code = 0.0
+        codes[i - s] = code
     k0 = 0
     k1 = 0
     k2 = 0
     k3 = 0
     for i in range(s, e):
+        code = codes[i - s]
+        if code == 4.0:
+            continue
         x = ux[i]
         y = uy[i]
-        if _cross(x0, y0, x1, y1, x, y) < 0.0:
+        if code == 0.0:
             _insert_sorted(pts, base, k0, x, y, False)
             k0 += 1
-        elif _cross(x1, y1, x2, y2, x, y) < 0.0:
+        elif code == 1.0:
             _insert_sorted(pts, base + n, k1, x, y, False)
             k1 += 1
-        elif _cross(x2, y2, x3, y3, x, y) < 0.0:
+        elif code == 2.0:
             _insert_sorted(pts, base + 2 * n, k2, x, y, True)
             k2 += 1
-        elif _cross(x3, y3, x0, y0, x, y) < 0.0:
+        else:
             _insert_sorted(pts, base + 3 * n, k3, x, y, True)
             k3 += 1
     # lower list [i0, b0.., i1, b1.., i2], upper list [i2, b2.., i3, b3.., i0]
@@ -303,6 +322,7 @@ def span_raster_kernel(wv, part_ranges, K, dist, R, t, size, near, y0, y1, xa, x
     xyz = np.empty((P, 3, V))
     uvz = np.empty((P, 3, V))
     pts = np.empty((P, 5 * maxn + 6, 2))
+    codes = np.empty((P, maxn))
     hull = np.empty((P, 2 * maxn + 6, 2))
     fl = np.empty((P, Hm))
     fr = np.empty((P, Hm))
@@ -325,7 +345,7 @@ def span_raster_kernel(wv, part_ranges, K, dist, R, t, size, near, y0, y1, xa, x
                         break
                 if not ok:
                     continue
-                m = convex_hull(uvz[p, 0], uvz[p, 1], s, e, pts[p], hull[p])
+                m = convex_hull(uvz[p, 0], uvz[p, 1], s, e, pts[p], hull[p], codes[p])
                 r0, r1 = hull_row_spans(hull[p], m, H, W, fl[p], fr[p], xa[p, c, q], xb[p, c, q])
                 if r0 <= r1:
                     y0[p, c, q] = r0
@@ -341,6 +361,7 @@ def hull_mask_2d_kernel(ux, uy, part_ranges, mask):
     for q in range(part_ranges.shape[0]):
         maxn = max(maxn, part_ranges[q, 1] - part_ranges[q, 0])
     pts = np.empty((5 * maxn + 6, 2))
+    codes = np.empty(maxn)
     hull = np.empty((2 * maxn + 6, 2))
     fl = np.empty(H)
     fr = np.empty(H)
@@ -351,7 +372,7 @@ def hull_mask_2d_kernel(ux, uy, part_ranges, mask):
         e = part_ranges[q, 1]
         if e <= s:
             continue
-        m = convex_hull(ux, uy, s, e, pts, hull)
+        m = convex_hull(ux, uy, s, e, pts, hull, codes)
         r0, r1 = hull_row_spans(hull, m, H, W, fl, fr, sa, sb)
         for r in range(r0, r1 + 1):
             for x in range(sa[r], sb[r] + 1):
