@@ -5,17 +5,39 @@
 - ``silhouette``: e_S = sum_c COUNT((I_P XOR I_F) AND I_B), exact reference and fast numba path.
 """
 
+from pfmocap.observe.blocking import BlockingLayer, polygon_mask
+from pfmocap.observe.segment import (
+                                     BackgroundModel,
+                                     SegmentConfig,
+                                     Segmenter,
+                                     estimate_background,
+                                     segment_image,
+                                     segment_session,
+)
 from pfmocap.observe.silhouette import (
-                                        LikelihoodConfig,
-                                        ObservationFrame,
-                                        dense_errors,
-                                        downsample_mask,
-                                        silhouette_errors,
-                                        silhouette_errors_naive,
-                                        silhouette_errors_reference,
+                                     LikelihoodConfig,
+                                     ObservationFrame,
+                                     dense_errors,
+                                     downsample_mask,
+                                     silhouette_errors,
+                                     silhouette_errors_naive,
+                                     silhouette_errors_reference,
 )
 
 __all__ = [
-    "LikelihoodConfig", "ObservationFrame", "dense_errors", "downsample_mask", "silhouette_errors",
-    "silhouette_errors_naive", "silhouette_errors_reference",
+                                     "BackgroundModel",
+                                     "BlockingLayer",
+                                     "LikelihoodConfig",
+                                     "ObservationFrame",
+                                     "SegmentConfig",
+                                     "Segmenter",
+                                     "dense_errors",
+                                     "downsample_mask",
+                                     "estimate_background",
+                                     "polygon_mask",
+                                     "segment_image",
+                                     "segment_session",
+                                     "silhouette_errors",
+                                     "silhouette_errors_naive",
+                                     "silhouette_errors_reference",
 ]
