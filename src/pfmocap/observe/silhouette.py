@@ -8,7 +8,6 @@ numba span kernel (``silhouette_errors``).
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -229,9 +228,3 @@ def silhouette_errors_naive(world_vertices, triangles, cams, obs: ObservationFra
             out[p, c] = int(np.count_nonzero(cv2.bitwise_xor(mask, fgu[c]) & bu[c]))
     return out
 
-
-def default_threads() -> int:
-    """Threads the fast kernel uses (``$PFMOCAP_THREADS`` or all cores)."""
-    from pfmocap._threads import configure_threads
-
-    return configure_threads(int(os.environ["PFMOCAP_THREADS"]) if os.environ.get("PFMOCAP_THREADS") else None)
