@@ -31,7 +31,23 @@ def build_config(config_file, **overrides):
     return override(cfg, given, where="command line") if given else cfg
 
 
+def _print_config(ctx, _param, value):
+    if not value or ctx.resilient_parsing:
+        return
+    import tomli_w
+
+    from pfmocap._config import to_dict
+    from pfmocap.tracking.config import TrackConfig
+
+    click.echo("# pfmocap track: every default (copy, edit, pass with --config FILE.toml)")
+    click.echo("# the strategy tables' `budget` is replaced by particles x layers")
+    click.echo(tomli_w.dumps(to_dict(TrackConfig())))
+    ctx.exit()
+
+
 @click.command()
+@click.option("--print-config", is_flag=True, expose_value=False, is_eager=True, callback=_print_config,
+              help="Print the default configuration as TOML and exit.")
 @click.argument("session_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("-o", "--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Output folder (joints.csv, pose.csv, motion.bvh, run.toml, overlays). "
