@@ -15,6 +15,7 @@ import numpy as np
 from pfmocap.errors import ConfigError, ShapeError, check_array
 from pfmocap.render.project import DEFAULT_NEAR, CameraArrays, as_camera_arrays, check_part_ranges
 from pfmocap.render.reference import reference_masks
+from pfmocap.render.spans import PartTopology, resolve_topology
 
 SCALES = (1, 2, 4)
 
@@ -143,7 +144,8 @@ def _n_chunks(P: int) -> int:
 
 
 def silhouette_errors(world_vertices, part_ranges, cams, obs: ObservationFrame,
-                      near: float = DEFAULT_NEAR) -> np.ndarray:
+                      near: float = DEFAULT_NEAR, *, topology: PartTopology | None = None,
+                      triangles=None) -> np.ndarray:
     """Fast silhouette errors of P pose hypotheses (numba, parallel over poses).
 
     Parameters
@@ -153,6 +155,9 @@ def silhouette_errors(world_vertices, part_ranges, cams, obs: ObservationFrame,
     cams : CameraArrays or CameraRig, C cameras at full resolution (scaled to ``obs.scale``).
     obs : ObservationFrame of the current frame.
     near : near plane (m).
+    topology : ``PartTopology.build(triangles, part_ranges)``, built once per mesh: spans
+        from the parts' fold edges (about 2x faster). Or ``triangles (T, 3)``: a topology is
+        built and memoized. Neither: the older convex-hull path (same result).
 
     Returns
     -------
@@ -165,8 +170,14 @@ def silhouette_errors(world_vertices, part_ranges, cams, obs: ObservationFrame,
                               dtype=np.float64)
     pr = check_part_ranges(part_ranges, wv.shape[1])
     P = wv.shape[0]
+    topo = resolve_topology(topology, triangles, pr, wv.shape[1])
     out = np.zeros((P, cs.n), np.int64)
     if P == 0:
+        return out
+    if topo is not None:
+        _kernels.silhouette_edges_kernel(wv, pr, topo.triangles, topo.part_tris, topo.edges, topo.part_edges,
+                                         cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
+                                         obs.sums, obs.count_fb, _n_chunks(P), out)
         return out
     _kernels.silhouette_kernel(wv, pr, cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
                                obs.sums, obs.count_fb, _n_chunks(P), out)

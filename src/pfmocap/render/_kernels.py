@@ -377,3 +377,139 @@ def hull_mask_2d_kernel(ux, uy, part_ranges, mask):
         for r in range(r0, r1 + 1):
             for x in range(sa[r], sb[r] + 1):
                 mask[r, x] = True
+
+
+# --- silhouette (fold) edges: the fast path without convex hulls ----------------------------
+#
+# A part's triangles form a closed, consistently wound surface. Its projected region is the
+# union of the projected triangles, and the boundary of that union lies on "fold" edges:
+# edges whose two adjacent triangles have opposite (or zero) 2D orientation. Per row, the
+# reference's extreme edge intersections over all triangles are therefore attained on fold
+# edges, computed with the same canonical formula, so the spans are identical.
+
+
+@njit(cache=True, error_model="numpy")
+def triangle_signs(ux, uy, tri, ts, te, sign):
+    """sign[i] = +1 / -1 / 0 (near-degenerate) 2D orientation of triangles tri[ts:te] (T, 3).
+
+    A triangle whose cross product is within 1e-9 of the product of its edge extents counts
+    as degenerate (0), so all its edges are kept as candidates (keeping extra edges is safe).
+    """
+    for i in range(ts, te):
+        a = tri[i, 0]
+        ax = ux[a]
+        ay = uy[a]
+        d1x = ux[tri[i, 1]] - ax
+        d1y = uy[tri[i, 1]] - ay
+        d2x = ux[tri[i, 2]] - ax
+        d2y = uy[tri[i, 2]] - ay
+        cr = d1x * d2y - d1y * d2x
+        tol = 1e-9 * (abs(d1x) + abs(d1y)) * (abs(d2x) + abs(d2y))
+        s = 0.0
+        if cr > tol:
+            s = 1.0
+        if cr < -tol:
+            s = -1.0
+        sign[i] = s
+
+
+@njit(cache=True, error_model="numpy")
+def fold_edge_row_spans(ux, uy, tri, ts, te, edges, es, ee, ymin, ymax, H, W, sign, xl, xr, sa, sb):
+    """Integer pixel span per row of one part from its fold edges.
+
+    ux, uy (V,) projected vertices; tri (T, 3) triangles, the part's rows ts:te; edges
+    (E, 5) int64 (a, b, t0, t1, flip), the part's rows es:ee (t1 = -1: always a candidate;
+    flip = -1 where both triangles run the edge the same way); ymin, ymax the part's
+    vertex y range. Scratch: sign (>= T,), xl, xr (>= H,) float. Writes sa[r], sb[r]
+    (a > b: empty row) for the rows r0..r1 it returns (r0 > r1: nothing visible).
+    """
+    r0, r1 = _row_range(ymin, ymax, H)
+    if r0 > r1:
+        return r0, r1
+    triangle_signs(ux, uy, tri, ts, te, sign)
+    for r in range(r0, r1 + 1):
+        xl[r] = np.inf
+        xr[r] = -np.inf
+    for i in range(es, ee):
+        t1 = edges[i, 3]
+        if t1 >= 0 and sign[edges[i, 2]] * sign[t1] * edges[i, 4] > 0.0:
+            continue  # both triangles on opposite sides: an interior edge
+        ax, ay, bx, by = _canonical(ux[edges[i, 0]], uy[edges[i, 0]], ux[edges[i, 1]], uy[edges[i, 1]])
+        if ay == by:  # horizontal: only on an integer row, both endpoints (ax <= bx)
+            e0, e1 = _row_range(ay, ay, H)
+            for r in range(e0, e1 + 1):
+                if ax < xl[r]:
+                    xl[r] = ax
+                if bx > xr[r]:
+                    xr[r] = bx
+            continue
+        e0, e1 = _row_range(ay, by, H)
+        if e0 > e1:
+            continue
+        k = _edge_slope(ax, ay, bx, by)
+        for r in range(e0, e1 + 1):
+            x = _edge_x(ax, ay, bx, by, k, float(r))
+            if x < xl[r]:
+                xl[r] = x
+            if x > xr[r]:
+                xr[r] = x
+    for r in range(r0, r1 + 1):
+        lo = xl[r]
+        hi = xr[r]
+        if lo <= hi:
+            a, b = _pixel_span(lo, hi, W)
+        else:
+            a = 1
+            b = 0
+        sa[r] = a
+        sb[r] = b
+    return r0, r1
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def fold_span_raster_kernel(wv, part_ranges, tri, part_tris, edges, part_edges, K, dist, R, t, size, near,
+                            y0, y1, xa, xb):
+    """Fill the SpanRaster arrays from fold edges: y0, y1 (P, C, Q) int32, xa, xb (P, C, Q, Hmax) int32.
+
+    part_tris, part_edges (Q, 2) int64 [start, stop) rows of tri (T, 3) and edges (E, 5).
+    """
+    P = wv.shape[0]
+    V = wv.shape[1]
+    C = K.shape[0]
+    Q = part_ranges.shape[0]
+    T = tri.shape[0]
+    Hm = xa.shape[3]
+    xyz = np.empty((P, 3, V))
+    uvz = np.empty((P, 3, V))
+    sign = np.empty((P, max(T, 1)))
+    fl = np.empty((P, Hm))
+    fr = np.empty((P, Hm))
+    for p in prange(P):
+        split_xyz(wv[p], xyz[p, 0], xyz[p, 1], xyz[p, 2])
+        for c in range(C):
+            project_into(xyz[p, 0], xyz[p, 1], xyz[p, 2], K[c], dist[c], R[c], t[c],
+                         uvz[p, 0], uvz[p, 1], uvz[p, 2])
+            for q in range(Q):
+                s = part_ranges[q, 0]
+                e = part_ranges[q, 1]
+                y0[p, c, q] = 0
+                y1[p, c, q] = -1
+                ok = e > s
+                ymin = np.inf
+                ymax = -np.inf
+                for v in range(s, e):
+                    if not (uvz[p, 2, v] > near):
+                        ok = False
+                        break
+                    yv = uvz[p, 1, v]
+                    ymin = min(ymin, yv)
+                    ymax = max(ymax, yv)
+                if not ok:
+                    continue
+                r0, r1 = fold_edge_row_spans(uvz[p, 0], uvz[p, 1], tri, part_tris[q, 0], part_tris[q, 1],
+                                             edges, part_edges[q, 0], part_edges[q, 1], ymin, ymax,
+                                             size[c, 1], size[c, 0], sign[p], fl[p], fr[p],
+                                             xa[p, c, q], xb[p, c, q])
+                if r0 <= r1:
+                    y0[p, c, q] = r0
+                    y1[p, c, q] = r1

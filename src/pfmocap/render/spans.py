@@ -1,5 +1,10 @@
-"""Fast span rasterizer: per convex part, the convex hull of its projected vertices -> one
-pixel span per image row (the rasterizer stage; ``render_masks`` is the shader for pictures)."""
+"""Fast span rasterizer: one pixel span per image row and convex part (the rasterizer stage;
+``render_masks`` is the shader for pictures).
+
+Two fast paths with the same result: with a :class:`PartTopology` (built once from the mesh
+triangles) the spans come from the part's fold (silhouette) edges only; without one, from
+the convex hull of the part's projected vertices (the older, slower path).
+"""
 
 from __future__ import annotations
 
@@ -7,9 +12,117 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pfmocap.errors import check_array
+from pfmocap.errors import ShapeError, check_array
 from pfmocap.render import _kernels
 from pfmocap.render.project import DEFAULT_NEAR, as_camera_arrays, check_part_ranges
+from pfmocap.render.reference import triangle_parts
+
+
+@dataclass(frozen=True, eq=False)
+class PartTopology:
+    """Triangles and unique edges of the convex parts, grouped by part (built once per mesh).
+
+    Attributes
+    ----------
+    part_ranges : (Q, 2) int64 [start, stop) vertex rows of each part.
+    triangles : (T, 3) int64 global vertex indices, sorted by part (stable).
+    part_tris : (Q, 2) int64 [start, stop) rows of ``triangles`` per part.
+    edges : (E, 5) int64 unique edges ``(a, b, t0, t1, flip)``: vertices a < b, adjacent
+        triangles t0, t1 (rows of ``triangles``; t1 = -1 where the edge does not have exactly
+        two triangles: always kept), flip = +1 when the two triangles run the edge in
+        opposite directions (consistent winding), -1 otherwise.
+    part_edges : (Q, 2) int64 [start, stop) rows of ``edges`` per part.
+    n_vertices : V, the vertex count the topology was built for.
+    """
+
+    part_ranges: np.ndarray
+    triangles: np.ndarray
+    part_tris: np.ndarray
+    edges: np.ndarray
+    part_edges: np.ndarray
+    n_vertices: int
+
+    @classmethod
+    def build(cls, triangles, part_ranges, n_vertices: int | None = None) -> PartTopology:
+        """Group ``triangles (T, 3)`` by part and find every part's unique edges.
+
+        Parameters
+        ----------
+        triangles : (T, 3) int global vertex indices, each triangle inside one part.
+        part_ranges : (Q, 2) int [start, stop) vertex rows of each part.
+        n_vertices : V (default: the largest part stop).
+        """
+        pr0 = check_array("part_ranges", part_ranges, (None, 2), "iu")
+        V = int(pr0[:, 1].max(initial=0)) if n_vertices is None else int(n_vertices)
+        pr = check_part_ranges(pr0, V)
+        tri = check_array("triangles", triangles, (None, 3), "iu").astype(np.int64)
+        Q = pr.shape[0]
+        if len(tri) and (tri.min() < 0 or tri.max() >= V):
+            raise ShapeError(f"triangles: vertex indices must lie in [0, {V})")
+        tpart = triangle_parts(tri, pr) if len(tri) else np.zeros(0, np.int64)
+        order = np.argsort(tpart, kind="stable")
+        tri = np.ascontiguousarray(tri[order])
+        tpart = tpart[order]
+        part_tris = np.stack([np.searchsorted(tpart, np.arange(Q), "left"),
+                              np.searchsorted(tpart, np.arange(Q), "right")], axis=1).astype(np.int64)
+        # directed half-edges i -> j of every triangle
+        a = tri.reshape(-1)
+        b = tri[:, [1, 2, 0]].reshape(-1)
+        tid = np.repeat(np.arange(len(tri), dtype=np.int64), 3)
+        lo = np.minimum(a, b)
+        hi = np.maximum(a, b)
+        fwd = a < b
+        key = lo * max(V, 1) + hi
+        srt = np.argsort(key, kind="stable")
+        key, lo, hi, fwd, tid = key[srt], lo[srt], hi[srt], fwd[srt], tid[srt]
+        first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]]) if len(key) else np.zeros(0, np.int64)
+        count = np.diff(np.r_[first, len(key)])
+        E = len(first)
+        edges = np.empty((E, 5), np.int64)
+        edges[:, 0] = lo[first]
+        edges[:, 1] = hi[first]
+        edges[:, 2] = tid[first]
+        two = count == 2
+        second = np.minimum(first + 1, max(len(key) - 1, 0))
+        edges[:, 3] = np.where(two, tid[second] if E else 0, -1)
+        edges[:, 4] = np.where(two & (fwd[first] == (fwd[second] if E else False)), -1, 1)
+        epart = tpart[edges[:, 2]] if E else np.zeros(0, np.int64)
+        eo = np.argsort(epart, kind="stable")
+        edges = np.ascontiguousarray(edges[eo])
+        epart = epart[eo]
+        part_edges = np.stack([np.searchsorted(epart, np.arange(Q), "left"),
+                               np.searchsorted(epart, np.arange(Q), "right")], axis=1).astype(np.int64)
+        for x in (pr, tri, part_tris, edges, part_edges):
+            x.setflags(write=False)
+        return cls(pr, tri, part_tris, edges, part_edges, V)
+
+    @property
+    def n_parts(self) -> int:
+        return self.part_ranges.shape[0]
+
+    def check(self, part_ranges, n_vertices: int) -> None:
+        """Raise ShapeError unless built for these ``part_ranges (Q, 2)`` and ``n_vertices``."""
+        pr = np.asarray(part_ranges)
+        if n_vertices < self.n_vertices or pr.shape != self.part_ranges.shape or not np.array_equal(pr, self.part_ranges):
+            raise ShapeError(f"topology: built for part_ranges of {self.n_parts} parts over V={self.n_vertices}, "
+                             f"called with {pr.shape[0]} parts over V={n_vertices}")
+
+
+_TOPOLOGY_CACHE: dict = {}
+
+
+def topology_for(triangles, part_ranges, n_vertices: int | None = None) -> PartTopology:
+    """:meth:`PartTopology.build`, memoized on the arrays' contents (a few entries)."""
+    t = np.ascontiguousarray(triangles)
+    p = np.ascontiguousarray(part_ranges)
+    key = (t.dtype.str, t.shape, t.tobytes(), p.dtype.str, p.shape, p.tobytes(), n_vertices)
+    topo = _TOPOLOGY_CACHE.get(key)
+    if topo is None:
+        topo = PartTopology.build(t, p, n_vertices)
+        if len(_TOPOLOGY_CACHE) >= 8:
+            _TOPOLOGY_CACHE.clear()
+        _TOPOLOGY_CACHE[key] = topo
+    return topo
 
 
 @dataclass(frozen=True)
@@ -62,7 +175,8 @@ class SpanRaster:
         return out
 
 
-def rasterize_spans(world_vertices, part_ranges, cams, near: float = DEFAULT_NEAR) -> SpanRaster:
+def rasterize_spans(world_vertices, part_ranges, cams, near: float = DEFAULT_NEAR, *,
+                    topology: PartTopology | None = None, triangles=None) -> SpanRaster:
     """Project and rasterize convex parts into per-row spans (numba, parallel over poses).
 
     Parameters
@@ -71,6 +185,8 @@ def rasterize_spans(world_vertices, part_ranges, cams, near: float = DEFAULT_NEA
     part_ranges : (Q, 2) int [start, stop) vertex rows per convex part.
     cams : CameraArrays or CameraRig with C cameras.
     near : parts with any vertex at depth <= near are not drawn.
+    topology : PartTopology of the mesh: fold-edge path (fast). Or ``triangles (T, 3)``
+        (a topology is built and memoized). Neither: convex-hull path.
     """
     cams = as_camera_arrays(cams)
     wv = np.ascontiguousarray(check_array("world_vertices", world_vertices, (None, None, 3), "fiu"),
@@ -82,12 +198,28 @@ def rasterize_spans(world_vertices, part_ranges, cams, near: float = DEFAULT_NEA
     y1 = np.full((P, C, Q), -1, np.int32)
     xa = np.ones((P, C, Q, Hm), np.int32)
     xb = np.zeros((P, C, Q, Hm), np.int32)
-    if P and Q:
+    topo = resolve_topology(topology, triangles, pr, wv.shape[1])
+    if P and Q and topo is not None:
+        _kernels.fold_span_raster_kernel(wv, pr, topo.triangles, topo.part_tris, topo.edges, topo.part_edges,
+                                         cams.K, cams.dist, cams.R, cams.t, cams.size, float(near),
+                                         y0, y1, xa, xb)
+    elif P and Q:
         _kernels.span_raster_kernel(wv, pr, cams.K, cams.dist, cams.R, cams.t, cams.size,
                                     float(near), y0, y1, xa, xb)
     for a in (y0, y1, xa, xb):
         a.setflags(write=False)
     return SpanRaster(y0, y1, xa, xb, cams.size)
+
+
+def resolve_topology(topology, triangles, part_ranges, n_vertices: int) -> PartTopology | None:
+    """The topology to use (checked against ``part_ranges (Q, 2)`` / V), or None (hull path)."""
+    if topology is None and triangles is not None:
+        topology = topology_for(triangles, part_ranges, n_vertices)
+    if topology is not None:
+        if not isinstance(topology, PartTopology):
+            raise ShapeError(f"topology: expected a PartTopology, got {type(topology).__name__}")
+        topology.check(part_ranges, n_vertices)
+    return topology
 
 
 def rasterize_hulls_2d(uv, part_ranges, size) -> np.ndarray:
@@ -110,7 +242,8 @@ def rasterize_hulls_2d(uv, part_ranges, size) -> np.ndarray:
     return mask
 
 
-def render_masks(world_vertices, part_ranges, cams, near: float = DEFAULT_NEAR) -> np.ndarray:
+def render_masks(world_vertices, part_ranges, cams, near: float = DEFAULT_NEAR, *,
+                 topology: PartTopology | None = None, triangles=None) -> np.ndarray:
     """Silhouettes for pictures: (P, C, Hmax, Wmax) bool via the fast span path.
 
     Parameters
@@ -118,5 +251,7 @@ def render_masks(world_vertices, part_ranges, cams, near: float = DEFAULT_NEAR) 
     world_vertices : (P, V, 3) float array.
     part_ranges : (Q, 2) int [start, stop) vertex rows per convex part.
     cams : CameraArrays or CameraRig with C cameras.
+    topology, triangles : see :func:`rasterize_spans` (same masks, fold-edge path).
     """
-    return rasterize_spans(world_vertices, part_ranges, cams, near).masks()
+    return rasterize_spans(world_vertices, part_ranges, cams, near, topology=topology,
+                           triangles=triangles).masks()
