@@ -27,14 +27,14 @@ import dataclasses
 
 import numpy as np
 
+from pfmocap._arrays import readonly
 from pfmocap.body.skeleton import BONE_NAMES
 from pfmocap.errors import ConfigError, check_array
 
 __all__ = ["N_SIZE_COEFFS", "SIZE_COEFF_BOUNDS", "BodySize", "n_size_coeffs", "size_from_coefficients"]
 
 N_SIZE_COEFFS = 5
-SIZE_COEFF_BOUNDS = np.array([[-3.0, 3.0]] * N_SIZE_COEFFS)
-SIZE_COEFF_BOUNDS.setflags(write=False)
+SIZE_COEFF_BOUNDS = readonly([[-3.0, 3.0]] * N_SIZE_COEFFS)
 _MODE_STD = np.array([0.04, 0.03, 0.04, 0.06, 0.12])
 
 # Per-bone girth rings (x half-depth, y half-width) at proximal / middle / distal stations,
@@ -59,12 +59,6 @@ _RADII = {
 def n_size_coeffs() -> int:
     """Number of size coefficients ``K``."""
     return N_SIZE_COEFFS
-
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -187,9 +181,9 @@ def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str 
     hr = np.array([0.057, 0.045, 0.065]) * H * np.array([f_g**0.3, f_g**0.3, 1.0])
     return BodySize(
         height=H,
-        offsets=_ro(offsets),
-        radii=_ro(radii),
-        head_radii=_ro(hr),
+        offsets=readonly(offsets, np.float64),
+        radii=readonly(radii, np.float64),
+        head_radii=readonly(hr, np.float64),
         head_top=0.24 * u,
         hand_length=hand,
         foot_length=foot_len,
@@ -197,6 +191,6 @@ def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str 
         ankle_height=ankle_h,
         hip_width=2.0 * hip_half,
         shoulder_width=2.0 * sh_half,
-        coeffs=_ro(c),
+        coeffs=readonly(c, np.float64),
         sex=sex,
     )

@@ -54,6 +54,7 @@ import math
 
 import numpy as np
 
+from pfmocap._arrays import readonly
 from pfmocap.errors import ConfigError, check_array
 
 __all__ = ["BONE_NAMES", "BONE_PARENTS", "N_FULL_DOF", "Hierarchy", "Skeleton", "make_skeleton"]
@@ -147,12 +148,6 @@ def _dofs() -> list[tuple]:
 
 _DOF_TABLE = _dofs()
 N_FULL_DOF = len(_DOF_TABLE)
-
-
-def _ro(a: np.ndarray) -> np.ndarray:
-    a = np.array(a)
-    a.setflags(write=False)
-    return a
 
 
 @dataclasses.dataclass(frozen=True)
@@ -291,7 +286,7 @@ def make_skeleton(variant: str = "full") -> Skeleton:
         bidx = [BONE_NAMES.index(b) for b in bones]
         idx = np.flatnonzero(np.isin(act_bone, bidx)).astype(np.int64)
         if idx.size:
-            parts.append((pname, _ro(idx)))
+            parts.append((pname, readonly(idx)))
     present = {p for p, _ in parts}
     legs = tuple(tuple(p for p in (f"{s}_thigh", f"{s}_shank", f"{s}_foot") if p in present) for s in "lr")
     arms = tuple((f"{s}_upper_arm", f"{s}_forearm") for s in "lr")
@@ -299,21 +294,21 @@ def make_skeleton(variant: str = "full") -> Skeleton:
     return Skeleton(
         variant=variant,
         bone_names=BONE_NAMES,
-        parents=_ro(np.array(BONE_PARENTS, dtype=np.int64)),
+        parents=readonly(BONE_PARENTS, np.int64),
         dof_names=act_names,
-        dof_bone=_ro(act_bone),
-        lower=_ro(lo[active]),
-        upper=_ro(hi[active]),
-        default=_ro(de[active]),
-        std25=_ro(sd[active]),
+        dof_bone=readonly(act_bone),
+        lower=readonly(lo[active]),
+        upper=readonly(hi[active]),
+        default=readonly(de[active]),
+        std25=readonly(sd[active]),
         partitions=tuple(parts),
         hierarchy=hier,
         full_dof_names=names,
-        full_dof_bone=_ro(bone),
-        full_default=_ro(de),
-        full_lower=_ro(lo),
-        full_upper=_ro(hi),
-        dof_axis=_ro(axis),
-        dof_is_rot=_ro(is_rot),
-        active=_ro(active.astype(np.int64)),
+        full_dof_bone=readonly(bone),
+        full_default=readonly(de),
+        full_lower=readonly(lo),
+        full_upper=readonly(hi),
+        dof_axis=readonly(axis),
+        dof_is_rot=readonly(is_rot),
+        active=readonly(active, np.int64),
     )

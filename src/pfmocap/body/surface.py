@@ -16,17 +16,12 @@ import dataclasses
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from pfmocap._arrays import readonly
 from pfmocap.body.shape import BodySize
 from pfmocap.body.skeleton import Skeleton
 from pfmocap.errors import check_array
 
 __all__ = ["BodyMesh", "build_mesh", "posed_vertices", "posed_vertices_numpy"]
-
-
-def _ro(a, dtype=None) -> np.ndarray:
-    a = np.array(a, dtype=dtype)
-    a.setflags(write=False)
-    return a
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -204,13 +199,13 @@ def build_mesh(skeleton: Skeleton, size: BodySize) -> BodyMesh:
         nv += len(v)
         nt += len(t)
     return BodyMesh(
-        vertices=_ro(np.concatenate(verts), np.float64),
-        vertex_bone=_ro(np.concatenate(vbone), np.int64),
-        part_ranges=_ro(pr, np.int64),
-        part_bone=_ro(pbone, np.int64),
+        vertices=readonly(np.concatenate(verts), np.float64),
+        vertex_bone=readonly(np.concatenate(vbone), np.int64),
+        part_ranges=readonly(pr, np.int64),
+        part_bone=readonly(pbone, np.int64),
         part_names=tuple(names),
-        triangles=_ro(np.concatenate(tris), np.int64),
-        part_tri_ranges=_ro(tr, np.int64),
+        triangles=readonly(np.concatenate(tris), np.int64),
+        part_tri_ranges=readonly(tr, np.int64),
     )
 
 

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pfmocap._arrays import readonly
 from pfmocap.errors import CalibrationError, ShapeError, check_array
 
 __all__ = ["Camera", "CameraRig", "rodrigues", "rodrigues_to_matrix"]
@@ -61,12 +62,6 @@ def rodrigues(R) -> np.ndarray:
 
     r, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64).reshape(3, 3))
     return r.reshape(3)
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=np.float64, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 def _distort_normalized(x: np.ndarray, y: np.ndarray, dist: np.ndarray):
@@ -172,7 +167,7 @@ class Camera:
                 bad(f"{label} must have shape {shape}, got {a.shape}")
             if not np.all(np.isfinite(a)):
                 bad(f"{label} has non-finite values (NaN/inf): {a.tolist()}")
-            return _frozen(a)
+            return readonly(a, np.float64)
 
         K = arr("K", self.K, (3, 3))
         dist = arr("dist", self.dist, (5,))
@@ -227,7 +222,7 @@ class Camera:
     def __setstate__(self, state):
         self.__dict__.update(state)
         for k in ("K", "dist", "R", "t"):
-            self.__dict__[k] = _frozen(self.__dict__[k])
+            self.__dict__[k] = readonly(self.__dict__[k], np.float64)
 
     def __hash__(self):
         return hash((self.name, self.size, self.K.tobytes(), self.dist.tobytes(), self.R.tobytes(), self.t.tobytes()))
@@ -385,9 +380,7 @@ class Camera:
             import cv2
 
             mx, my = cv2.initUndistortRectifyMap(self.K, self.dist, None, self.K, self.size, cv2.CV_32FC1)
-            mx.setflags(write=False)
-            my.setflags(write=False)
-            maps = (mx, my)
+            maps = (readonly(mx, copy=False), readonly(my, copy=False))
             self._cache["undistort_maps"] = maps
         return maps
 

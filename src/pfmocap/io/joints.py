@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pfmocap._arrays import readonly
 from pfmocap.errors import SessionError, check_array
 
 log = logging.getLogger(__name__)
@@ -56,10 +57,8 @@ class JointTable:
         p = np.array(p, dtype=np.float64)
         if f.size > 1 and np.any(np.diff(f) <= 0):
             raise ValueError("JointTable frames must be strictly increasing")
-        f.setflags(write=False)
-        p.setflags(write=False)
-        object.__setattr__(self, "frames", f)
-        object.__setattr__(self, "positions", p)
+        object.__setattr__(self, "frames", readonly(f, copy=False))
+        object.__setattr__(self, "positions", readonly(p, copy=False))
 
     def __len__(self) -> int:
         return int(self.frames.shape[0])

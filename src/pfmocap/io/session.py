@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from pfmocap._arrays import readonly
 from pfmocap.errors import CalibrationError, SessionError, check_array
 from pfmocap.io.joints import JointTable, read_joints_csv
 
@@ -50,9 +51,8 @@ class OccluderRegion:
     polygon: np.ndarray
 
     def __post_init__(self):
-        poly = np.array(check_array("polygon", self.polygon, (None, 2), "fiu"), dtype=np.float64)
-        poly.setflags(write=False)
-        object.__setattr__(self, "polygon", poly)
+        poly = check_array("polygon", self.polygon, (None, 2), "fiu")
+        object.__setattr__(self, "polygon", readonly(poly, np.float64))
 
 
 def frame_name(frame: int) -> str:

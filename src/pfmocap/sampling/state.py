@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pfmocap._arrays import readonly
 from pfmocap.errors import ConfigError, PfmocapError, ShapeError, check_array
 
 ScoreFn = Callable[[np.ndarray], np.ndarray]
@@ -26,12 +27,6 @@ class ScoreError(PfmocapError, ValueError):
 
 class BudgetError(PfmocapError):
     """A strategy asked for more score evaluations than its per-frame budget allows."""
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,11 +58,11 @@ class ParticleSet:
         total = w.sum()
         if not np.all(np.isfinite(w)) or np.any(w < 0) or not total > 0:
             raise ShapeError("ParticleSet.weights: need finite, non-negative weights with a positive sum")
-        object.__setattr__(self, "poses", _frozen(poses))
-        object.__setattr__(self, "weights", _frozen(w / total))
+        object.__setattr__(self, "poses", readonly(poses))
+        object.__setattr__(self, "weights", readonly(w / total))
         if self.errors is not None:
             e = check_array("ParticleSet.errors", self.errors, (n,), "fiu").astype(float)
-            object.__setattr__(self, "errors", _frozen(e))
+            object.__setattr__(self, "errors", readonly(e))
 
     @classmethod
     def uniform(cls, poses: np.ndarray, errors: np.ndarray | None = None) -> ParticleSet:
@@ -193,7 +188,7 @@ class SearchSpace:
             if np.any(seen[idx]) or len(np.unique(idx)) != len(idx):
                 raise ConfigError(f"SearchSpace: partition {name!r} overlaps another partition")
             seen[idx] = True
-            idx = _frozen(idx.astype(np.intp))
+            idx = readonly(idx, np.intp)
             index[str(name)] = idx
             out.append((str(name), idx))
         hier = Hierarchy.coerce(self.hierarchy)
@@ -204,7 +199,7 @@ class SearchSpace:
             if len(set(hier.names())) != len(hier.names()):
                 raise ConfigError("SearchSpace: a partition appears twice in the hierarchy")
         for name, v in (("lower", lo), ("upper", hi), ("sigma", sg)):
-            object.__setattr__(self, name, _frozen(v))
+            object.__setattr__(self, name, readonly(v))
         object.__setattr__(self, "partitions", tuple(out))
         object.__setattr__(self, "hierarchy", hier)
         object.__setattr__(self, "_index", index)
@@ -275,8 +270,8 @@ class StepInfo:
     pipelines: tuple[PipelineInfo, ...] = ()
 
     def __post_init__(self):
-        object.__setattr__(self, "estimate", _frozen(np.asarray(self.estimate, float)))
-        object.__setattr__(self, "best_pose", _frozen(np.asarray(self.best_pose, float)))
+        object.__setattr__(self, "estimate", readonly(self.estimate, float))
+        object.__setattr__(self, "best_pose", readonly(self.best_pose, float))
 
     @property
     def betas(self) -> np.ndarray:
