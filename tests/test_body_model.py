@@ -167,6 +167,15 @@ def test_rest_pose_geometry_and_sign_conventions(full):
     assert a["head"][0] > 0.3
 
 
+def test_joint_names_are_the_session_format_ones():
+    from pfmocap import body
+    from pfmocap.body.kinematics import JOINT_BONES
+    from pfmocap.io import joints
+
+    assert JOINT_NAMES is joints.JOINT_NAMES and body.JOINT_NAMES is joints.JOINT_NAMES
+    assert len(JOINT_BONES) == len(JOINT_NAMES) == joints.N_JOINTS == 15
+
+
 def test_joint_definitions(full):
     rng = np.random.default_rng(5)
     size = size_from_coefficients(rng.uniform(-1, 1, N_SIZE_COEFFS), 1.7)

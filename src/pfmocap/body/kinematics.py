@@ -12,6 +12,7 @@ import numpy as np
 from pfmocap.body.shape import BodySize
 from pfmocap.body.skeleton import N_FULL_DOF, Skeleton
 from pfmocap.errors import check_array
+from pfmocap.io.joints import JOINT_NAMES  # the 15 evaluation joints (re-exported)
 
 __all__ = [
     "JOINT_BONES",
@@ -22,14 +23,6 @@ __all__ = [
     "joint_positions",
 ]
 
-#: The 15 evaluation joints, session-format order.
-JOINT_NAMES: tuple[str, ...] = (
-    "pelvis", "thorax", "head",
-    "l_shoulder", "l_elbow", "l_wrist",
-    "r_shoulder", "r_elbow", "r_wrist",
-    "l_hip", "l_knee", "l_ankle",
-    "r_hip", "r_knee", "r_ankle",
-)
 #: Bone whose origin is each joint (pelvis: midpoint of the thighs; head: head top point).
 JOINT_BONES: tuple[str, ...] = (
     "pelvis", "neck", "head",
