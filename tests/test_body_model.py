@@ -217,6 +217,25 @@ def test_size_space_bounds_and_proportions():
     assert f.hip_width > m.hip_width and f.shoulder_width < m.shoulder_width
 
 
+@pytest.mark.parametrize(("short", "long"), [("m", "male"), ("f", "female")])
+def test_subject_toml_sex_spelling_is_accepted(short, long):
+    # subject.toml writes sex = "m" | "f" (docs/session-format.md): same body as "male" / "female"
+    a, b = BodySize.from_height(1.7, short), BodySize.from_height(1.7, long)
+    assert a.sex == b.sex == long
+    np.testing.assert_array_equal(a.offsets, b.offsets)
+    np.testing.assert_array_equal(a.radii, b.radii)
+    assert (a.hip_width, a.shoulder_width) == (b.hip_width, b.shoulder_width)
+    assert a.hip_width != BodySize.from_height(1.7).hip_width
+    c = size_from_coefficients(np.full(N_SIZE_COEFFS, 0.5), 1.7, short)
+    assert c.sex == long and c.shoulder_width == size_from_coefficients(c.coeffs, 1.7, long).shoulder_width
+
+
+@pytest.mark.parametrize("bad", ["x", "M", "", ["m"]])
+def test_unknown_sex_is_a_config_error(bad):
+    with pytest.raises(ConfigError, match="sex must be"):
+        BodySize.from_height(1.7, bad)
+
+
 @pytest.mark.parametrize("coeffs", [np.zeros(N_SIZE_COEFFS), np.full(N_SIZE_COEFFS, 3.0), np.full(N_SIZE_COEFFS, -3.0)])
 def test_mesh_parts_convex_closed_outward(full, coeffs):
     size = size_from_coefficients(coeffs, 1.75)

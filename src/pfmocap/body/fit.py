@@ -205,6 +205,8 @@ def fit_to_joints(
         Known stature; the stature coefficient is then held at 0. Estimated when None.
     up : (3,) float
         World up direction (used only when the thorax is unknown).
+    sex : {None, "male", "female", "m", "f"}, optional
+        Sex-specific width proportions (see :func:`pfmocap.body.shape.size_from_coefficients`).
     noise_m : float
         Expected joint noise (m per axis): weight of the standard-normal prior on the size
         coefficients (small = trust the joints; ~the noise = MAP estimate).

@@ -31,7 +31,8 @@ from pfmocap._arrays import readonly
 from pfmocap.body.skeleton import BONE_NAMES
 from pfmocap.errors import ConfigError, check_array
 
-__all__ = ["N_SIZE_COEFFS", "SIZE_COEFF_BOUNDS", "BodySize", "n_size_coeffs", "size_from_coefficients"]
+__all__ = ["N_SIZE_COEFFS", "SIZE_COEFF_BOUNDS", "BodySize", "n_size_coeffs", "normalize_sex",
+           "size_from_coefficients"]
 
 N_SIZE_COEFFS = 5
 SIZE_COEFF_BOUNDS = readonly([[-3.0, 3.0]] * N_SIZE_COEFFS)
@@ -112,6 +113,17 @@ class BodySize:
         return float(np.linalg.norm(self.offsets[BONE_NAMES.index(bone)]))
 
 
+_SEX_NAMES = {None: None, "male": "male", "female": "female", "m": "male", "f": "female"}
+
+
+def normalize_sex(sex: str | None) -> str | None:
+    """``None``, ``"male"`` or ``"female"`` from any accepted spelling (``"m"`` / ``"f"`` too)."""
+    try:
+        return _SEX_NAMES[sex]
+    except (KeyError, TypeError):
+        raise ConfigError(f"sex must be None, 'male' / 'm' or 'female' / 'f', got {sex!r}") from None
+
+
 def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str | None = None) -> BodySize:
     """Body size from ``K`` standardized size coefficients and a reference height.
 
@@ -121,8 +133,9 @@ def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str 
         Size coefficients, each within ``SIZE_COEFF_BOUNDS`` (see module table).
     height_m : float
         Reference stature in metres (the actual stature is ``height_m * (1 + 0.04 c0)``).
-    sex : {None, "male", "female"}
-        Optional sex-specific width proportions (female: hips wider, shoulders narrower).
+    sex : {None, "male", "female", "m", "f"}
+        Optional sex-specific width proportions (female: hips wider, shoulders narrower);
+        ``"m"`` / ``"f"`` (the ``subject.toml`` spelling) mean ``"male"`` / ``"female"``.
     """
     c = check_array("coeffs", coeffs, (N_SIZE_COEFFS,), "fiu").astype(np.float64)
     if not np.all(np.isfinite(c)) or np.any(c < SIZE_COEFF_BOUNDS[:, 0] - 1e-9) or np.any(
@@ -131,8 +144,7 @@ def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str 
         raise ConfigError(f"size coefficients {c.tolist()} outside the plausible bounds [-3, 3]")
     if not (0.5 <= float(height_m) <= 2.6):
         raise ConfigError(f"height {height_m!r} m is not a plausible human stature (0.5..2.6 m)")
-    if sex not in (None, "male", "female"):
-        raise ConfigError(f"sex must be None, 'male' or 'female', got {sex!r}")
+    sex = normalize_sex(sex)
     f = 1.0 + _MODE_STD * c
     H = float(height_m) * f[0]
     f_leg, f_arm, f_sh, f_g = f[1], f[2], f[3], f[4]
