@@ -10,59 +10,103 @@ per-row prefix sums over the covered rows only.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
-from pfmocap.render._kernels import convex_hull, fold_edge_row_spans, hull_row_spans, project_into, split_xyz
+from pfmocap.render._kernels import _pixel_span, convex_hull, fold_edge_extents, hull_row_spans, project_into, split_xyz
+
+
+@intrinsic
+def _ctpop(typingctx, x):
+    """Population count of a uint64 (LLVM ctpop: one popcnt instruction)."""
+    sig = types.uint64(types.uint64)
+
+    def codegen(context, builder, signature, args):
+        return builder.ctpop(args[0])
+
+    return sig, codegen
 
 
 @njit(cache=True, error_model="numpy")
-def _insert_spans(r0, r1, sa, sb, row_n, row_a, row_b):
-    """Insert the spans (sa[r], sb[r]) of rows r0..r1 (a > b: none) into the sorted row lists."""
+def popcount(x):
+    """Number of set bits of the uint64 x."""
+    return _ctpop(x)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def row_bitmasks(fg, block, bits):
+    """Bit-packed rows: (C, H, W) bool -> bits (C, H, ceil(W / 64), 2) uint64 of block and fg & block.
+
+    Bit j of word w is column 64 w + j; bits beyond W are 0.
+    """
+    C, H, W = fg.shape
+    NW = bits.shape[2]
+    for c in range(C):
+        for r in prange(H):
+            for w in range(NW):
+                vb = np.uint64(0)
+                vfb = np.uint64(0)
+                for j in range(64):
+                    x = 64 * w + j
+                    if x < W and block[c, r, x]:
+                        vb |= np.uint64(1) << np.uint64(j)
+                        if fg[c, r, x]:
+                            vfb |= np.uint64(1) << np.uint64(j)
+                bits[c, r, w, 0] = vb
+                bits[c, r, w, 1] = vfb
+
+
+@njit(cache=True, error_model="numpy")
+def _or_extents(r0, r1, xl, xr, W, rowbits, wlo, whi):
+    """OR the pixel spans of the row extents xl, xr (H,) over rows r0..r1 (the same rule as
+    ``pfmocap.render._kernels.extents_to_spans``) into rowbits (H, NW) uint64, widening each
+    row's touched word range wlo[r]..whi[r]."""
+    full = ~np.uint64(0)
     for r in range(r0, r1 + 1):
-        a = sa[r]
-        b = sb[r]
+        lo = xl[r]
+        hi = xr[r]
+        if not (lo <= hi):
+            continue
+        a, b = _pixel_span(lo, hi, W)
         if a > b:
             continue
-        k = row_n[r]
-        while k > 0 and row_a[r, k - 1] > a:
-            row_a[r, k] = row_a[r, k - 1]
-            row_b[r, k] = row_b[r, k - 1]
-            k -= 1
-        row_a[r, k] = a
-        row_b[r, k] = b
-        row_n[r] += 1
+        wa = a >> 6
+        wb = b >> 6
+        ma = full << np.uint64(a & 63)
+        mb = full >> np.uint64(63 - (b & 63))
+        if wa == wb:
+            rowbits[r, wa] |= ma & mb
+        else:
+            rowbits[r, wa] |= ma
+            for w in range(wa + 1, wb):
+                rowbits[r, w] = full
+            rowbits[r, wb] |= mb
+        if wa < wlo[r]:
+            wlo[r] = wa
+        if wb > whi[r]:
+            whi[r] = wb
 
 
 @njit(cache=True, error_model="numpy")
-def _count_rows(rmin, rmax, sums, row_n, row_a, row_b):
-    """(|P&B|, |P&F&B|) of the union of the row lists over rows rmin..rmax; empties the lists."""
+def _count_bits(rmin, rmax, bits, rowbits, wlo, whi):
+    """(|P&B|, |P&F&B|) of the bit rows rmin..rmax (bits (H, NW, 2) uint64); clears them."""
     pb = 0
     pfb = 0
+    NW = rowbits.shape[1]
     for r in range(rmin, rmax + 1):
-        n = row_n[r]
-        if n == 0:
-            continue
-        ca = row_a[r, 0]
-        cb = row_b[r, 0]
-        for k in range(1, n):
-            a = row_a[r, k]
-            b = row_b[r, k]
-            if a <= cb + 1:
-                cb = max(cb, b)
-            else:
-                pb += sums[r, cb + 1, 0] - sums[r, ca, 0]
-                pfb += sums[r, cb + 1, 1] - sums[r, ca, 1]
-                ca = a
-                cb = b
-        pb += sums[r, cb + 1, 0] - sums[r, ca, 0]
-        pfb += sums[r, cb + 1, 1] - sums[r, ca, 1]
-        row_n[r] = 0
+        for w in range(wlo[r], whi[r] + 1):
+            m = rowbits[r, w]
+            pb += popcount(m & bits[r, w, 0])
+            pfb += popcount(m & bits[r, w, 1])
+            rowbits[r, w] = 0
+        wlo[r] = NW
+        whi[r] = -1
     return pb, pfb
 
 
 @njit(cache=True, error_model="numpy")
-def _one_render_edges(xyz, part_ranges, tri, part_tris, edges, part_edges, K, dist, R, t, W, H, near, sums,
-                      uvz, sign, fl, fr, sa, sb, row_n, row_a, row_b):
+def _one_render_edges(xyz, part_ranges, tri, part_tris, edges, part_edges, K, dist, R, t, W, H, near, bits,
+                      uvz, sign, fl, fr, rowbits, wlo, whi):
     """|P&B| and |P&F&B| of one pose (xyz (3, V) world SoA) in one camera, spans from fold edges."""
     Q = part_ranges.shape[0]
     ux = uvz[0]
@@ -88,40 +132,40 @@ def _one_render_edges(xyz, part_ranges, tri, part_tris, edges, part_edges, K, di
             ymax = max(ymax, yv)
         if not ok:
             continue
-        r0, r1 = fold_edge_row_spans(ux, uy, tri, part_tris[q, 0], part_tris[q, 1], edges,
-                                     part_edges[q, 0], part_edges[q, 1], ymin, ymax, H, W,
-                                     sign, fl, fr, sa, sb)
+        r0, r1 = fold_edge_extents(ux, uy, tri, part_tris[q, 0], part_tris[q, 1], edges,
+                                   part_edges[q, 0], part_edges[q, 1], ymin, ymax, H, sign, fl, fr)
         if r0 <= r1:
-            _insert_spans(r0, r1, sa, sb, row_n, row_a, row_b)
+            _or_extents(r0, r1, fl, fr, W, rowbits, wlo, whi)
             rmin = min(rmin, r0)
             rmax = max(rmax, r1)
-    return _count_rows(rmin, rmax, sums, row_n, row_a, row_b)
+    return _count_bits(rmin, rmax, bits, rowbits, wlo, whi)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def silhouette_edges_kernel(wv, part_ranges, tri, part_tris, edges, part_edges, K, dist, R, t, size, near,
-                            sums, count_fb, n_chunks, out):
+                            bits, count_fb, n_chunks, out):
     """out (P, C) int64 = |P&B| + |F&B| - 2 |P&F&B| per pose and camera (fold-edge spans).
 
-    As :func:`silhouette_kernel`, plus the part topology: tri (T, 3), part_tris (Q, 2),
-    edges (E, 5), part_edges (Q, 2) int64 (``pfmocap.render.spans.PartTopology``).
+    As :func:`silhouette_kernel`, with the part topology: tri (T, 3), part_tris (Q, 2),
+    edges (E, 6), part_edges (Q, 2) int64 (``pfmocap.render.spans.PartTopology``), and the
+    bit-packed rows bits (C, Hm, NW, 2) uint64 of B and F & B (:func:`row_bitmasks`): the
+    parts' spans are ORed into per-row bit words and counted with popcount.
     """
     P = wv.shape[0]
     V = wv.shape[1]
     C = K.shape[0]
     Q = part_ranges.shape[0]
     T = tri.shape[0]
-    Hm = sums.shape[1]
+    Hm = bits.shape[1]
     xyz = np.empty((n_chunks, 3, V))
     uvz = np.empty((n_chunks, 3, V))
+    NW = bits.shape[2]
     sign = np.empty((n_chunks, max(T, 1)))
     fl = np.empty((n_chunks, Hm))
     fr = np.empty((n_chunks, Hm))
-    sa = np.empty((n_chunks, Hm), np.int64)
-    sb = np.empty((n_chunks, Hm), np.int64)
-    row_n = np.zeros((n_chunks, Hm), np.int64)
-    row_a = np.empty((n_chunks, Hm, max(Q, 1)), np.int64)
-    row_b = np.empty((n_chunks, Hm, max(Q, 1)), np.int64)
+    rowbits = np.zeros((n_chunks, Hm, NW), np.uint64)
+    wlo = np.full((n_chunks, Hm), NW, np.int64)
+    whi = np.full((n_chunks, Hm), -1, np.int64)
     for k in prange(n_chunks):
         lo = (k * P) // n_chunks
         hi = ((k + 1) * P) // n_chunks
@@ -129,9 +173,8 @@ def silhouette_edges_kernel(wv, part_ranges, tri, part_tris, edges, part_edges, 
             split_xyz(wv[p], xyz[k, 0], xyz[k, 1], xyz[k, 2])
             for c in range(C):
                 pb, pfb = _one_render_edges(xyz[k], part_ranges, tri, part_tris, edges, part_edges,
-                                            K[c], dist[c], R[c], t[c], size[c, 0], size[c, 1], near, sums[c],
-                                            uvz[k], sign[k], fl[k], fr[k], sa[k], sb[k],
-                                            row_n[k], row_a[k], row_b[k])
+                                            K[c], dist[c], R[c], t[c], size[c, 0], size[c, 1], near, bits[c],
+                                            uvz[k], sign[k], fl[k], fr[k], rowbits[k], wlo[k], whi[k])
                 out[p, c] = pb + count_fb[c] - 2 * pfb
 
 

@@ -9,6 +9,7 @@ numba span kernel (``silhouette_errors``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -122,6 +123,18 @@ class ObservationFrame:
     def n_cameras(self) -> int:
         return self.fg.shape[0]
 
+    @cached_property
+    def bits(self) -> np.ndarray:
+        """(C, H, ceil(W / 64), 2) uint64 bit-packed rows of block ([..., 0]) and fg & block
+        ([..., 1]); bit j of word w is column 64 w + j (computed once, for the fold-edge kernel)."""
+        from pfmocap.observe import _kernels
+
+        C, H, W = self.fg.shape
+        bits = np.empty((C, H, -(-W // 64), 2), np.uint64)
+        _kernels.row_bitmasks(self.fg, self.block, bits)
+        bits.setflags(write=False)
+        return bits
+
 
 def _check_obs(cams: CameraArrays, obs: ObservationFrame) -> CameraArrays:
     """Cameras scaled to the observation, checked against its size."""
@@ -177,7 +190,7 @@ def silhouette_errors(world_vertices, part_ranges, cams, obs: ObservationFrame,
     if topo is not None:
         _kernels.silhouette_edges_kernel(wv, pr, topo.triangles, topo.part_tris, topo.edges, topo.part_edges,
                                          cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
-                                         obs.sums, obs.count_fb, _n_chunks(P), out)
+                                         obs.bits, obs.count_fb, _n_chunks(P), out)
         return out
     _kernels.silhouette_kernel(wv, pr, cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
                                obs.sums, obs.count_fb, _n_chunks(P), out)

@@ -405,23 +405,20 @@ def triangle_signs(ux, uy, tri, ts, te, sign):
         d2y = uy[tri[i, 2]] - ay
         cr = d1x * d2y - d1y * d2x
         tol = 1e-9 * (abs(d1x) + abs(d1y)) * (abs(d2x) + abs(d2y))
-        s = 0.0
-        if cr > tol:
-            s = 1.0
-        if cr < -tol:
-            s = -1.0
-        sign[i] = s
+        sign[i] = (1.0 if cr > tol else 0.0) - (1.0 if cr < -tol else 0.0)
 
 
 @njit(cache=True, error_model="numpy")
-def fold_edge_row_spans(ux, uy, tri, ts, te, edges, es, ee, ymin, ymax, H, W, sign, xl, xr, sa, sb):
-    """Integer pixel span per row of one part from its fold edges.
+def fold_edge_extents(ux, uy, tri, ts, te, edges, es, ee, ymin, ymax, H, sign, xl, xr):
+    """Per-row x extent of one part from its fold edges: xl[r], xr[r] for the rows r0..r1 it
+    returns (r0 > r1: nothing visible; xl > xr: no edge on that row).
 
     ux, uy (V,) projected vertices; tri (T, 3) triangles, the part's rows ts:te; edges
-    (E, 5) int64 (a, b, t0, t1, flip), the part's rows es:ee (t1 = -1: always a candidate;
-    flip = -1 where both triangles run the edge the same way); ymin, ymax the part's
-    vertex y range. Scratch: sign (>= T,), xl, xr (>= H,) float. Writes sa[r], sb[r]
-    (a > b: empty row) for the rows r0..r1 it returns (r0 > r1: nothing visible).
+    (E, 6) int64 (a, b, t0, t1, flip, dir0), the part's rows es:ee (see
+    ``PartTopology``); ymin, ymax the part's vertex y range. Scratch: sign (>= T,) float;
+    output xl, xr (>= H,) float. Per row, xl / xr are the extreme intersections of the fold
+    edges (= the reference's min / max over every edge), with the canonical edge formula
+    (endpoints exact).
     """
     r0, r1 = _row_range(ymin, ymax, H)
     if r0 > r1:
@@ -431,38 +428,72 @@ def fold_edge_row_spans(ux, uy, tri, ts, te, edges, es, ee, ymin, ymax, H, W, si
         xl[r] = np.inf
         xr[r] = -np.inf
     for i in range(es, ee):
+        # a candidate unless both triangles have the same orientation relative to the edge
+        # (then they lie on opposite sides of it: an interior edge). Its chain: t0 runs the
+        # edge a -> b if dir0 = +1; s0 * dir0 * (y_b - y_a) > 0 puts the triangles on the -x
+        # side (a right edge: raises xr only), < 0 a left edge (lowers xl only); degenerate
+        # triangles, edges without exactly two triangles and horizontal edges: both.
         t1 = edges[i, 3]
-        if t1 >= 0 and sign[edges[i, 2]] * sign[t1] * edges[i, 4] > 0.0:
-            continue  # both triangles on opposite sides: an interior edge
+        s0 = sign[edges[i, 2]]
+        sd = 0
+        if t1 >= 0:
+            s1 = sign[t1]
+            if s0 * s1 * edges[i, 4] > 0.0:
+                continue
+            if s1 != 0.0:
+                d = s0 * edges[i, 5] * (uy[edges[i, 1]] - uy[edges[i, 0]])
+                sd = 1 if d > 0.0 else (-1 if d < 0.0 else 0)
         ax, ay, bx, by = _canonical(ux[edges[i, 0]], uy[edges[i, 0]], ux[edges[i, 1]], uy[edges[i, 1]])
         if ay == by:  # horizontal: only on an integer row, both endpoints (ax <= bx)
             e0, e1 = _row_range(ay, ay, H)
             for r in range(e0, e1 + 1):
-                if ax < xl[r]:
-                    xl[r] = ax
-                if bx > xr[r]:
-                    xr[r] = bx
+                xl[r] = min(xl[r], ax)
+                xr[r] = max(xr[r], bx)
             continue
         e0, e1 = _row_range(ay, by, H)
         if e0 > e1:
             continue
         k = _edge_slope(ax, ay, bx, by)
-        for r in range(e0, e1 + 1):
-            x = _edge_x(ax, ay, bx, by, k, float(r))
-            if x < xl[r]:
-                xl[r] = x
-            if x > xr[r]:
-                xr[r] = x
+        # interior rows ay < r < by: the plain formula; the end rows through _edge_x (exact endpoints)
+        x0 = _edge_x(ax, ay, bx, by, k, float(e0))
+        x1 = _edge_x(ax, ay, bx, by, k, float(e1))
+        if sd <= 0:
+            for r in range(e0 + 1, e1):
+                x = ax + (float(r) - ay) * k
+                xl[r] = x if x < xl[r] else xl[r]
+            xl[e0] = min(xl[e0], x0)
+            xl[e1] = min(xl[e1], x1)
+        if sd >= 0:
+            for r in range(e0 + 1, e1):
+                x = ax + (float(r) - ay) * k
+                xr[r] = x if x > xr[r] else xr[r]
+            xr[e0] = max(xr[e0], x0)
+            xr[e1] = max(xr[e1], x1)
+    return r0, r1
+
+
+@njit(cache=True, error_model="numpy")
+def extents_to_spans(r0, r1, xl, xr, W, sa, sb):
+    """Pixel spans sa[r]..sb[r] (a > b: empty) of the row extents xl, xr (H,) over rows r0..r1."""
     for r in range(r0, r1 + 1):
         lo = xl[r]
         hi = xr[r]
-        if lo <= hi:
-            a, b = _pixel_span(lo, hi, W)
-        else:
+        a, b = _pixel_span(lo, hi, W)
+        if not (lo <= hi):
             a = 1
             b = 0
         sa[r] = a
         sb[r] = b
+
+
+@njit(cache=True, error_model="numpy")
+def fold_edge_row_spans(ux, uy, tri, ts, te, edges, es, ee, ymin, ymax, H, W, sign, xl, xr, sa, sb):
+    """Integer pixel span per row of one part from its fold edges (:func:`fold_edge_extents`
+    then :func:`extents_to_spans`): writes sa[r], sb[r] (a > b: empty row) for the rows r0..r1
+    it returns (r0 > r1: nothing visible). Scratch xl, xr (>= H,) float, sign (>= T,) float.
+    """
+    r0, r1 = fold_edge_extents(ux, uy, tri, ts, te, edges, es, ee, ymin, ymax, H, sign, xl, xr)
+    extents_to_spans(r0, r1, xl, xr, W, sa, sb)
     return r0, r1
 
 
@@ -471,7 +502,7 @@ def fold_span_raster_kernel(wv, part_ranges, tri, part_tris, edges, part_edges, 
                             y0, y1, xa, xb):
     """Fill the SpanRaster arrays from fold edges: y0, y1 (P, C, Q) int32, xa, xb (P, C, Q, Hmax) int32.
 
-    part_tris, part_edges (Q, 2) int64 [start, stop) rows of tri (T, 3) and edges (E, 5).
+    part_tris, part_edges (Q, 2) int64 [start, stop) rows of tri (T, 3) and edges (E, 6).
     """
     P = wv.shape[0]
     V = wv.shape[1]

@@ -27,10 +27,11 @@ class PartTopology:
     part_ranges : (Q, 2) int64 [start, stop) vertex rows of each part.
     triangles : (T, 3) int64 global vertex indices, sorted by part (stable).
     part_tris : (Q, 2) int64 [start, stop) rows of ``triangles`` per part.
-    edges : (E, 5) int64 unique edges ``(a, b, t0, t1, flip)``: vertices a < b, adjacent
-        triangles t0, t1 (rows of ``triangles``; t1 = -1 where the edge does not have exactly
-        two triangles: always kept), flip = +1 when the two triangles run the edge in
-        opposite directions (consistent winding), -1 otherwise.
+    edges : (E, 6) int64 unique edges ``(a, b, t0, t1, flip, dir0)``: vertices a < b,
+        adjacent triangles t0, t1 (rows of ``triangles``; t1 = -1 where the edge does not have
+        exactly two triangles: always kept), flip = +1 when the two triangles run the edge in
+        opposite directions (consistent winding), -1 otherwise; dir0 = +1 when t0 runs it
+        a -> b, -1 when b -> a.
     part_edges : (Q, 2) int64 [start, stop) rows of ``edges`` per part.
     n_vertices : V, the vertex count the topology was built for.
     """
@@ -78,7 +79,7 @@ class PartTopology:
         first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]]) if len(key) else np.zeros(0, np.int64)
         count = np.diff(np.r_[first, len(key)])
         E = len(first)
-        edges = np.empty((E, 5), np.int64)
+        edges = np.empty((E, 6), np.int64)
         edges[:, 0] = lo[first]
         edges[:, 1] = hi[first]
         edges[:, 2] = tid[first]
@@ -86,6 +87,7 @@ class PartTopology:
         second = np.minimum(first + 1, max(len(key) - 1, 0))
         edges[:, 3] = np.where(two, tid[second] if E else 0, -1)
         edges[:, 4] = np.where(two & (fwd[first] == (fwd[second] if E else False)), -1, 1)
+        edges[:, 5] = np.where(fwd[first], 1, -1) if E else 0
         epart = tpart[edges[:, 2]] if E else np.zeros(0, np.int64)
         eo = np.argsort(epart, kind="stable")
         edges = np.ascontiguousarray(edges[eo])
