@@ -80,6 +80,19 @@ def fk_kernel_serial(full, offsets, parents, bone_start, dof_order, dof_axis, do
         _fk_one(p, full, offsets, parents, bone_start, dof_order, dof_axis, dof_sign, dof_is_rot, scratch, out)
 
 
+@njit(cache=True, inline="always")
+def _posed_one(p, transforms, vertices, vertex_bone, out):
+    """World vertices of particle ``p`` (see :func:`posed_kernel`)."""
+    for v in range(vertices.shape[0]):
+        b = vertex_bone[v]
+        x = vertices[v, 0]
+        y = vertices[v, 1]
+        z = vertices[v, 2]
+        for r in range(3):
+            out[p, v, r] = (transforms[p, b, r, 0] * x + transforms[p, b, r, 1] * y
+                            + transforms[p, b, r, 2] * z + transforms[p, b, r, 3])
+
+
 @njit(cache=True, parallel=True)
 def posed_kernel(transforms, vertices, vertex_bone, out):
     """World vertices: out[p, v] = R[p, bone(v)] @ vertices[v] + t[p, bone(v)].
@@ -87,25 +100,11 @@ def posed_kernel(transforms, vertices, vertex_bone, out):
     transforms (P, B, 4, 4); vertices (V, 3) bone-local; vertex_bone (V,); out (P, V, 3).
     """
     for p in prange(transforms.shape[0]):
-        for v in range(vertices.shape[0]):
-            b = vertex_bone[v]
-            x = vertices[v, 0]
-            y = vertices[v, 1]
-            z = vertices[v, 2]
-            for r in range(3):
-                out[p, v, r] = (transforms[p, b, r, 0] * x + transforms[p, b, r, 1] * y
-                                + transforms[p, b, r, 2] * z + transforms[p, b, r, 3])
+        _posed_one(p, transforms, vertices, vertex_bone, out)
 
 
 @njit(cache=True)
 def posed_kernel_serial(transforms, vertices, vertex_bone, out):
     """Serial :func:`posed_kernel` (small batches)."""
     for p in range(transforms.shape[0]):
-        for v in range(vertices.shape[0]):
-            b = vertex_bone[v]
-            x = vertices[v, 0]
-            y = vertices[v, 1]
-            z = vertices[v, 2]
-            for r in range(3):
-                out[p, v, r] = (transforms[p, b, r, 0] * x + transforms[p, b, r, 1] * y
-                                + transforms[p, b, r, 2] * z + transforms[p, b, r, 3])
+        _posed_one(p, transforms, vertices, vertex_bone, out)
