@@ -43,24 +43,35 @@ def _bone_plan(skeleton: Skeleton):
     return plan
 
 
-_PLAN_CACHE: dict[str, list] = {}
+def _kernel_tables(skeleton: Skeleton) -> tuple:
+    """The kernel's DOF tables: parents, per-bone ranges into the DOF order, axes, signs, is_rot."""
+    bone = np.asarray(skeleton.full_dof_bone)
+    order = np.argsort(bone, kind="stable").astype(np.int64)
+    start = np.searchsorted(bone[order], np.arange(skeleton.n_bones + 1)).astype(np.int64)
+    ax = np.argmax(np.abs(skeleton.dof_axis), axis=1).astype(np.int64)
+    sign = skeleton.dof_axis[np.arange(N_FULL_DOF), ax].astype(np.float64)
+    return (np.ascontiguousarray(skeleton.parents, dtype=np.int64), start, order, ax, sign,
+            np.ascontiguousarray(skeleton.dof_is_rot, dtype=np.bool_))
 
 
-def _kernel_tables(skeleton: Skeleton):
-    tab = _KERNEL_CACHE.get(skeleton.variant)
-    if tab is None:
-        bone = np.asarray(skeleton.full_dof_bone)
-        order = np.argsort(bone, kind="stable").astype(np.int64)
-        start = np.searchsorted(bone[order], np.arange(skeleton.n_bones + 1)).astype(np.int64)
-        ax = np.argmax(np.abs(skeleton.dof_axis), axis=1).astype(np.int64)
-        sign = skeleton.dof_axis[np.arange(N_FULL_DOF), ax].astype(np.float64)
-        tab = (np.ascontiguousarray(skeleton.parents, dtype=np.int64), start, order, ax, sign,
-               np.ascontiguousarray(skeleton.dof_is_rot, dtype=np.bool_))
-        _KERNEL_CACHE[skeleton.variant] = tab
-    return tab
+_CACHE: dict[tuple, object] = {}
 
 
-_KERNEL_CACHE: dict[str, tuple] = {}
+def _per_variant(build, skeleton: Skeleton):
+    """``build(skeleton)``, computed once per skeleton variant."""
+    key = (build.__name__, skeleton.variant)
+    out = _CACHE.get(key)
+    if out is None:
+        out = _CACHE[key] = build(skeleton)
+    return out
+
+
+def _full_poses(skeleton: Skeleton, poses) -> np.ndarray:
+    """Checked ``poses (P, D)`` of ``skeleton`` expanded to all 51 DOFs, float64 ``(P, 51)``."""
+    q = check_array("poses", poses, (None, skeleton.n_dofs), "fiu")
+    return skeleton.expand(q.astype(np.float64))
+
+
 _PARALLEL_MIN = 256  # smaller batches run serially (thread start-up costs more than it saves)
 
 
@@ -81,10 +92,9 @@ def forward_kinematics(skeleton: Skeleton, size: BodySize, poses: np.ndarray) ->
     """
     from pfmocap.body._kernels import fk_kernel, fk_kernel_serial
 
-    q = check_array("poses", poses, (None, skeleton.n_dofs), "fiu")
-    full = np.ascontiguousarray(skeleton.expand(q.astype(np.float64)))
+    full = np.ascontiguousarray(_full_poses(skeleton, poses))
     P, B = full.shape[0], skeleton.n_bones
-    parents, start, order, ax, sign, is_rot = _kernel_tables(skeleton)
+    parents, start, order, ax, sign, is_rot = _per_variant(_kernel_tables, skeleton)
     off = np.ascontiguousarray(check_array("size.offsets", size.offsets, (B, 3), "f"), dtype=np.float64)
     out = np.empty((P, B, 4, 4))
     scratch = np.empty((P, 3, 3))
@@ -98,24 +108,16 @@ def forward_kinematics_numpy(skeleton: Skeleton, size: BodySize, poses: np.ndarr
 
     Parameters
     ----------
-    skeleton : Skeleton
-    size : BodySize
     poses : (P, D) float
-        Active-DOF poses of ``skeleton`` (``D = skeleton.n_dofs``).
 
     Returns
     -------
     (P, B, 4, 4) float64
-        Bone-to-world homogeneous transforms (bone origin = its proximal joint centre).
     """
-    q = check_array("poses", poses, (None, skeleton.n_dofs), "fiu")
-    full = skeleton.expand(q.astype(np.float64))  # (P, 51)
+    full = _full_poses(skeleton, poses)  # (P, 51)
     P = full.shape[0]
     B = skeleton.n_bones
-    plan = _PLAN_CACHE.get(skeleton.variant)
-    if plan is None:  # the plan depends on the full DOF table only (same for every variant)
-        plan = _bone_plan(skeleton)
-        _PLAN_CACHE[skeleton.variant] = plan
+    plan = _per_variant(_bone_plan, skeleton)
     cos = np.cos(full)  # (P, 51)
     sin = np.sin(full)
     off = size.offsets  # (B, 3)
@@ -166,8 +168,7 @@ def forward_kinematics_reference(skeleton: Skeleton, size: BodySize, poses: np.n
     -------
     (P, B, 4, 4) float64
     """
-    q = check_array("poses", poses, (None, skeleton.n_dofs), "fiu")
-    full = skeleton.expand(q.astype(np.float64))
+    full = _full_poses(skeleton, poses)
     P, B = full.shape[0], skeleton.n_bones
     out = np.zeros((P, B, 4, 4))
     for n in range(P):
