@@ -59,6 +59,31 @@ def test_make_strategy_by_name_and_config():
 
 
 @pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize(("key", "value"), [("budget", 0), ("target_ess", 0.0), ("target_ess", 1.5),
+                                            ("beta", -1.0)])
+def test_shared_config_checks_apply_to_every_strategy(name, key, value):
+    cfg_cls = STRATEGIES[name][1]
+    with pytest.raises(ConfigError, match=f"{cfg_cls.__name__}.{key} must be"):
+        make_strategy(name, **{key: value})
+    assert make_strategy(name, beta=None if key == "beta" else 1.0).config.budget == cfg_cls().budget
+
+
+@pytest.mark.parametrize(("name", "key"), [("apf", "layers"), ("apf", "alpha"), ("ps", "scale"),
+                                           ("ps", "layers_per_partition"), ("hierarchical", "alpha"),
+                                           ("hierarchical", "layers_per_segment")])
+def test_positive_config_fields(name, key):
+    with pytest.raises(ConfigError, match=f"{key} must be > 0"):
+        make_strategy(name, **{key: 0})
+
+
+def test_strategy_specific_config_checks():
+    with pytest.raises(ConfigError, match="torso_layers must be >= 0"):
+        make_strategy("hierarchical", torso_layers=-1)
+    with pytest.raises(ConfigError, match="particles must be in"):
+        make_strategy("sir", budget=100, particles=101)
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_determinism_under_seed(name):
     a, ia, _ = _step(name, 7)
     b, ib, _ = _step(name, 7)

@@ -48,7 +48,7 @@ the covariance / variance variants stay available (``variant``, ``torso_variant`
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
@@ -79,16 +79,33 @@ def _positive(cfg, *names):
             raise ConfigError(f"{type(cfg).__name__}.{n} must be > 0, got {v}")
 
 
-def _common_checks(cfg):
-    _positive(cfg, "budget")
-    if not 0.0 < cfg.target_ess <= 1.0:
-        raise ConfigError(f"{type(cfg).__name__}.target_ess must be in (0, 1], got {cfg.target_ess}")
-    if cfg.beta is not None and not cfg.beta >= 0:
-        raise ConfigError(f"{type(cfg).__name__}.beta must be >= 0 or None (adaptive)")
+_PIPELINES = ("forward", "reverse", "joint", "segments")
+
+
+class _StrategyConfig:
+    """Validation shared by the strategy configs (they declare their own fields, in TOML order).
+
+    Checks ``budget > 0``, ``target_ess`` in (0, 1], ``beta >= 0`` or None, every field named in
+    ``_POSITIVE`` > 0, then the config's own :meth:`_check`.
+    """
+
+    _POSITIVE: ClassVar[tuple[str, ...]] = ()
+
+    def __post_init__(self):
+        _positive(self, "budget")
+        if not 0.0 < self.target_ess <= 1.0:
+            raise ConfigError(f"{type(self).__name__}.target_ess must be in (0, 1], got {self.target_ess}")
+        if self.beta is not None and not self.beta >= 0:
+            raise ConfigError(f"{type(self).__name__}.beta must be >= 0 or None (adaptive)")
+        _positive(self, *self._POSITIVE)
+        self._check()
+
+    def _check(self):
+        """Checks of one strategy's own fields (after the shared ones)."""
 
 
 @dataclass(frozen=True)
-class SirConfig:
+class SirConfig(_StrategyConfig):
     """Plain sampling-importance-resampling. ``particles = 0`` means one set of ``budget``."""
 
     budget: int = 8000
@@ -98,14 +115,13 @@ class SirConfig:
     resampler: Resampler = "systematic"
     estimate: Estimate = "mean"
 
-    def __post_init__(self):
-        _common_checks(self)
+    def _check(self):
         if self.particles < 0 or self.particles > self.budget:
             raise ConfigError("SirConfig.particles must be in [0, budget]")
 
 
 @dataclass(frozen=True)
-class ApfConfig:
+class ApfConfig(_StrategyConfig):
     """Annealed particle filter: ``layers`` layers of ``budget // layers`` particles.
 
     ``alpha``: per-layer factor of the ``constant`` variant (std ``sigma * alpha ** m``);
@@ -124,15 +140,15 @@ class ApfConfig:
     resampler: Resampler = "systematic"
     estimate: Estimate = "mean"
 
-    def __post_init__(self):
-        _common_checks(self)
-        _positive(self, "layers", "alpha", "scale")
+    _POSITIVE = ("layers", "alpha", "scale")
+
+    def _check(self):
         if self.budget < self.layers:
             raise ConfigError("ApfConfig.budget must be at least one particle per layer")
 
 
 @dataclass(frozen=True)
-class PsConfig:
+class PsConfig(_StrategyConfig):
     """Partitioned sampling with ``layers_per_partition`` annealing layers per partition."""
 
     budget: int = 8000
@@ -147,13 +163,11 @@ class PsConfig:
     resampler: Resampler = "systematic"
     estimate: Estimate = "mean"
 
-    def __post_init__(self):
-        _common_checks(self)
-        _positive(self, "layers_per_partition", "alpha", "scale")
+    _POSITIVE = ("layers_per_partition", "alpha", "scale")
 
 
 @dataclass(frozen=True)
-class HierarchicalConfig:
+class HierarchicalConfig(_StrategyConfig):
     """The paper's hierarchical sampling (torso stage, then parallel limb pipelines).
 
     ``pipelines``: which limb pipelines run per limb group, any of ``forward`` (limbs in the
@@ -167,7 +181,7 @@ class HierarchicalConfig:
     torso_min_spread: float = 0.05
     layers_per_segment: int = 1
     factorized_motion: bool = True
-    pipelines: tuple[str, ...] = ("forward", "reverse", "joint", "segments")
+    pipelines: tuple[str, ...] = _PIPELINES
     torso_variant: Variant = "constant"
     variant: Variant = "constant"
     alpha: float = 0.9
@@ -179,17 +193,14 @@ class HierarchicalConfig:
     resampler: Resampler = "systematic"
     estimate: Estimate = "mean"
 
-    def __post_init__(self):
-        _common_checks(self)
-        _positive(self, "layers_per_segment", "alpha", "scale")
+    _POSITIVE = ("layers_per_segment", "alpha", "scale")
+
+    def _check(self):
         if self.torso_layers < 0:
             raise ConfigError("HierarchicalConfig.torso_layers must be >= 0")
         bad = [p for p in self.pipelines if p not in _PIPELINES]
         if bad or not self.pipelines:
             raise ConfigError(f"HierarchicalConfig.pipelines: unknown {bad}; known: {list(_PIPELINES)}")
-
-
-_PIPELINES = ("forward", "reverse", "joint", "segments")
 
 
 class _Run:
