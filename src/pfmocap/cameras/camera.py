@@ -82,15 +82,15 @@ def _undistort_normalized(xd: np.ndarray, yd: np.ndarray, dist: np.ndarray, iter
     if not np.any(dist):
         return x, y
     for _ in range(iterations):
-        x2, y2, xy = x * x, y * y, x * y
+        x2, y2 = x * x, y * y
         r2 = x2 + y2
         radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
         drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r2
-        fx = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x2) - xd
-        fy = y * radial + p1 * (r2 + 2.0 * y2) + 2.0 * p2 * xy - yd
+        fx, fy = _distort_normalized(x, y, dist)
+        fx = fx - xd
+        fy = fy - yd
         j11 = radial + 2.0 * x2 * drad + 2.0 * p1 * y + 6.0 * p2 * x
-        j12 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
-        j21 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
+        j12 = j21 = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y  # the Jacobian is symmetric
         j22 = radial + 2.0 * y2 * drad + 6.0 * p1 * y + 2.0 * p2 * x
         det = j11 * j22 - j12 * j21
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -107,6 +107,9 @@ def _undistort_normalized(xd: np.ndarray, yd: np.ndarray, dist: np.ndarray, iter
         x = np.where(bad, np.nan, x)
         y = np.where(bad, np.nan, y)
     return x, y
+
+
+_PARAMS = ("K", "dist", "R", "t")  # the array parameters of a Camera
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,7 +186,7 @@ class Camera:
         det = float(np.linalg.det(R))
         if det <= 0:
             bad(f"R must be a rotation (det +1), got det {det:.6g}")
-        for k, v in (("K", K), ("dist", dist), ("R", R), ("t", t)):
+        for k, v in zip(_PARAMS, (K, dist, R, t)):
             object.__setattr__(self, k, v)
 
     # ------------------------------------------------------------------ constructors / identity
@@ -204,14 +207,18 @@ class Camera:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
-    def __eq__(self, other):
-        if not isinstance(other, Camera):
-            return NotImplemented
+    def _same(self, other: Camera, equal) -> bool:
+        """Same name and size, and ``equal(a, b)`` for every array parameter."""
         return (
             self.name == other.name
             and self.size == other.size
-            and all(np.array_equal(getattr(self, k), getattr(other, k)) for k in ("K", "dist", "R", "t"))
+            and all(equal(getattr(self, k), getattr(other, k)) for k in _PARAMS)
         )
+
+    def __eq__(self, other):
+        if not isinstance(other, Camera):
+            return NotImplemented
+        return self._same(other, np.array_equal)
 
     def __getstate__(self):
         # the remap cache can be large (2 float32 images): never pickle it
@@ -221,19 +228,15 @@ class Camera:
 
     def __setstate__(self, state):
         self.__dict__.update(state)
-        for k in ("K", "dist", "R", "t"):
+        for k in _PARAMS:
             self.__dict__[k] = readonly(self.__dict__[k], np.float64)
 
     def __hash__(self):
-        return hash((self.name, self.size, self.K.tobytes(), self.dist.tobytes(), self.R.tobytes(), self.t.tobytes()))
+        return hash((self.name, self.size, *(getattr(self, k).tobytes() for k in _PARAMS)))
 
     def allclose(self, other: Camera, rtol: float = 1e-12, atol: float = 1e-12) -> bool:
         """Same name and size, and all parameters equal within tolerance."""
-        return (
-            self.name == other.name
-            and self.size == other.size
-            and all(np.allclose(getattr(self, k), getattr(other, k), rtol=rtol, atol=atol) for k in ("K", "dist", "R", "t"))
-        )
+        return self._same(other, lambda a, b: np.allclose(a, b, rtol=rtol, atol=atol))
 
     # ------------------------------------------------------------------ derived quantities
     @property
@@ -274,10 +277,13 @@ class Camera:
         X = check_array("X", X, (..., 3), "fiu")
         return X @ self.R.T + self.t
 
-    def _normalized_to_pixels(self, xn: np.ndarray, yn: np.ndarray) -> np.ndarray:
-        xd, yd = _distort_normalized(xn, yn, self.dist)
+    def _apply_K(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Image-plane coordinates (any equal shapes) -> pixels ``(..., 2)`` through ``K``."""
         K = self.K
-        return np.stack([K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=-1)
+        return np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], axis=-1)
+
+    def _normalized_to_pixels(self, xn: np.ndarray, yn: np.ndarray) -> np.ndarray:
+        return self._apply_K(*_distort_normalized(xn, yn, self.dist))
 
     def project_with_depth(self, X) -> tuple[np.ndarray, np.ndarray]:
         """Project world points with distortion and also return their camera depth.
@@ -314,7 +320,9 @@ class Camera:
         return self.project_with_depth(X)[0]
 
     # ------------------------------------------------------------------ (un)distortion
-    def _pixels_to_normalized_distorted(self, uv: np.ndarray):
+    def _pixels_to_normalized_distorted(self, uv):
+        """Checked pixels ``uv (N, 2)`` -> distorted normalized ``(x, y)``, the inverse of ``K``."""
+        uv = check_array("uv", uv, (None, 2), "fiu").astype(np.float64)
         K = self.K
         yd = (uv[..., 1] - K[1, 2]) / K[1, 1]
         xd = (uv[..., 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
@@ -331,7 +339,6 @@ class Camera:
         -------
         array (N, 2)
         """
-        uv = check_array("uv", uv, (None, 2), "fiu").astype(np.float64)
         xd, yd = self._pixels_to_normalized_distorted(uv)
         x, y = _undistort_normalized(xd, yd, self.dist)
         return np.stack([x, y], axis=-1)
@@ -353,10 +360,7 @@ class Camera:
         array (N, 2)
         """
         xy = self.normalize_points(uv)
-        K = self.K
-        return np.stack(
-            [K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]], axis=-1
-        )
+        return self._apply_K(xy[:, 0], xy[:, 1])
 
     def distort_points(self, uv) -> np.ndarray:
         """Ideal pinhole pixels (same ``K``) -> distorted pixels; inverse of :meth:`undistort_points`.
@@ -369,7 +373,6 @@ class Camera:
         -------
         array (N, 2)
         """
-        uv = check_array("uv", uv, (None, 2), "fiu").astype(np.float64)
         x, y = self._pixels_to_normalized_distorted(uv)
         return self._normalized_to_pixels(x, y)
 
@@ -521,8 +524,7 @@ class CameraRig:
         -------
         array (C, ..., 2)
         """
-        X = check_array("X", X, (..., 3), "fiu")
-        return np.stack([c.project(X) for c in self.cameras])
+        return self.project_with_depth(X)[0]
 
     def project_with_depth(self, X) -> tuple[np.ndarray, np.ndarray]:
         """Project into every camera: ``uv (C, ..., 2)`` and depth ``z (C, ...)``.
