@@ -246,6 +246,25 @@ def test_toml_errors(tmp_path, change, match):
     assert "camX" in msg and "bad.toml" in msg
 
 
+def test_rig_problems_name_the_file(tmp_path):
+    body = "".join(f"{k} = {v}\n" for k, v in GOOD_TABLE.items())
+    p = tmp_path / "dup.toml"
+    p.write_text("[cam_0]\n" + body + "\n[cam_1]\n" + body)  # two cameras named camX
+    with pytest.raises(CalibrationError, match="duplicate camera names") as info:
+        read_calibration(p)
+    assert str(info.value).startswith(str(p))
+    p = tmp_path / "empty.toml"
+    p.write_text("[metadata]\nadjusted = false\n")
+    with pytest.raises(CalibrationError, match="no camera tables") as info:
+        read_calibration(p)
+    assert str(info.value).startswith(str(p))
+    q = tmp_path / "Calib.qca.txt"
+    q.write_text("<calibration><cameras></cameras></calibration>")
+    with pytest.raises(CalibrationError, match="no <camera> elements found") as info:
+        read_qualisys(q)
+    assert str(info.value).startswith(str(q))
+
+
 def test_non_orthonormal_rotation_errors(tmp_path):
     rig = make_rig(1)
     bad = np.array(rig[0].R)
@@ -293,8 +312,12 @@ def test_qualisys_missing_attribute(tmp_path):
 def test_unknown_format(tmp_path):
     p = tmp_path / "calib.dat"
     p.write_text("hello world")
-    with pytest.raises(CalibrationError, match="unknown calibration format"):
+    with pytest.raises(CalibrationError, match="unknown calibration format \\(expected one of toml"):
         read_calibration(p)
+    with pytest.raises(CalibrationError, match="unknown calibration format 'bvh' \\(expected one of"):
+        read_calibration(p, format="bvh")
+    with pytest.raises(CalibrationError, match="unknown calibration format 'bvh'"):
+        write_calibration(tmp_path / "x.toml", make_rig(1), format="bvh")
     with pytest.raises(CalibrationError, match="not found"):
         read_calibration(tmp_path / "missing.toml")
     with pytest.raises(CalibrationError, match="not supported"):

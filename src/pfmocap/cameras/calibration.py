@@ -74,6 +74,21 @@ def _make_camera(path, name, size, K, dist, R=None, rvec=None, t=None) -> Camera
         raise _err(path, str(exc)) from None
 
 
+def _rig(path, cams: list, what: str) -> CameraRig:
+    """The rig of the cameras read from ``path``; no cameras or a rig problem names the file."""
+    if not cams:
+        raise _err(path, f"no {what} found")
+    try:
+        return CameraRig(tuple(cams))
+    except CalibrationError as exc:
+        raise _err(path, str(exc)) from None
+
+
+def _unknown_format(path, fmt: str | None = None) -> CalibrationError:
+    named = "" if fmt is None else f" {fmt!r}"
+    return _err(path, f"unknown calibration format{named} (expected one of {', '.join(FORMATS)})")
+
+
 def _matrix(path, cam: str, key: str, value, shape: tuple[int, ...], allow=()) -> np.ndarray:
     """Parse a nested list / array into a float array of ``shape`` (or one of ``allow``)."""
     try:
@@ -126,12 +141,7 @@ def read_calibration_toml(path) -> CameraRig:
             cams.append(_make_camera(path, name, size_t, K, dist, R=rot, t=t))
         else:
             cams.append(_make_camera(path, name, size_t, K, dist, rvec=rot, t=t))
-    if not cams:
-        raise _err(path, "no camera tables (with 'matrix' and 'rotation') found")
-    try:
-        return CameraRig(tuple(cams))
-    except CalibrationError as exc:
-        raise _err(path, str(exc)) from None
+    return _rig(path, cams, "camera tables (with 'matrix' and 'rotation')")
 
 
 def write_calibration_toml(path, rig: CameraRig, metadata: dict | None = None) -> Path:
@@ -288,12 +298,7 @@ def read_qualisys(path, divide_dist: bool = True, naming: str = "index") -> Came
         C = np.array([num("transform", k) for k in ("x", "y", "z")]) / 1000.0
         R = np.diag([1.0, -1.0, -1.0]) @ M
         cams.append(_make_camera(path, name, size, K, dist, R=R, t=-R @ C))
-    if not cams:
-        raise _err(path, "no <camera> elements found")
-    try:
-        return CameraRig(tuple(cams))
-    except CalibrationError as exc:
-        raise _err(path, str(exc)) from None
+    return _rig(path, cams, "<camera> elements")
 
 
 # ============================================================================ OpenCV yml
@@ -449,7 +454,7 @@ def detect_format(path) -> str:
     toks = head.split()
     if toks and all(_is_float(t) for t in toks[:22]):
         return "humaneva"
-    raise _err(path, f"unknown calibration format (expected one of {', '.join(FORMATS)})")
+    raise _unknown_format(path)
 
 
 def _is_float(s: str) -> bool:
@@ -487,7 +492,7 @@ def read_calibration(path, format: str | None = None, size=None, qualisys_divide
     elif fmt == "opencv":
         rig = read_opencv_yml(path, size=size)
     else:
-        raise _err(path, f"unknown calibration format {fmt!r} (expected one of {', '.join(FORMATS)})")
+        raise _unknown_format(path, fmt)
     if names is not None:
         try:
             rig = rig.subset(list(names))
@@ -527,4 +532,4 @@ def write_calibration(path, rig: CameraRig, format: str | None = None) -> list[P
         return list(write_opencv_yml(path, rig))
     if fmt == "qualisys":
         raise _err(path, "writing Qualisys .qca.txt is not supported (read only)")
-    raise _err(path, f"unknown calibration format {fmt!r} (expected one of {', '.join(FORMATS)})")
+    raise _unknown_format(path, fmt)
