@@ -59,7 +59,8 @@ def _print_config(ctx, _param, value):
               help="Layers: the per-frame budget is particles x layers evaluations [default: 10].")
 @click.option("--dof", type=click.Choice(["full", "reduced"]), default=None,
               help="Body model: reduced (38 DOF) or full (51 DOF) [default: reduced].")
-@click.option("--frames", "frames", default=None, help="Frame range A:B (B exclusive), e.g. 0:50.")
+@click.option("--frames", "frames", default=None, callback=lambda _c, _p, v: parse_frames(v),
+              help="Frame range A:B (B exclusive), e.g. 0:50.")
 @click.option("--seed", type=int, default=None, help="Random seed (runs are reproducible) [default: 0].")
 @click.option("--masks", type=click.Choice(["segment", "groundtruth"]), default=None,
               help="Foreground masks: background subtraction, or the session's ground truth (ablation).")
@@ -89,7 +90,7 @@ def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, 
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
         logging.getLogger("pfmocap").addHandler(handler)
         logging.getLogger("pfmocap").setLevel(min(logging.getLogger("pfmocap").level or 20, 20))
-        result = run_track(session, out_dir, cfg, frames=parse_frames(frames),
+        result = run_track(session, out_dir, cfg, frames=frames,
                            progress=not no_progress, restart=restart)
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from exc

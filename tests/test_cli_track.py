@@ -1,0 +1,43 @@
+"""The track / demo commands end to end (small budgets), and their error handling."""
+
+import json
+import tomllib
+
+import numpy as np
+from click.testing import CliRunner
+
+from pfmocap.cli import main
+
+
+def test_print_config_is_valid_toml_of_the_defaults():
+    from pfmocap._config import from_dict
+    from pfmocap.tracking import TrackConfig
+
+    res = CliRunner().invoke(main, ["track", "--print-config"])
+    assert res.exit_code == 0, res.output
+    assert from_dict(TrackConfig, tomllib.loads(res.output)) == TrackConfig()
+
+
+def test_track_reports_a_bad_session_without_traceback(tmp_path):
+    (tmp_path / "s").mkdir()
+    res = CliRunner().invoke(main, ["track", str(tmp_path / "s"), "-o", str(tmp_path / "o")])
+    assert res.exit_code != 0
+    assert "session.toml" in res.output and "Traceback" not in res.output
+
+
+def test_track_rejects_bad_frame_range(tmp_path):
+    res = CliRunner().invoke(main, ["track", str(tmp_path), "-o", str(tmp_path / "o"), "--frames", "3-5"])
+    assert res.exit_code != 0 and "A:B" in res.output
+
+
+def test_demo_runs_the_whole_job(tmp_path):
+    out = tmp_path / "demo"
+    res = CliRunner().invoke(main, ["demo", "--out", str(out), "--frames", "3", "--particles", "60",
+                                    "--layers", "3"])
+    assert res.exit_code == 0, res.output
+    ev = json.loads((out / "track" / "eval.json").read_text())
+    assert ev["matched_frames"] == 3 and np.isfinite(ev["mean_mm"]) and ev["mean_mm"] > 0
+    for name in ("joints.csv", "pose.csv", "motion.bvh", "run.toml", "error_per_frame.png",
+                 "overlay_000002.png"):
+        assert (out / "track" / name).is_file(), name
+    assert "HumanEva error" in res.output and str(out / "track") in res.output
