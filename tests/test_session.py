@@ -56,6 +56,9 @@ def test_missing_optional_parts_log_one_info_line_each(tiny_session, caplog):
     for part in ("background/", "occluders.toml", "init_joints.csv", "subject.toml",
                  "groundtruth/joints.csv", "groundtruth/masks/"):
         assert sum(part in m for m in msgs) == 1, part
+    root = str(tiny_session)
+    assert f"{root}: no occluders.toml: no blocking layer (every pixel counts)" in msgs
+    assert f"{root}: no groundtruth/joints.csv: no evaluation against ground truth" in msgs
 
 
 def test_first_offset_and_up_axis(tmp_path):
@@ -154,7 +157,7 @@ def test_unreadable_later_image_on_read(tiny_session):
 
 def test_image_size_mismatch(tiny_session):
     cv2.imwrite(str(tiny_session / "frames" / "c1" / "000000.png"), np.zeros((H, W + 2, 3), np.uint8))
-    _expect(tiny_session, "frames/c1/000000.png: image is 34x24, calibration says 32x24")
+    _expect(tiny_session, "frames/c1/000000.png: image is 34x24, calibration says 32x24 for camera c1")
 
 
 def test_nan_in_calibration(tiny_session):
@@ -167,6 +170,12 @@ def test_wrong_matrix_shape(tiny_session):
     text = calibration_text().replace("[0.0, 0.0, 1.0]]", "[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]", 1)
     (tiny_session / "calibration.toml").write_text(text)
     _expect(tiny_session, "calibration.toml", "shape", cls=CalibrationError)
+
+
+def test_duplicate_camera_names_in_calibration(tiny_session):
+    (tiny_session / "calibration.toml").write_text(calibration_text(("c1", "c1")))
+    msg = _expect(tiny_session, "calibration.toml", "duplicate camera names: ['c1']", cls=CalibrationError)
+    assert msg.startswith(str(tiny_session / "calibration.toml"))
 
 
 def test_missing_calibration(tiny_session):
@@ -210,8 +219,8 @@ def test_bad_optional_parts_collected(tiny_session):
     msg = _expect(root, "5 problems", "occluders.toml: region 0: unknown camera 'c9'",
                   "region 1 (c1, door): 'polygon' must be a list of >= 3",
                   "subject.toml: height_m", "init_joints.csv: frame(s) 5 outside the session range 0..2",
-                  "background/c1.png: image is 32x25")
-    assert "groundtruth" not in msg
+                  "background/c1.png: image is 32x25, calibration says 32x24")
+    assert "groundtruth" not in msg and "for camera" not in msg
 
 
 def test_bad_joint_file_inside_session(tiny_session):

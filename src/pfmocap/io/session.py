@@ -131,40 +131,21 @@ def _read_session_toml(path: Path) -> tuple[float, str, int, int]:
 
 
 def _read_rig(path: Path):
-    """The camera rig of ``calibration.toml``, via ``pfmocap.cameras.calibration.read_calibration``."""
+    """The camera rig of ``calibration.toml``, via ``pfmocap.cameras.calibration.read_calibration``.
+
+    ``Camera`` / ``CameraRig`` validate every camera (size, K, dist, R, t, unique names) and the
+    reader names the file in those errors.
+    """
     if not path.is_file():
         raise CalibrationError("file not found (calibration.toml is required)", path)
     from pfmocap.cameras.calibration import read_calibration
 
     try:
-        rig = read_calibration(path)
+        return read_calibration(path)
     except SessionError:
         raise
     except (ValueError, KeyError, TypeError, IndexError) as exc:
         raise CalibrationError(f"invalid calibration: {exc}", path) from exc
-    problems = []
-    names = [str(n) for n in rig.names]
-    if not names:
-        problems.append("no cameras")
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        problems.append(f"duplicate camera name(s) {dup}")
-    for cam in rig.cameras:
-        w, h = (float(s) for s in cam.size)
-        if not (w >= 1 and h >= 1 and w == int(w) and h == int(h)):
-            problems.append(f"camera {cam.name}: size must be two positive integers, got {tuple(cam.size)}")
-        for attr, shape in (("K", (3, 3)), ("dist", (5,)), ("R", (3, 3)), ("t", (3,))):
-            val = getattr(cam, attr, None)
-            if val is None:
-                continue
-            a = np.asarray(val, dtype=np.float64)
-            if a.shape != shape:
-                problems.append(f"camera {cam.name}: {attr} has shape {a.shape}, expected {shape}")
-            elif not np.all(np.isfinite(a)):
-                problems.append(f"camera {cam.name}: {attr} contains NaN or infinite values")
-    if problems:
-        raise CalibrationError("; ".join(problems), path)
-    return rig
 
 
 def _cam_size(cam) -> tuple[int, int]:
@@ -528,8 +509,21 @@ def _scan_videos(root: Path, names: list[str], count: int, rig, problems: list[s
     return found
 
 
-def _scan_backgrounds(root: Path, rig, problems: list[str]) -> dict:
+def _check_image(root: Path, p: Path, size: tuple[int, int], problems: list[str], where: str = "") -> None:
+    """Problem if the image ``p`` is unreadable or not ``size = (w, h)`` (``where`` ends the message)."""
     import cv2
+
+    img = _read_image(p, cv2.IMREAD_UNCHANGED)
+    w, h = size
+    if img is None:
+        problems.append(f"{_rel(root, p)}: unreadable image")
+    elif img.shape[:2] != (h, w):
+        problems.append(
+            f"{_rel(root, p)}: image is {img.shape[1]}x{img.shape[0]}, calibration says {w}x{h}{where}"
+        )
+
+
+def _scan_backgrounds(root: Path, rig, problems: list[str]) -> dict:
 
     bdir = root / "background"
     names = [str(n) for n in rig.names]
@@ -550,15 +544,8 @@ def _scan_backgrounds(root: Path, rig, problems: list[str]) -> dict:
         if not paths.get(n):
             log.info("%s: camera %s has no background plate", root, n)
             continue
-        w, h = _cam_size(cam)
         for p in paths[n]:
-            img = _read_image(p, cv2.IMREAD_UNCHANGED)
-            if img is None:
-                problems.append(f"{_rel(root, p)}: unreadable image")
-            elif img.shape[:2] != (h, w):
-                problems.append(
-                    f"{_rel(root, p)}: image is {img.shape[1]}x{img.shape[0]}, calibration says {w}x{h}"
-                )
+            _check_image(root, p, _cam_size(cam), problems)
     return {n: tuple(paths.get(n, ())) for n in names}
 
 
@@ -571,6 +558,23 @@ def _check_table_range(table: JointTable, path: str, first: int, count: int, pro
         problems.append(
             f"{path}: frame(s) {_listing(out.tolist())} outside the session range {first}..{first + count - 1}"
         )
+
+
+def _read_optional(root: Path, name: str, read, default, problems: list[str], without: str):
+    """``read(ROOT/name)`` for an optional part; a missing one logs what is done ``without`` it.
+
+    A :class:`SessionError` reading it goes to ``problems`` (relative to the root) and gives
+    ``default``, like a missing part, so that every problem of the folder is collected.
+    """
+    p = root / name
+    if not p.is_file():
+        log.info("%s: no %s: %s", root, name, without)
+        return default
+    try:
+        return read(p)
+    except SessionError as exc:
+        problems.append(_exc_text(root, exc))
+        return default
 
 
 def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Session:
@@ -587,7 +591,6 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
         Naming the file and the problem (several problems collected where cheap);
         :class:`CalibrationError` for ``calibration.toml``.
     """
-    import cv2
 
     root = Path(path)
     if not root.is_dir():
@@ -607,16 +610,8 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
         if not problems:
             for cam in rig.cameras:
                 n = str(cam.name)
-                p = root / "frames" / n / frame_name(first)
-                img = _read_image(p, cv2.IMREAD_UNCHANGED)
-                w, h = _cam_size(cam)
-                if img is None:
-                    problems.append(f"{_rel(root, p)}: unreadable image")
-                elif img.shape[:2] != (h, w):
-                    problems.append(
-                        f"{_rel(root, p)}: image is {img.shape[1]}x{img.shape[0]}, "
-                        f"calibration says {w}x{h} for camera {n}"
-                    )
+                _check_image(root, root / "frames" / n / frame_name(first), _cam_size(cam), problems,
+                             f" for camera {n}")
     elif (root / "videos").is_dir():
         source = "videos"
         video_paths = _scan_videos(root, names, count, rig, problems)
@@ -626,47 +621,20 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
     # ---- optional parts -------------------------------------------------------------------
     backgrounds = _scan_backgrounds(root, rig, problems)
 
-    occluders: tuple[OccluderRegion, ...] = ()
-    p = root / "occluders.toml"
-    if p.is_file():
-        try:
-            occluders = _read_occluders(p, names, problems)
-        except SessionError as exc:
-            problems.append(_exc_text(root, exc))
-    else:
-        log.info("%s: no occluders.toml: no blocking layer (every pixel counts)", root)
+    def joints(p: Path) -> JointTable:
+        table = read_joints_csv(p)
+        _check_table_range(table, _rel(root, p), first, count, problems)
+        return table
 
-    init_joints = None
-    p = root / "init_joints.csv"
-    if p.is_file():
-        try:
-            init_joints = read_joints_csv(p)
-            _check_table_range(init_joints, _rel(root, p), first, count, problems)
-        except SessionError as exc:
-            problems.append(_exc_text(root, exc))
-    else:
-        log.info("%s: no init_joints.csv: the first pose is searched from the default pose", root)
-
-    subject: dict = {}
-    p = root / "subject.toml"
-    if p.is_file():
-        try:
-            subject = _read_subject(p, problems)
-        except SessionError as exc:
-            problems.append(_exc_text(root, exc))
-    else:
-        log.info("%s: no subject.toml: body size from default proportions", root)
-
-    groundtruth = None
-    p = root / "groundtruth" / "joints.csv"
-    if p.is_file():
-        try:
-            groundtruth = read_joints_csv(p)
-            _check_table_range(groundtruth, _rel(root, p), first, count, problems)
-        except SessionError as exc:
-            problems.append(_exc_text(root, exc))
-    else:
-        log.info("%s: no groundtruth/joints.csv: no evaluation against ground truth", root)
+    occluders: tuple[OccluderRegion, ...] = _read_optional(
+        root, "occluders.toml", lambda p: _read_occluders(p, names, problems), (), problems,
+        "no blocking layer (every pixel counts)")
+    init_joints = _read_optional(root, "init_joints.csv", joints, None, problems,
+                                 "the first pose is searched from the default pose")
+    subject: dict = _read_optional(root, "subject.toml", lambda p: _read_subject(p, problems), {},
+                                   problems, "body size from default proportions")
+    groundtruth = _read_optional(root, "groundtruth/joints.csv", joints, None, problems,
+                                 "no evaluation against ground truth")
 
     gt_mask_cameras: tuple[str, ...] = ()
     mdir = root / "groundtruth" / "masks"
