@@ -94,6 +94,15 @@ def test_bad_trc_names_file(tmp_path, edit, match):
     assert "b.trc" in str(ei.value)
 
 
+def test_missing_or_binary_trc_names_file(tmp_path):
+    with pytest.raises(SessionError, match="nope.trc: file not found"):
+        read_trc(tmp_path / "nope.trc")
+    p = tmp_path / "bin.trc"
+    p.write_bytes(b"\xff\xfe\x00\x81")
+    with pytest.raises(SessionError, match="bin.trc: cannot read"):
+        read_trc(p)
+
+
 def test_shared_pose2sim_reference(shared_data):
     p = shared_data / "pose2sim_demo" / "reference" / "balancing_pose2sim_keypoints.trc"
     if not p.is_file():

@@ -16,6 +16,7 @@ import numpy as np
 
 from pfmocap._arrays import readonly
 from pfmocap.errors import SessionError, check_array
+from pfmocap.io._text import read_text
 
 log = logging.getLogger(__name__)
 
@@ -112,12 +113,7 @@ def read_joints_csv(path: str | Path) -> JointTable:
     header, a malformed row, a joint with only some coordinates, or non-increasing frames.
     """
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise SessionError("file not found", p) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SessionError(f"cannot read: {exc}", p) from None
+    text = read_text(p)
     lines = text.splitlines()
     if not lines or not lines[0].strip():
         raise SessionError("empty file (expected a header line starting with 'frame,pelvis_x')", p)

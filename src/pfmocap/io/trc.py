@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from pfmocap.errors import SessionError, check_array
+from pfmocap.io._text import read_text
 from pfmocap.io.joints import JOINT_NAMES, JointTable
 
 _UNITS_TO_M = {"m": 1.0, "mm": 1e-3, "cm": 1e-2}
@@ -96,12 +97,7 @@ def _num(s: str, path: Path, what: str, kind=float):
 def read_trc(path: str | Path) -> TrcData:
     """Read a TRC file; raises :class:`SessionError` with the file (and line) on malformed input."""
     p = Path(path)
-    try:
-        lines = p.read_text().splitlines()
-    except FileNotFoundError:
-        raise SessionError("file not found", p) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SessionError(f"cannot read: {exc}", p) from None
+    lines = read_text(p).splitlines()
     if len(lines) < 5 or not lines[0].startswith("PathFileType"):
         raise SessionError("not a TRC file (expected a 'PathFileType' first line and 5 header lines)", p)
     keys = [k.strip() for k in lines[1].split("\t")]
