@@ -60,6 +60,14 @@ def tiny_session(tmp_path) -> Path:
     return make_tiny_session(tmp_path / "session")
 
 
+def shared_path(*parts: str) -> Path:
+    """``../shared/data/<parts...>`` (a file or folder); skips the calling test when it is absent."""
+    p = SHARED_DATA.joinpath(*parts)
+    if not p.exists():
+        pytest.skip(f"shared data {p} is absent")
+    return p
+
+
 @pytest.fixture
 def shared_data() -> Path:
     """The read-only shared data folder (``../shared/data``); skips when absent."""

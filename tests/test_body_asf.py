@@ -1,15 +1,12 @@
 """ASF/AMC reading into a BvhMotion."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import shared_path
 
 from pfmocap.body.asf import read_asf_amc
 from pfmocap.body.bvh import read_bvh, write_bvh
 from pfmocap.errors import SessionError
-
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap" / "cmu"
 
 ASF = """:version 1.10
 :units
@@ -109,9 +106,7 @@ def _direct_tips(asf_bones, frame_values, hierarchy):
 
 
 def test_cmu_02_walk_matches_direct_formula():
-    asf, amc = DATA / "02.asf", DATA / "02_01.amc"
-    if not asf.exists() or not amc.exists():
-        pytest.skip(f"shared data {asf} / {amc} is absent")
+    asf, amc = shared_path("mocap", "cmu", "02.asf"), shared_path("mocap", "cmu", "02_01.amc")
     from pfmocap.body.asf import _read_amc, _read_asf
 
     m = read_asf_amc(asf, amc)

@@ -1,9 +1,8 @@
 """BVH reading, writing and export of the model's motion."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import shared_path
 
 from pfmocap.body import (
     forward_kinematics,
@@ -14,8 +13,6 @@ from pfmocap.body import (
 from pfmocap.body.bvh import motion_to_bvh, read_bvh, write_bvh
 from pfmocap.body.kinematics import JOINT_NAMES
 from pfmocap.errors import SessionError
-
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap" / "cmu"
 
 SMALL = """HIERARCHY
 ROOT Hips
@@ -125,10 +122,7 @@ def test_model_motion_to_bvh_and_back(tmp_path, up):
 
 
 def _need(name):
-    p = DATA / name
-    if not p.exists():
-        pytest.skip(f"shared data {p} is absent")
-    return p
+    return shared_path("mocap", "cmu", name)
 
 
 @pytest.mark.parametrize("name,unit,up,lo,hi", [

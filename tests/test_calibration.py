@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import shared_path
 
 from pfmocap.cameras import (
     Camera,
@@ -22,10 +23,6 @@ from pfmocap.cameras import (
     write_humaneva_cal,
 )
 from pfmocap.errors import CalibrationError
-
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
-QCA = DATA / "pose2sim_demo" / "Calib.qca.txt"
-P2S_TOML = DATA / "pose2sim_demo" / "Calib_qualisys_converted_by_pose2sim.toml"
 
 
 def make_rig(n=3, seed=0) -> CameraRig:
@@ -165,13 +162,14 @@ def test_pose2sim_style_toml(tmp_path):
 
 
 # ------------------------------------------------------------------ Qualisys (real file)
-def _need_data():
-    if not (QCA.is_file() and P2S_TOML.is_file()):
-        pytest.skip(f"shared data not available ({QCA.parent})")
+def _need_data() -> tuple[Path, Path]:
+    """The shared Qualisys calibration and Pose2Sim's conversion of it (skips when absent)."""
+    return (shared_path("pose2sim_demo", "Calib.qca.txt"),
+            shared_path("pose2sim_demo", "Calib_qualisys_converted_by_pose2sim.toml"))
 
 
 def test_qualisys_matches_pose2sim():
-    _need_data()
+    QCA, P2S_TOML = _need_data()
     assert detect_format(QCA) == "qualisys"
     rig = read_calibration(QCA)
     ref = read_calibration(P2S_TOML)
@@ -186,7 +184,7 @@ def test_qualisys_matches_pose2sim():
 
 def test_qualisys_conversion_rule():
     """The README's rule on the file's own numbers, and the raw-distortion reading."""
-    _need_data()
+    QCA, _ = _need_data()
     import xml.etree.ElementTree as ET
 
     tag = ET.parse(QCA).getroot().find("cameras/camera")
