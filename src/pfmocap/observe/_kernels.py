@@ -13,7 +13,15 @@ import numpy as np
 from numba import njit, prange, types
 from numba.extending import intrinsic
 
-from pfmocap.render._kernels import _pixel_span, convex_hull, fold_edge_extents, hull_row_spans, project_into, split_xyz
+from pfmocap.render._kernels import (
+    _pixel_span,
+    convex_hull,
+    fold_edge_extents,
+    hull_row_spans,
+    project_into,
+    split_xyz,
+    triangle_signs,
+)
 
 
 @intrinsic
@@ -105,8 +113,8 @@ def _count_bits(rmin, rmax, bits, rowbits, wlo, whi):
 
 
 @njit(cache=True, error_model="numpy")
-def _one_render_edges(xyz, part_ranges, tri, part_tris, edges, part_edges, K, dist, R, t, W, H, near, bits,
-                      uvz, sign, fl, fr, rowbits, wlo, whi):
+def _one_render_edges(xyz, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                      K, dist, R, t, W, H, near, bits, uvz, sign, prod, fl, fr, rowbits, wlo, whi):
     """|P&B| and |P&F&B| of one pose (xyz (3, V) world SoA) in one camera, spans from fold edges."""
     Q = part_ranges.shape[0]
     ux = uvz[0]
@@ -132,8 +140,8 @@ def _one_render_edges(xyz, part_ranges, tri, part_tris, edges, part_edges, K, di
             ymax = max(ymax, yv)
         if not ok:
             continue
-        r0, r1 = fold_edge_extents(ux, uy, tri, part_tris[q, 0], part_tris[q, 1], edges,
-                                   part_edges[q, 0], part_edges[q, 1], ymin, ymax, H, sign, fl, fr)
+        r0, r1 = fold_edge_extents(ux, uy, tri, part_tris[q, 0], part_tris[q, 1], edges, et0, et1, eflip, edir,
+                                   part_edges[q, 0], part_edges[q, 1], ymin, ymax, H, sign, prod, fl, fr)
         if r0 <= r1:
             _or_extents(r0, r1, fl, fr, W, rowbits, wlo, whi)
             rmin = min(rmin, r0)
@@ -142,12 +150,13 @@ def _one_render_edges(xyz, part_ranges, tri, part_tris, edges, part_edges, K, di
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def silhouette_edges_kernel(wv, part_ranges, tri, part_tris, edges, part_edges, K, dist, R, t, size, near,
-                            bits, count_fb, n_chunks, out):
+def silhouette_edges_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                            K, dist, R, t, size, near, bits, count_fb, n_chunks, out):
     """out (P, C) int64 = |P&B| + |F&B| - 2 |P&F&B| per pose and camera (fold-edge spans).
 
     As :func:`silhouette_kernel`, with the part topology: tri (T, 3), part_tris (Q, 2),
-    edges (E, 6), part_edges (Q, 2) int64 (``pfmocap.render.spans.PartTopology``), and the
+    edges (E, 6), its columns et0, et1, eflip, edir (E,), part_edges (Q, 2)
+    (``pfmocap.render.spans.PartTopology``), and the
     bit-packed rows bits (C, Hm, NW, 2) uint64 of B and F & B (:func:`row_bitmasks`): the
     parts' spans are ORed into per-row bit words and counted with popcount.
     """
@@ -160,7 +169,9 @@ def silhouette_edges_kernel(wv, part_ranges, tri, part_tris, edges, part_edges, 
     xyz = np.empty((n_chunks, 3, V))
     uvz = np.empty((n_chunks, 3, V))
     NW = bits.shape[2]
-    sign = np.empty((n_chunks, max(T, 1)))
+    E = edges.shape[0]
+    sign = np.zeros((n_chunks, T + 1))
+    prod = np.empty((n_chunks, max(E, 1)))
     fl = np.empty((n_chunks, Hm))
     fr = np.empty((n_chunks, Hm))
     rowbits = np.zeros((n_chunks, Hm, NW), np.uint64)
@@ -172,9 +183,9 @@ def silhouette_edges_kernel(wv, part_ranges, tri, part_tris, edges, part_edges, 
         for p in range(lo, hi):
             split_xyz(wv[p], xyz[k, 0], xyz[k, 1], xyz[k, 2])
             for c in range(C):
-                pb, pfb = _one_render_edges(xyz[k], part_ranges, tri, part_tris, edges, part_edges,
-                                            K[c], dist[c], R[c], t[c], size[c, 0], size[c, 1], near, bits[c],
-                                            uvz[k], sign[k], fl[k], fr[k], rowbits[k], wlo[k], whi[k])
+                pb, pfb = _one_render_edges(xyz[k], part_ranges, tri, part_tris, edges, et0, et1, eflip, edir,
+                                            part_edges, K[c], dist[c], R[c], t[c], size[c, 0], size[c, 1], near,
+                                            bits[c], uvz[k], sign[k], prod[k], fl[k], fr[k], rowbits[k], wlo[k], whi[k])
                 out[p, c] = pb + count_fb[c] - 2 * pfb
 
 
@@ -303,3 +314,69 @@ def row_prefix_sums(fg, block, sums):
                         afb += 1
                 sums[c, r, x + 1, 0] = ab
                 sums[c, r, x + 1, 1] = afb
+
+
+@njit(cache=True, error_model="numpy")
+def breakdown_kernel(stage, wv, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                     K, dist, R, t, size, near, bits, out):
+    """Benchmark helper (serial): the fold-edge render cut after ``stage`` for a timing breakdown.
+
+    stage 0: projection (+ near / y range per part); 1: + triangle orientations; 2: + fold-edge
+    row extents; 3: + bit rows OR and popcount = the full render. out (P, C, 2) int64 gets
+    (|P&B|, |P&F&B|) at stage 3 (zeros before), so stage 3 can be checked against the kernel.
+    """
+    P = wv.shape[0]
+    V = wv.shape[1]
+    C = K.shape[0]
+    Q = part_ranges.shape[0]
+    T = tri.shape[0]
+    E = edges.shape[0]
+    Hm = bits.shape[1]
+    NW = bits.shape[2]
+    xyz = np.empty((3, V))
+    uvz = np.empty((3, V))
+    sign = np.zeros(T + 1)
+    prod = np.empty(max(E, 1))
+    fl = np.empty(Hm)
+    fr = np.empty(Hm)
+    rowbits = np.zeros((Hm, NW), np.uint64)
+    wlo = np.full(Hm, NW, np.int64)
+    whi = np.full(Hm, -1, np.int64)
+    for p in range(P):
+        split_xyz(wv[p], xyz[0], xyz[1], xyz[2])
+        for c in range(C):
+            W = size[c, 0]
+            H = size[c, 1]
+            project_into(xyz[0], xyz[1], xyz[2], K[c], dist[c], R[c], t[c], uvz[0], uvz[1], uvz[2])
+            rmin = H
+            rmax = -1
+            for q in range(Q):
+                s = part_ranges[q, 0]
+                e = part_ranges[q, 1]
+                ok = e > s
+                ymin = np.inf
+                ymax = -np.inf
+                for v in range(s, e):
+                    if not (uvz[2, v] > near):
+                        ok = False
+                        break
+                    ymin = min(ymin, uvz[1, v])
+                    ymax = max(ymax, uvz[1, v])
+                if not ok or stage == 0:
+                    continue
+                if stage == 1:
+                    triangle_signs(uvz[0], uvz[1], tri, part_tris[q, 0], part_tris[q, 1], sign)
+                    continue
+                r0, r1 = fold_edge_extents(uvz[0], uvz[1], tri, part_tris[q, 0], part_tris[q, 1], edges,
+                                           et0, et1, eflip, edir, part_edges[q, 0], part_edges[q, 1],
+                                           ymin, ymax, H, sign, prod, fl, fr)
+                if stage >= 3 and r0 <= r1:
+                    _or_extents(r0, r1, fl, fr, W, rowbits, wlo, whi)
+                    rmin = min(rmin, r0)
+                    rmax = max(rmax, r1)
+            out[p, c, 0] = 0
+            out[p, c, 1] = 0
+            if stage >= 3:
+                pb, pfb = _count_bits(rmin, rmax, bits[c], rowbits, wlo, whi)
+                out[p, c, 0] = pb
+                out[p, c, 1] = pfb

@@ -188,8 +188,7 @@ def silhouette_errors(world_vertices, part_ranges, cams, obs: ObservationFrame,
     if P == 0:
         return out
     if topo is not None:
-        _kernels.silhouette_edges_kernel(wv, pr, topo.triangles, topo.part_tris, topo.edges, topo.part_edges,
-                                         cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
+        _kernels.silhouette_edges_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
                                          obs.bits, obs.count_fb, _n_chunks(P), out)
         return out
     _kernels.silhouette_kernel(wv, pr, cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),

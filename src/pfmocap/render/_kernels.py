@@ -409,14 +409,16 @@ def triangle_signs(ux, uy, tri, ts, te, sign):
 
 
 @njit(cache=True, error_model="numpy")
-def fold_edge_extents(ux, uy, tri, ts, te, edges, es, ee, ymin, ymax, H, sign, xl, xr):
+def fold_edge_extents(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee, ymin, ymax, H, sign, prod, xl, xr):
     """Per-row x extent of one part from its fold edges: xl[r], xr[r] for the rows r0..r1 it
     returns (r0 > r1: nothing visible; xl > xr: no edge on that row).
 
     ux, uy (V,) projected vertices; tri (T, 3) triangles, the part's rows ts:te; edges
-    (E, 6) int64 (a, b, t0, t1, flip, dir0), the part's rows es:ee (see
-    ``PartTopology``); ymin, ymax the part's vertex y range. Scratch: sign (>= T,) float;
-    output xl, xr (>= H,) float. Per row, xl / xr are the extreme intersections of the fold
+    (E, 6) int64 (a, b, t0, t1, flip, dir0), the part's rows es:ee, with the columns t0, t1
+    (t1 = T where missing), flip, dir0 also as contiguous (E,) arrays et0, et1 (int64),
+    eflip, edir (float64) (see ``PartTopology``); ymin, ymax the part's vertex y range.
+    Scratch: sign (>= T + 1,) float with sign[T] = 0, prod (>= ee - es,) float; output xl,
+    xr (>= H,) float. Per row, xl / xr are the extreme intersections of the fold
     edges (= the reference's min / max over every edge), with the canonical edge formula
     (endpoints exact).
     """
@@ -427,22 +429,22 @@ def fold_edge_extents(ux, uy, tri, ts, te, edges, es, ee, ymin, ymax, H, sign, x
     for r in range(r0, r1 + 1):
         xl[r] = np.inf
         xr[r] = -np.inf
+    # orientation product per edge (a branch-free, vectorizable pass); sign[T] = 0 stands
+    # for the missing second triangle
+    for i in range(es, ee):
+        prod[i - es] = sign[et0[i]] * sign[et1[i]] * eflip[i]
     for i in range(es, ee):
         # a candidate unless both triangles have the same orientation relative to the edge
         # (then they lie on opposite sides of it: an interior edge). Its chain: t0 runs the
         # edge a -> b if dir0 = +1; s0 * dir0 * (y_b - y_a) > 0 puts the triangles on the -x
         # side (a right edge: raises xr only), < 0 a left edge (lowers xl only); degenerate
         # triangles, edges without exactly two triangles and horizontal edges: both.
-        t1 = edges[i, 3]
-        s0 = sign[edges[i, 2]]
+        if prod[i - es] > 0.0:
+            continue
         sd = 0
-        if t1 >= 0:
-            s1 = sign[t1]
-            if s0 * s1 * edges[i, 4] > 0.0:
-                continue
-            if s1 != 0.0:
-                d = s0 * edges[i, 5] * (uy[edges[i, 1]] - uy[edges[i, 0]])
-                sd = 1 if d > 0.0 else (-1 if d < 0.0 else 0)
+        if sign[et1[i]] != 0.0:
+            d = sign[et0[i]] * edir[i] * (uy[edges[i, 1]] - uy[edges[i, 0]])
+            sd = 1 if d > 0.0 else (-1 if d < 0.0 else 0)
         ax, ay, bx, by = _canonical(ux[edges[i, 0]], uy[edges[i, 0]], ux[edges[i, 1]], uy[edges[i, 1]])
         if ay == by:  # horizontal: only on an integer row, both endpoints (ax <= bx)
             e0, e1 = _row_range(ay, ay, H)
@@ -487,22 +489,25 @@ def extents_to_spans(r0, r1, xl, xr, W, sa, sb):
 
 
 @njit(cache=True, error_model="numpy")
-def fold_edge_row_spans(ux, uy, tri, ts, te, edges, es, ee, ymin, ymax, H, W, sign, xl, xr, sa, sb):
+def fold_edge_row_spans(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee, ymin, ymax, H, W,
+                        sign, prod, xl, xr, sa, sb):
     """Integer pixel span per row of one part from its fold edges (:func:`fold_edge_extents`
     then :func:`extents_to_spans`): writes sa[r], sb[r] (a > b: empty row) for the rows r0..r1
-    it returns (r0 > r1: nothing visible). Scratch xl, xr (>= H,) float, sign (>= T,) float.
+    it returns (r0 > r1: nothing visible). Scratch as :func:`fold_edge_extents`.
     """
-    r0, r1 = fold_edge_extents(ux, uy, tri, ts, te, edges, es, ee, ymin, ymax, H, sign, xl, xr)
+    r0, r1 = fold_edge_extents(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee, ymin, ymax, H,
+                               sign, prod, xl, xr)
     extents_to_spans(r0, r1, xl, xr, W, sa, sb)
     return r0, r1
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def fold_span_raster_kernel(wv, part_ranges, tri, part_tris, edges, part_edges, K, dist, R, t, size, near,
-                            y0, y1, xa, xb):
+def fold_span_raster_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                            K, dist, R, t, size, near, y0, y1, xa, xb):
     """Fill the SpanRaster arrays from fold edges: y0, y1 (P, C, Q) int32, xa, xb (P, C, Q, Hmax) int32.
 
-    part_tris, part_edges (Q, 2) int64 [start, stop) rows of tri (T, 3) and edges (E, 6).
+    part_tris, part_edges (Q, 2) int64 [start, stop) rows of tri (T, 3) and edges (E, 6);
+    et0, et1, eflip, edir (E,) its columns (see ``fold_edge_extents``).
     """
     P = wv.shape[0]
     V = wv.shape[1]
@@ -512,7 +517,9 @@ def fold_span_raster_kernel(wv, part_ranges, tri, part_tris, edges, part_edges, 
     Hm = xa.shape[3]
     xyz = np.empty((P, 3, V))
     uvz = np.empty((P, 3, V))
-    sign = np.empty((P, max(T, 1)))
+    E = edges.shape[0]
+    sign = np.zeros((P, T + 1))
+    prod = np.empty((P, max(E, 1)))
     fl = np.empty((P, Hm))
     fr = np.empty((P, Hm))
     for p in prange(P):
@@ -538,8 +545,8 @@ def fold_span_raster_kernel(wv, part_ranges, tri, part_tris, edges, part_edges, 
                 if not ok:
                     continue
                 r0, r1 = fold_edge_row_spans(uvz[p, 0], uvz[p, 1], tri, part_tris[q, 0], part_tris[q, 1],
-                                             edges, part_edges[q, 0], part_edges[q, 1], ymin, ymax,
-                                             size[c, 1], size[c, 0], sign[p], fl[p], fr[p],
+                                             edges, et0, et1, eflip, edir, part_edges[q, 0], part_edges[q, 1],
+                                             ymin, ymax, size[c, 1], size[c, 0], sign[p], prod[p], fl[p], fr[p],
                                              xa[p, c, q], xb[p, c, q])
                 if r0 <= r1:
                     y0[p, c, q] = r0

@@ -34,6 +34,9 @@ class PartTopology:
         a -> b, -1 when b -> a.
     part_edges : (Q, 2) int64 [start, stop) rows of ``edges`` per part.
     n_vertices : V, the vertex count the topology was built for.
+
+    ``edge_t0``, ``edge_t1`` (E,) int64 (t1 = T where missing), ``edge_flip``, ``edge_dir``
+    (E,) float64: the same columns, contiguous, for the kernels.
     """
 
     part_ranges: np.ndarray
@@ -101,6 +104,21 @@ class PartTopology:
     @property
     def n_parts(self) -> int:
         return self.part_ranges.shape[0]
+
+    def __post_init__(self):
+        T = self.triangles.shape[0]
+        e = self.edges
+        cols = {"edge_t0": e[:, 2].copy(), "edge_t1": np.where(e[:, 3] >= 0, e[:, 3], T),
+                "edge_flip": e[:, 4].astype(np.float64), "edge_dir": e[:, 5].astype(np.float64)}
+        for k, v in cols.items():
+            v = np.ascontiguousarray(v)
+            v.setflags(write=False)
+            object.__setattr__(self, k, v)
+
+    def kernel_args(self) -> tuple:
+        """(triangles, part_tris, edges, edge_t0, edge_t1, edge_flip, edge_dir, part_edges)."""
+        return (self.triangles, self.part_tris, self.edges, self.edge_t0, self.edge_t1, self.edge_flip,
+                self.edge_dir, self.part_edges)
 
     def check(self, part_ranges, n_vertices: int) -> None:
         """Raise ShapeError unless built for these ``part_ranges (Q, 2)`` and ``n_vertices``."""
@@ -202,8 +220,7 @@ def rasterize_spans(world_vertices, part_ranges, cams, near: float = DEFAULT_NEA
     xb = np.zeros((P, C, Q, Hm), np.int32)
     topo = resolve_topology(topology, triangles, pr, wv.shape[1])
     if P and Q and topo is not None:
-        _kernels.fold_span_raster_kernel(wv, pr, topo.triangles, topo.part_tris, topo.edges, topo.part_edges,
-                                         cams.K, cams.dist, cams.R, cams.t, cams.size, float(near),
+        _kernels.fold_span_raster_kernel(wv, pr, *topo.kernel_args(), cams.K, cams.dist, cams.R, cams.t, cams.size, float(near),
                                          y0, y1, xa, xb)
     elif P and Q:
         _kernels.span_raster_kernel(wv, pr, cams.K, cams.dist, cams.R, cams.t, cams.size,
