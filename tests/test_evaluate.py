@@ -74,6 +74,13 @@ def test_nan_cells_are_skipped():
     assert res.evaluated == 3 and res.matched == 4
     assert res.mean == pytest.approx((10.0 + (13 * 10.0 + 100.0) / 14 + 10.0) / 3)
     assert np.all(np.isfinite(res.per_joint))
+    # per joint: the mean over the frames where that joint is known in both
+    assert res.per_joint[0] == pytest.approx((10.0 + 100.0 + 10.0) / 3)
+    assert res.per_joint[3] == pytest.approx(10.0) and res.per_joint[5] == pytest.approx(10.0)
+    pred[:, 7] = np.nan  # a joint known in no frame: NaN, not 0
+    res = humaneva_error(pred, gt)
+    assert np.isnan(res.per_joint[7]) and np.all(np.isnan(res.joint_offset[7]))
+    assert np.isfinite(res.per_joint[np.arange(15) != 7]).all()
 
 
 def test_frames_matched_by_index():

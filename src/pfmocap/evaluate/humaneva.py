@@ -108,9 +108,10 @@ def _nanstat(fn, a: np.ndarray) -> float:
     return float(fn(a)) if np.any(np.isfinite(a)) else float("nan")
 
 
-def _frame_errors(d: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    n = ok.sum(axis=1)
-    s = np.where(ok, d, 0.0).sum(axis=1)
+def _masked_mean(d: np.ndarray, ok: np.ndarray, axis: int) -> np.ndarray:
+    """Mean of ``d (F, J)`` over ``axis`` where ``ok (F, J)``; NaN where nothing is ``ok``."""
+    n = ok.sum(axis=axis)
+    s = np.where(ok, d, 0.0).sum(axis=axis)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(n > 0, s / np.maximum(n, 1), np.nan)
 
@@ -159,10 +160,10 @@ def humaneva_error(pred: np.ndarray, gt: np.ndarray, pred_frames: np.ndarray | N
         raise EvalError(f"no joint is known in both pred and gt in the {frames.size} common frames")
     diff = np.where(ok[..., None], p - g, 0.0)
     d = np.linalg.norm(diff, axis=2)
-    per_frame = _frame_errors(d, ok)
+    per_frame = _masked_mean(d, ok, axis=1)
+    per_joint = _masked_mean(d, ok, axis=0)
     count = ok.sum(axis=0)  # (J,)
     with np.errstate(invalid="ignore", divide="ignore"):
-        per_joint = np.where(count > 0, np.where(ok, d, 0.0).sum(axis=0) / np.maximum(count, 1), np.nan)
         offset = np.where(count[:, None] > 0, diff.sum(axis=0) / np.maximum(count, 1)[:, None], np.nan)
     corrected = np.linalg.norm(np.where(ok[..., None], diff - np.nan_to_num(offset)[None], 0.0), axis=2)
     if joint_names is None:
@@ -174,7 +175,7 @@ def humaneva_error(pred: np.ndarray, gt: np.ndarray, pred_frames: np.ndarray | N
             joint_names = tuple(f"joint{j}" for j in range(pred.shape[1]))
     if len(joint_names) != pred.shape[1]:
         raise EvalError(f"{len(joint_names)} joint names for {pred.shape[1]} joints")
-    return EvalResult(frames, per_frame, _frame_errors(corrected, ok), per_joint, offset,
+    return EvalResult(frames, per_frame, _masked_mean(corrected, ok, axis=1), per_joint, offset,
                       tuple(joint_names), int(pf.size), int(gf.size), float(lost_mm))
 
 
