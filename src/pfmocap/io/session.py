@@ -524,7 +524,6 @@ def _check_image(root: Path, p: Path, size: tuple[int, int], problems: list[str]
 
 
 def _scan_backgrounds(root: Path, rig, problems: list[str]) -> dict:
-
     bdir = root / "background"
     names = [str(n) for n in rig.names]
     if not bdir.is_dir():
@@ -591,7 +590,6 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
         Naming the file and the problem (several problems collected where cheap);
         :class:`CalibrationError` for ``calibration.toml``.
     """
-
     root = Path(path)
     if not root.is_dir():
         raise SessionError("session folder not found", root)
