@@ -276,6 +276,19 @@ def test_video_missing_camera(tmp_path):
     _expect(root, "videos/", "no video for camera(s) ['c2']")
 
 
+def test_folders_that_are_no_camera(tmp_path):
+    root = _video_session(tmp_path / "v")
+    _write_video(root / "videos" / "c7.mp4", 0, 3)
+    write_background_png(root, "c8", np.zeros((H, W, 3), np.uint8))
+    (root / "groundtruth" / "masks" / "c9").mkdir(parents=True)
+    names = list(TINY_CAMERAS)
+    msg = _expect(root, "3 problems",
+                  f"videos/: video(s) ['c7'] are not cameras of calibration.toml ({names})",
+                  f"background/: ['c8'] are not cameras of calibration.toml ({names})",
+                  f"groundtruth/masks/: ['c9'] are not cameras of calibration.toml ({names})")
+    assert "frames/" not in msg
+
+
 def test_shared_pose2sim_videos(shared_data, tmp_path):
     vids = shared_data / "pose2sim_demo" / "balancing" / "videos"
     if not vids.is_dir():

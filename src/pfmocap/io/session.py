@@ -440,15 +440,20 @@ class Session:
         self.close()
 
 
+def _not_cameras(where: str, found: Iterable[str], names: list[str], problems: list[str]) -> None:
+    """A problem naming the ``found`` folders / files that are no camera of the calibration."""
+    extra = [n for n in found if n not in names]
+    if extra:
+        problems.append(f"{where}{extra} are not cameras of calibration.toml ({names})")
+
+
 def _scan_frames(root: Path, names: list[str], first: int, count: int, problems: list[str]):
     frames_dir = root / "frames"
     present = sorted(p.name for p in frames_dir.iterdir() if p.is_dir())
     missing = [n for n in names if n not in present]
-    extra = [n for n in present if n not in names]
     if missing:
         problems.append(f"frames/: missing camera folder(s) {missing} (calibration cameras: {names})")
-    if extra:
-        problems.append(f"frames/: folder(s) {extra} are not cameras of calibration.toml ({names})")
+    _not_cameras("frames/: folder(s) ", present, names, problems)
     expected = set(range(first, first + count))
     for n in names:
         if n in missing:
@@ -481,11 +486,9 @@ def _scan_videos(root: Path, names: list[str], count: int, rig, problems: list[s
                 continue
             found[p.stem] = p
     missing = [n for n in names if n not in found]
-    extra = [s for s in found if s not in names]
     if missing:
         problems.append(f"videos/: no video for camera(s) {missing} (expected videos/<cam>.mp4)")
-    if extra:
-        problems.append(f"videos/: video(s) {extra} are not cameras of calibration.toml ({names})")
+    _not_cameras("videos/: video(s) ", found, names, problems)
     for cam in rig.cameras:
         n = str(cam.name)
         if n not in found:
@@ -535,9 +538,7 @@ def _scan_backgrounds(root: Path, rig, problems: list[str]) -> dict:
             paths.setdefault(p.stem, []).append(p)
         elif p.is_dir():
             paths.setdefault(p.name, []).extend(sorted(q for q in p.iterdir() if q.suffix.lower() == ".png"))
-    extra = [s for s in paths if s not in names]
-    if extra:
-        problems.append(f"background/: {extra} are not cameras of calibration.toml ({names})")
+    _not_cameras("background/: ", paths, names, problems)
     for cam in rig.cameras:
         n = str(cam.name)
         if not paths.get(n):
@@ -638,9 +639,7 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
     mdir = root / "groundtruth" / "masks"
     if mdir.is_dir():
         present = sorted(q.name for q in mdir.iterdir() if q.is_dir())
-        extra = [n for n in present if n not in names]
-        if extra:
-            problems.append(f"groundtruth/masks/: {extra} are not cameras of calibration.toml ({names})")
+        _not_cameras("groundtruth/masks/: ", present, names, problems)
         gt_mask_cameras = tuple(n for n in names if n in present)
     else:
         log.info("%s: no groundtruth/masks/: no silhouette evaluation", root)
