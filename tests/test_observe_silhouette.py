@@ -1,4 +1,5 @@
-"""Silhouette likelihood: fast numba path == dense reference, exactly, on every input."""
+"""Silhouette likelihood: both fast numba paths (fold edges + bit rows, and the older convex
+hull + sorted spans) == dense reference, exactly, on every input."""
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from pfmocap.observe import (
 )
 from pfmocap.observe.blocking import BlockingLayer
 from pfmocap.render import reference_masks
+from pfmocap.render.spans import PartTopology
 from pfmocap.render.synthetic import random_poses, ring_rig, standin_body
 
 SIZE = (161, 121)  # odd sizes: partial blocks when downsampling
@@ -42,10 +44,12 @@ def test_fast_equals_reference(setup, kind):
     f = {"fg": fg, "empty": np.zeros_like(fg), "full": np.ones_like(fg), "occluded": fg}[kind]
     block = BlockingLayer.from_cameras(cams, _occluders(cams)).mask if kind == "occluded" else None
     obs = ObservationFrame.build(f, block)
-    fast = silhouette_errors(wv, pr, cams, obs)
     ref = silhouette_errors_reference(wv, pr, tri, cams, obs)
-    assert fast.shape == (len(wv), cams.n) and fast.dtype == np.int64
-    np.testing.assert_array_equal(fast, ref)
+    topo = PartTopology.build(tri, pr)
+    for fast in (silhouette_errors(wv, pr, cams, obs), silhouette_errors(wv, pr, cams, obs, topology=topo),
+                 silhouette_errors(wv, pr, cams, obs, triangles=tri)):
+        assert fast.shape == (len(wv), cams.n) and fast.dtype == np.int64
+        np.testing.assert_array_equal(fast, ref)
     if kind == "empty":
         masks = reference_masks(wv, pr, tri, cams)
         np.testing.assert_array_equal(fast, masks.sum(axis=(2, 3)))  # error = rendered area
@@ -59,9 +63,9 @@ def test_downsampled_scale(setup, scale):
     block = BlockingLayer.from_cameras(cams, _occluders(cams)).mask
     obs = ObservationFrame.build(fg, block, scale=scale)
     assert obs.fg.shape[1:] == (-(-SIZE[1] // scale), -(-SIZE[0] // scale))
-    fast = silhouette_errors(wv, pr, cams, obs)
     ref = silhouette_errors_reference(wv, pr, tri, cams, obs)
-    np.testing.assert_array_equal(fast, ref)
+    np.testing.assert_array_equal(silhouette_errors(wv, pr, cams, obs), ref)
+    np.testing.assert_array_equal(silhouette_errors(wv, pr, cams, obs, triangles=tri), ref)
     # the true pose scores better than perturbed ones at every scale
     obs_self = ObservationFrame.build(reference_masks(wv[:1], pr, tri, cams)[0], scale=scale)
     e = silhouette_errors(wv, pr, cams, obs_self).sum(axis=1)
@@ -111,8 +115,9 @@ def test_random_convex_parts_many_poses():
     wv = random_poses(rng, v, pr, 12, sigma_rot=1.0, sigma_pos=0.1, sigma_root=0.4)
     fg = reference_masks(wv[:1], pr, tri, cams)[0] ^ (rng.random((2, 80, 96)) < 0.05)
     obs = ObservationFrame.build(fg)
-    np.testing.assert_array_equal(silhouette_errors(wv, pr, cams, obs),
-                                  silhouette_errors_reference(wv, pr, tri, cams, obs))
+    ref = silhouette_errors_reference(wv, pr, tri, cams, obs)
+    np.testing.assert_array_equal(silhouette_errors(wv, pr, cams, obs), ref)
+    np.testing.assert_array_equal(silhouette_errors(wv, pr, cams, obs, triangles=tri), ref)
 
 
 def test_naive_baseline_close_to_exact(setup):
@@ -141,3 +146,69 @@ def test_errors_and_config(setup):
         LikelihoodConfig(scale=3)
     assert LikelihoodConfig().scale == 1
     assert silhouette_errors(wv[:0], pr, cams, ObservationFrame.build(fg)).shape == (0, cams.n)
+
+
+def test_bit_rows_and_popcount():
+    from pfmocap.observe._kernels import popcount
+
+    rng = np.random.default_rng(14)
+    fg = rng.random((2, 9, 131)) < 0.5  # 131 columns: a partial last word
+    block = rng.random(fg.shape) < 0.7
+    obs = ObservationFrame.build(fg, block)
+    bits = obs.bits
+    assert bits.shape == (2, 9, 3, 2) and bits.dtype == np.uint64
+    for k, m in ((0, block), (1, fg & block)):
+        pad = np.zeros(m.shape[:2] + (3 * 64,), bool)
+        pad[..., :131] = m
+        want = np.packbits(pad.reshape(2, 9, 3, 64), axis=-1, bitorder="little").view(np.uint64)[..., 0]
+        np.testing.assert_array_equal(bits[..., k], want)
+    for x in (0, 1, 2**63, 2**64 - 1, *rng.integers(0, 2**63, 20, dtype=np.uint64)):
+        assert popcount(np.uint64(x)) == bin(int(x)).count("1")
+
+
+def test_fold_path_integer_ties_and_degenerate_faces():
+    """Vertices projecting exactly onto integer pixels (edge-on faces, collinear points, pixel
+    centres on edges): fold-edge path == reference, where the hull path may drop collinear points."""
+    from pfmocap.render import CameraArrays
+    from pfmocap.render.synthetic import assemble, convex_solid
+
+    rng = np.random.default_rng(15)
+    cams = CameraArrays(np.eye(3)[None], np.zeros((1, 5)), np.eye(3)[None], np.zeros((1, 3)), [[40, 30]])
+    solids = []
+    for _ in range(6):
+        uv = rng.integers(-4, 44, (8, 2)).astype(float)
+        uv = np.concatenate([uv, uv[:5]])  # the same pixel at two depths: edge-on faces
+        z = np.concatenate([rng.choice([1.0, 2.0, 4.0], 8), np.full(5, 8.0)])
+        solids.append(convex_solid(np.column_stack([uv * z[:, None], z])))
+    v, pr, tri = assemble(solids)
+    wv = v[None]
+    fg = rng.random((1, 30, 40)) < 0.3
+    obs = ObservationFrame.build(fg)
+    ref = silhouette_errors_reference(wv, pr, tri, cams, obs)
+    np.testing.assert_array_equal(silhouette_errors(wv, pr, cams, obs, triangles=tri), ref)
+
+
+def test_topology_mismatch_is_a_shape_error(setup):
+    _v, pr, tri, cams, wv, fg = setup
+    obs = ObservationFrame.build(fg)
+    topo = PartTopology.build(tri[: len(tri) // 2], pr[: len(pr) // 2])
+    with pytest.raises(ShapeError):
+        silhouette_errors(wv, pr, cams, obs, topology=topo)
+    with pytest.raises(ShapeError):
+        silhouette_errors(wv, pr, cams, obs, topology="not a topology")
+
+
+def test_breakdown_helper_equals_kernel(setup):
+    from pfmocap.observe import _kernels
+
+    _v, pr, tri, cams, wv, fg = setup
+    obs = ObservationFrame.build(fg)
+    topo = PartTopology.build(tri, pr)
+    out = np.zeros((len(wv), cams.n, 2), np.int64)
+    _kernels.breakdown_kernel(3, wv, pr, *topo.kernel_args(), cams.K, cams.dist, cams.R, cams.t, cams.size,
+                              0.05, obs.bits, out)
+    want = silhouette_errors(wv, pr, cams, obs, topology=topo)
+    np.testing.assert_array_equal(out[..., 0] + obs.count_fb - 2 * out[..., 1], want)
+    _kernels.breakdown_kernel(2, wv, pr, *topo.kernel_args(), cams.K, cams.dist, cams.R, cams.t, cams.size,
+                              0.05, obs.bits, out)
+    assert not out.any()

@@ -1,4 +1,5 @@
-"""Render stage: projection vs cv2, and exact agreement of the span path with the triangle reference."""
+"""Render stage: projection vs cv2, and exact agreement of both span paths (fold edges with a
+PartTopology, convex hulls without) with the triangle reference."""
 
 import cv2
 import numpy as np
@@ -78,9 +79,9 @@ def test_spans_equal_triangle_reference_random_poses(body, cams):
     v, pr, tri = body
     wv = random_poses(np.random.default_rng(2), v, pr, 4, sigma_root=0.6)  # some parts leave the image
     ref = reference_masks(wv, pr, tri, cams)
-    fast = render_masks(wv, pr, cams)
     assert ref.any()
-    np.testing.assert_array_equal(fast, ref)
+    np.testing.assert_array_equal(render_masks(wv, pr, cams), ref)
+    np.testing.assert_array_equal(render_masks(wv, pr, cams, triangles=tri), ref)
 
 
 def test_parts_partly_outside_and_behind_camera(cams):
@@ -95,16 +96,16 @@ def test_parts_partly_outside_and_behind_camera(cams):
     uv, drawable = project_mesh(cams, v[None], pr)
     assert not drawable[0, 0, 0] and not drawable[0, 0, 1] and drawable[0, 0, 3]
     ref = reference_masks(v[None], pr, tri, cams)
-    sr = rasterize_spans(v[None], pr, cams)
-    np.testing.assert_array_equal(sr.masks(), ref)
     assert ref[0, 0].any()
-    assert sr.y0[0, 0, 0] > sr.y1[0, 0, 0] and sr.y0[0, 0, 1] > sr.y1[0, 0, 1]  # not drawn
-    # per-part masks are each part's own reference raster
-    parts = sr.part_masks(0, 0)
-    for q in range(len(pr)):
-        sub = tri[(tri[:, 0] >= pr[q, 0]) & (tri[:, 0] < pr[q, 1])]
-        want = rasterize_triangles(uv[0, 0], sub, SIZE) if drawable[0, 0, q] else np.zeros(parts[q].shape, bool)
-        np.testing.assert_array_equal(parts[q], want)
+    for sr in (rasterize_spans(v[None], pr, cams), rasterize_spans(v[None], pr, cams, triangles=tri)):
+        np.testing.assert_array_equal(sr.masks(), ref)
+        assert sr.y0[0, 0, 0] > sr.y1[0, 0, 0] and sr.y0[0, 0, 1] > sr.y1[0, 0, 1]  # not drawn
+        # per-part masks are each part's own reference raster
+        parts = sr.part_masks(0, 0)
+        for q in range(len(pr)):
+            sub = tri[(tri[:, 0] >= pr[q, 0]) & (tri[:, 0] < pr[q, 1])]
+            want = rasterize_triangles(uv[0, 0], sub, SIZE) if drawable[0, 0, q] else np.zeros(parts[q].shape, bool)
+            np.testing.assert_array_equal(parts[q], want)
 
 
 def test_near_plane_rule_same_on_both_paths(body, cams):
@@ -112,8 +113,9 @@ def test_near_plane_rule_same_on_both_paths(body, cams):
     C0 = -cams.R[1].T @ cams.t[1]
     # move the body so that the camera sits inside it: many parts straddle z = near
     wv = (v - v.mean(axis=0) + C0)[None]
-    np.testing.assert_array_equal(render_masks(wv, pr, cams, near=0.05),
-                                  reference_masks(wv, pr, tri, cams, near=0.05))
+    ref = reference_masks(wv, pr, tri, cams, near=0.05)
+    np.testing.assert_array_equal(render_masks(wv, pr, cams, near=0.05), ref)
+    np.testing.assert_array_equal(render_masks(wv, pr, cams, near=0.05, triangles=tri), ref)
 
 
 def test_hulls_2d_integer_vertices_ties(tmp_path):
