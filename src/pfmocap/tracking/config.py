@@ -61,6 +61,13 @@ class OutputConfig:
             raise ConfigError("output.overlay_every must be >= 0")
 
 
+#: The hierarchical strategy as tuned on silhouettes (synthetic humaneva-walk, 40 frames; the
+#: library defaults were tuned on a toy problem): a short covariance-scaled torso stage (the
+#: paper's choice) leaves more particles for the limb pipelines. Measured: torso_layers 6 /
+#: constant noise 42.6 mm, 3 / covariance 36.3 mm mean error (one seed; seeds differ by ~5 mm).
+TRACKER_HIERARCHICAL = HierarchicalConfig(torso_layers=3, torso_variant="covariance", variant="covariance")
+
+
 @dataclass(frozen=True)
 class TrackConfig:
     """Everything that determines a tracking run (with the session and the frame range).
@@ -86,7 +93,7 @@ class TrackConfig:
     sir: SirConfig = field(default_factory=SirConfig)
     apf: ApfConfig = field(default_factory=ApfConfig)
     ps: PsConfig = field(default_factory=PsConfig)
-    hierarchical: HierarchicalConfig = field(default_factory=HierarchicalConfig)
+    hierarchical: HierarchicalConfig = field(default_factory=lambda: TRACKER_HIERARCHICAL)
 
     def __post_init__(self):
         if self.particles < 1 or self.layers < 1 or self.chunk < 1:
