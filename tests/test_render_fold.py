@@ -126,11 +126,11 @@ def test_fold_edge_extents_equal_all_edges(body, cams):
             for q, (s, e) in enumerate(pr):
                 ts, te = topo.part_tris[q]
                 es, ee = topo.part_edges[q]
-                xl = np.full(H, 5.0)
-                xr = np.full(H, -5.0)
+                ext = np.full((2, H), 5.0)
                 ymin, ymax = uy[s:e].min(), uy[s:e].max()
                 r0, r1 = fold_edge_extents(ux, uy, topo.triangles, ts, te, topo.edges, topo.edge_t0, topo.edge_t1,
-                                           topo.edge_flip, topo.edge_dir, es, ee, ymin, ymax, H, sign, prod, xl, xr)
+                                           topo.edge_flip, topo.edge_dir, es, ee, ymin, ymax, H, sign, prod, ext)
+                xl, xr = -ext[0], ext[1]
                 wl, wr = _all_edge_extents(ux, uy, topo.triangles[ts:te], H)
                 assert (r0, r1) == row_range(ymin, ymax, H)
                 np.testing.assert_array_equal(xl[r0:r1 + 1], wl[r0:r1 + 1])
@@ -150,7 +150,7 @@ def test_extents_to_spans_vs_numpy():
     xl[3], xr[3] = np.inf, -np.inf  # no edge on this row
     sa = np.zeros(50, np.int64)
     sb = np.zeros(50, np.int64)
-    extents_to_spans(2, 47, xl, xr, 40, sa, sb)
+    extents_to_spans(2, 47, np.stack([-xl, xr]), 40, sa, sb)
     for r in range(2, 48):
         want = pixel_span(xl[r], xr[r], 40) if xl[r] <= xr[r] else (1, 0)
         if want[0] > want[1]:

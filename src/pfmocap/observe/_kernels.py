@@ -65,14 +65,14 @@ def row_bitmasks(fg, block, bits):
 
 
 @njit(cache=True, error_model="numpy")
-def _or_extents(r0, r1, xl, xr, W, rowbits, wlo, whi):
-    """OR the pixel spans of the row extents xl, xr (H,) over rows r0..r1 (the same rule as
+def _or_extents(r0, r1, ext, W, rowbits, wlo, whi):
+    """OR the pixel spans of the row extents ext (2, H) (-xl, xr) over rows r0..r1 (the same rule as
     ``pfmocap.render._kernels.extents_to_spans``) into rowbits (H, NW) uint64, widening each
     row's touched word range wlo[r]..whi[r]."""
     full = ~np.uint64(0)
     for r in range(r0, r1 + 1):
-        lo = xl[r]
-        hi = xr[r]
+        lo = -ext[0, r]
+        hi = ext[1, r]
         if not (lo <= hi):
             continue
         a, b = _pixel_span(lo, hi, W)
@@ -114,7 +114,7 @@ def _count_bits(rmin, rmax, bits, rowbits, wlo, whi):
 
 @njit(cache=True, error_model="numpy")
 def _one_render_edges(xyz, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
-                      K, dist, R, t, W, H, near, bits, uvz, sign, prod, fl, fr, rowbits, wlo, whi):
+                      K, dist, R, t, W, H, near, bits, uvz, sign, prod, ext, rowbits, wlo, whi):
     """|P&B| and |P&F&B| of one pose (xyz (3, V) world SoA) in one camera, spans from fold edges."""
     Q = part_ranges.shape[0]
     ux = uvz[0]
@@ -141,9 +141,9 @@ def _one_render_edges(xyz, part_ranges, tri, part_tris, edges, et0, et1, eflip, 
         if not ok:
             continue
         r0, r1 = fold_edge_extents(ux, uy, tri, part_tris[q, 0], part_tris[q, 1], edges, et0, et1, eflip, edir,
-                                   part_edges[q, 0], part_edges[q, 1], ymin, ymax, H, sign, prod, fl, fr)
+                                   part_edges[q, 0], part_edges[q, 1], ymin, ymax, H, sign, prod, ext)
         if r0 <= r1:
-            _or_extents(r0, r1, fl, fr, W, rowbits, wlo, whi)
+            _or_extents(r0, r1, ext, W, rowbits, wlo, whi)
             rmin = min(rmin, r0)
             rmax = max(rmax, r1)
     return _count_bits(rmin, rmax, bits, rowbits, wlo, whi)
@@ -172,8 +172,7 @@ def silhouette_edges_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
     E = edges.shape[0]
     sign = np.zeros((n_chunks, T + 1))
     prod = np.empty((n_chunks, max(E, 1)))
-    fl = np.empty((n_chunks, Hm))
-    fr = np.empty((n_chunks, Hm))
+    ext = np.empty((n_chunks, 2, Hm))
     rowbits = np.zeros((n_chunks, Hm, NW), np.uint64)
     wlo = np.full((n_chunks, Hm), NW, np.int64)
     whi = np.full((n_chunks, Hm), -1, np.int64)
@@ -185,7 +184,7 @@ def silhouette_edges_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
             for c in range(C):
                 pb, pfb = _one_render_edges(xyz[k], part_ranges, tri, part_tris, edges, et0, et1, eflip, edir,
                                             part_edges, K[c], dist[c], R[c], t[c], size[c, 0], size[c, 1], near,
-                                            bits[c], uvz[k], sign[k], prod[k], fl[k], fr[k], rowbits[k], wlo[k], whi[k])
+                                            bits[c], uvz[k], sign[k], prod[k], ext[k], rowbits[k], wlo[k], whi[k])
                 out[p, c] = pb + count_fb[c] - 2 * pfb
 
 
@@ -337,8 +336,7 @@ def breakdown_kernel(stage, wv, part_ranges, tri, part_tris, edges, et0, et1, ef
     uvz = np.empty((3, V))
     sign = np.zeros(T + 1)
     prod = np.empty(max(E, 1))
-    fl = np.empty(Hm)
-    fr = np.empty(Hm)
+    ext = np.empty((2, Hm))
     rowbits = np.zeros((Hm, NW), np.uint64)
     wlo = np.full(Hm, NW, np.int64)
     whi = np.full(Hm, -1, np.int64)
@@ -369,9 +367,9 @@ def breakdown_kernel(stage, wv, part_ranges, tri, part_tris, edges, et0, et1, ef
                     continue
                 r0, r1 = fold_edge_extents(uvz[0], uvz[1], tri, part_tris[q, 0], part_tris[q, 1], edges,
                                            et0, et1, eflip, edir, part_edges[q, 0], part_edges[q, 1],
-                                           ymin, ymax, H, sign, prod, fl, fr)
+                                           ymin, ymax, H, sign, prod, ext)
                 if stage >= 3 and r0 <= r1:
-                    _or_extents(r0, r1, fl, fr, W, rowbits, wlo, whi)
+                    _or_extents(r0, r1, ext, W, rowbits, wlo, whi)
                     rmin = min(rmin, r0)
                     rmax = max(rmax, r1)
             out[p, c, 0] = 0

@@ -409,26 +409,26 @@ def triangle_signs(ux, uy, tri, ts, te, sign):
 
 
 @njit(cache=True, error_model="numpy")
-def fold_edge_extents(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee, ymin, ymax, H, sign, prod, xl, xr):
-    """Per-row x extent of one part from its fold edges: xl[r], xr[r] for the rows r0..r1 it
-    returns (r0 > r1: nothing visible; xl > xr: no edge on that row).
+def fold_edge_extents(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee, ymin, ymax, H, sign, prod, ext):
+    """Per-row x extent of one part from its fold edges: ext[0, r] = -xl, ext[1, r] = xr for the
+    rows r0..r1 it returns (r0 > r1: nothing visible; -inf: no edge on that row).
 
     ux, uy (V,) projected vertices; tri (T, 3) triangles, the part's rows ts:te; edges
     (E, 6) int64 (a, b, t0, t1, flip, dir0), the part's rows es:ee, with the columns t0, t1
     (t1 = T where missing), flip, dir0 also as contiguous (E,) arrays et0, et1 (int64),
     eflip, edir (float64) (see ``PartTopology``); ymin, ymax the part's vertex y range.
-    Scratch: sign (>= T + 1,) float with sign[T] = 0, prod (>= ee - es,) float; output xl,
-    xr (>= H,) float. Per row, xl / xr are the extreme intersections of the fold
-    edges (= the reference's min / max over every edge), with the canonical edge formula
-    (endpoints exact).
+    Scratch: sign (>= T + 1,) float with sign[T] = 0, prod (>= ee - es,) float; output ext
+    (2, >= H) float. Per row, xl / xr are the extreme intersections of the fold edges (= the
+    reference's min / max over every edge), with the canonical edge formula (endpoints
+    exact). xl is kept negated (exact in IEEE) so both chains update with one branch-free max.
     """
     r0, r1 = _row_range(ymin, ymax, H)
     if r0 > r1:
         return r0, r1
     triangle_signs(ux, uy, tri, ts, te, sign)
     for r in range(r0, r1 + 1):
-        xl[r] = np.inf
-        xr[r] = -np.inf
+        ext[0, r] = -np.inf
+        ext[1, r] = -np.inf
     # orientation product per edge (a branch-free, vectorizable pass); sign[T] = 0 stands
     # for the missing second triangle
     for i in range(es, ee):
@@ -441,16 +441,18 @@ def fold_edge_extents(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee,
         # triangles, edges without exactly two triangles and horizontal edges: both.
         if prod[i - es] > 0.0:
             continue
-        sd = 0
-        if sign[et1[i]] != 0.0:
-            d = sign[et0[i]] * edir[i] * (uy[edges[i, 1]] - uy[edges[i, 0]])
-            sd = 1 if d > 0.0 else (-1 if d < 0.0 else 0)
-        ax, ay, bx, by = _canonical(ux[edges[i, 0]], uy[edges[i, 0]], ux[edges[i, 1]], uy[edges[i, 1]])
+        ia = edges[i, 0]
+        ib = edges[i, 1]
+        d = sign[et0[i]] * edir[i] * (uy[ib] - uy[ia])
+        both = sign[et1[i]] == 0.0 or d == 0.0
+        c0 = 0 if (both or d < 0.0) else 1  # chains c0..c1: 0 = left (-x), 1 = right (x)
+        c1 = 1 if (both or d > 0.0) else 0
+        ax, ay, bx, by = _canonical(ux[ia], uy[ia], ux[ib], uy[ib])
         if ay == by:  # horizontal: only on an integer row, both endpoints (ax <= bx)
             e0, e1 = _row_range(ay, ay, H)
             for r in range(e0, e1 + 1):
-                xl[r] = min(xl[r], ax)
-                xr[r] = max(xr[r], bx)
+                ext[0, r] = max(ext[0, r], -ax)
+                ext[1, r] = max(ext[1, r], bx)
             continue
         e0, e1 = _row_range(ay, by, H)
         if e0 > e1:
@@ -459,27 +461,23 @@ def fold_edge_extents(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee,
         # interior rows ay < r < by: the plain formula; the end rows through _edge_x (exact endpoints)
         x0 = _edge_x(ax, ay, bx, by, k, float(e0))
         x1 = _edge_x(ax, ay, bx, by, k, float(e1))
-        if sd <= 0:
+        for ch in range(c0, c1 + 1):
+            g = 2.0 * ch - 1.0
+            row = ext[ch]
             for r in range(e0 + 1, e1):
-                x = ax + (float(r) - ay) * k
-                xl[r] = x if x < xl[r] else xl[r]
-            xl[e0] = min(xl[e0], x0)
-            xl[e1] = min(xl[e1], x1)
-        if sd >= 0:
-            for r in range(e0 + 1, e1):
-                x = ax + (float(r) - ay) * k
-                xr[r] = x if x > xr[r] else xr[r]
-            xr[e0] = max(xr[e0], x0)
-            xr[e1] = max(xr[e1], x1)
+                x = g * (ax + (float(r) - ay) * k)
+                row[r] = x if x > row[r] else row[r]
+            row[e0] = max(row[e0], g * x0)
+            row[e1] = max(row[e1], g * x1)
     return r0, r1
 
 
 @njit(cache=True, error_model="numpy")
-def extents_to_spans(r0, r1, xl, xr, W, sa, sb):
-    """Pixel spans sa[r]..sb[r] (a > b: empty) of the row extents xl, xr (H,) over rows r0..r1."""
+def extents_to_spans(r0, r1, ext, W, sa, sb):
+    """Pixel spans sa[r]..sb[r] (a > b: empty) of the row extents ext (2, H) (-xl, xr) over rows r0..r1."""
     for r in range(r0, r1 + 1):
-        lo = xl[r]
-        hi = xr[r]
+        lo = -ext[0, r]
+        hi = ext[1, r]
         a, b = _pixel_span(lo, hi, W)
         if not (lo <= hi):
             a = 1
@@ -490,14 +488,14 @@ def extents_to_spans(r0, r1, xl, xr, W, sa, sb):
 
 @njit(cache=True, error_model="numpy")
 def fold_edge_row_spans(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee, ymin, ymax, H, W,
-                        sign, prod, xl, xr, sa, sb):
+                        sign, prod, ext, sa, sb):
     """Integer pixel span per row of one part from its fold edges (:func:`fold_edge_extents`
     then :func:`extents_to_spans`): writes sa[r], sb[r] (a > b: empty row) for the rows r0..r1
     it returns (r0 > r1: nothing visible). Scratch as :func:`fold_edge_extents`.
     """
     r0, r1 = fold_edge_extents(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee, ymin, ymax, H,
-                               sign, prod, xl, xr)
-    extents_to_spans(r0, r1, xl, xr, W, sa, sb)
+                               sign, prod, ext)
+    extents_to_spans(r0, r1, ext, W, sa, sb)
     return r0, r1
 
 
@@ -520,8 +518,7 @@ def fold_span_raster_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
     E = edges.shape[0]
     sign = np.zeros((P, T + 1))
     prod = np.empty((P, max(E, 1)))
-    fl = np.empty((P, Hm))
-    fr = np.empty((P, Hm))
+    ext = np.empty((P, 2, Hm))
     for p in prange(P):
         split_xyz(wv[p], xyz[p, 0], xyz[p, 1], xyz[p, 2])
         for c in range(C):
@@ -546,7 +543,7 @@ def fold_span_raster_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
                     continue
                 r0, r1 = fold_edge_row_spans(uvz[p, 0], uvz[p, 1], tri, part_tris[q, 0], part_tris[q, 1],
                                              edges, et0, et1, eflip, edir, part_edges[q, 0], part_edges[q, 1],
-                                             ymin, ymax, size[c, 1], size[c, 0], sign[p], prod[p], fl[p], fr[p],
+                                             ymin, ymax, size[c, 1], size[c, 0], sign[p], prod[p], ext[p],
                                              xa[p, c, q], xb[p, c, q])
                 if r0 <= r1:
                     y0[p, c, q] = r0
