@@ -163,7 +163,7 @@ def test_bit_rows_and_popcount():
         want = np.packbits(pad.reshape(2, 9, 3, 64), axis=-1, bitorder="little").view(np.uint64)[..., 0]
         np.testing.assert_array_equal(bits[..., k], want)
     for x in (0, 1, 2**63, 2**64 - 1, *rng.integers(0, 2**63, 20, dtype=np.uint64)):
-        assert popcount(np.uint64(x)) == bin(int(x)).count("1")
+        assert popcount(np.uint64(x)) == int(x).bit_count()
 
 
 def test_fold_path_integer_ties_and_degenerate_faces():

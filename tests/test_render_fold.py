@@ -23,7 +23,7 @@ def cams():
 
 
 def test_topology_vs_brute_force(body):
-    v, pr, tri = body
+    _v, pr, tri = body
     topo = PartTopology.build(tri, pr)
     T = len(tri)
     # triangles grouped by part, same multiset
@@ -66,7 +66,7 @@ def test_topology_open_and_inconsistent_meshes():
 
 
 def _uv(body, cams, seed, c=0):
-    v, pr, tri = body
+    v, pr, _tri = body
     wv = random_poses(np.random.default_rng(seed), v, pr, 1, sigma_rot=0.8, sigma_root=0.3)
     uv, _ = project_points(wv, cams)
     return wv, uv[0, c, :, 0].copy(), uv[0, c, :, 1].copy()
@@ -75,7 +75,7 @@ def _uv(body, cams, seed, c=0):
 def test_triangle_signs_vs_numpy(body, cams):
     from pfmocap.render._kernels import triangle_signs
 
-    v, pr, tri = body
+    _v, _pr, tri = body
     _, ux, uy = _uv(body, cams, 22)
     ux[5] = ux[4]  # a few exactly degenerate triangles: a repeated vertex
     uy[5] = uy[4]
@@ -114,7 +114,7 @@ def test_fold_edge_extents_equal_all_edges(body, cams):
     """The fold edges alone give exactly the per-row min / max over all edges of a part."""
     from pfmocap.render._kernels import fold_edge_extents
 
-    v, pr, tri = body
+    _v, pr, tri = body
     topo = PartTopology.build(tri, pr)
     H = SIZE[1]
     sign = np.zeros(len(tri) + 1)

@@ -1,10 +1,12 @@
 """numba kernels of the fast silhouette error (private; see ``pfmocap.observe.silhouette``).
 
 Per pose (prange, in chunks with preallocated per-chunk scratch) and camera: project the
-vertices, row spans per part (``pfmocap.render._kernels``: from the part's fold edges, or
-from the convex hull of its projected vertices on the older path), union the parts' spans
-per row (a short sorted list merge, no double count) and count |P&B|, |P&F&B| from the
-per-row prefix sums over the covered rows only.
+vertices, then per part the row spans. Fast path (``silhouette_edges_kernel``): spans from
+the part's fold edges (``pfmocap.render._kernels.fold_edge_extents``), ORed into per-row
+bit words, |P&B| and |P&F&B| by popcount against the bit-packed B and F & B rows (the
+union costs nothing extra). Older path (``silhouette_kernel``): convex hull of the part's
+projected vertices, spans merged per row in short sorted lists, counted with per-row
+prefix sums.
 """
 
 from __future__ import annotations
@@ -89,10 +91,8 @@ def _or_extents(r0, r1, ext, W, rowbits, wlo, whi):
             for w in range(wa + 1, wb):
                 rowbits[r, w] = full
             rowbits[r, wb] |= mb
-        if wa < wlo[r]:
-            wlo[r] = wa
-        if wb > whi[r]:
-            whi[r] = wb
+        wlo[r] = min(wlo[r], wa)
+        whi[r] = max(whi[r], wb)
 
 
 @njit(cache=True, error_model="numpy")
@@ -163,7 +163,6 @@ def silhouette_edges_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
     P = wv.shape[0]
     V = wv.shape[1]
     C = K.shape[0]
-    Q = part_ranges.shape[0]
     T = tri.shape[0]
     Hm = bits.shape[1]
     xyz = np.empty((n_chunks, 3, V))

@@ -466,7 +466,7 @@ def fold_edge_extents(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee,
             row = ext[ch]
             for r in range(e0 + 1, e1):
                 x = g * (ax + (float(r) - ay) * k)
-                row[r] = x if x > row[r] else row[r]
+                row[r] = max(row[r], x)
             row[e0] = max(row[e0], g * x0)
             row[e1] = max(row[e1], g * x1)
     return r0, r1
