@@ -37,7 +37,6 @@ from pfmocap.tracking.scoring import BodyModel, SilhouetteScore
 
 log = logging.getLogger(__name__)
 
-_SEX = {"m": "male", "f": "female", "male": "male", "female": "female"}  # subject.toml -> BodySize
 DIAG_COLUMNS = ("frame", "seconds", "evaluations", "best_error_px", "estimate_error_px")
 
 
@@ -135,7 +134,7 @@ class Tracker:
             raise SessionError("no init_joints.csv: the tracker needs approximate joints of the first "
                                "frame to start (see docs/session-format.md)", self.session.root)
         row = init.positions[0] @ self.A.T
-        sex = _SEX.get(subject.get("sex"))
+        sex = subject.get("sex")
         fit = fit_to_joints(self.skeleton, row, height_m=height, sex=sex)
         pose = fit.pose.copy()
         if self.init_pose_offset is not None:
