@@ -1,9 +1,10 @@
 """Silhouette shape likelihood (paper eqs. 3-4): e_S = sum_c COUNT((I_P XOR I_F) AND I_B).
 
-With per-row prefix sums of B and F&B prepared once per frame, the error of a rendered
-silhouette P is |P&B| + |F&B| - 2 |P&F&B|, where the two P terms are summed over P's
-row spans only. Two implementations agree exactly: a dense per-triangle reference and a
-numba span kernel (``silhouette_errors``).
+With B and F&B prepared once per frame (per-row prefix sums, and bit-packed rows), the
+error of a rendered silhouette P is |P&B| + |F&B| - 2 |P&F&B|, where the two P terms are
+summed over P's row spans only. A dense per-triangle reference and the numba span kernels
+(``silhouette_errors``: fold edges + bit rows with ``topology=``, else convex hulls +
+prefix sums) compute it.
 """
 
 from __future__ import annotations
@@ -169,8 +170,9 @@ def silhouette_errors(world_vertices, part_ranges, cams, obs: ObservationFrame,
     obs : ObservationFrame of the current frame.
     near : near plane (m).
     topology : ``PartTopology.build(triangles, part_ranges)``, built once per mesh: spans
-        from the parts' fold edges (about 2x faster). Or ``triangles (T, 3)``: a topology is
-        built and memoized. Neither: the older convex-hull path (same result).
+        from the parts' fold edges, counted on bit rows (faster, and exact where the hull
+        path drops collinear hull points). Or ``triangles (T, 3)``: a topology is built and
+        memoized on the array contents. Neither: the older convex-hull path.
 
     Returns
     -------
