@@ -84,13 +84,12 @@ def _or_extents(r0, r1, ext, W, rowbits, wlo, whi):
         wb = b >> 6
         ma = full << np.uint64(a & 63)
         mb = full >> np.uint64(63 - (b & 63))
-        if wa == wb:
-            rowbits[r, wa] |= ma & mb
-        else:
-            rowbits[r, wa] |= ma
-            for w in range(wa + 1, wb):
-                rowbits[r, w] = full
-            rowbits[r, wb] |= mb
+        same = wa == wb
+        # branch-free: one word gets ma & mb twice, or the two end words get ma / mb
+        rowbits[r, wa] |= ma & (mb if same else full)
+        rowbits[r, wb] |= mb & (ma if same else full)
+        for w in range(wa + 1, wb):
+            rowbits[r, w] = full
         wlo[r] = min(wlo[r], wa)
         whi[r] = max(whi[r], wb)
 
