@@ -463,12 +463,11 @@ def fold_edge_extents(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee,
         x1 = _edge_x(ax, ay, bx, by, k, float(e1))
         for ch in range(c0, c1 + 1):
             g = 2.0 * ch - 1.0
-            row = ext[ch]
             for r in range(e0 + 1, e1):
                 x = g * (ax + (float(r) - ay) * k)
-                row[r] = max(row[r], x)
-            row[e0] = max(row[e0], g * x0)
-            row[e1] = max(row[e1], g * x1)
+                ext[ch, r] = max(ext[ch, r], x)
+            ext[ch, e0] = max(ext[ch, e0], g * x0)
+            ext[ch, e1] = max(ext[ch, e1], g * x1)
     return r0, r1
 
 
