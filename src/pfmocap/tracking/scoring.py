@@ -17,20 +17,24 @@ from pfmocap.body.surface import BodyMesh, build_mesh, posed_vertices
 from pfmocap.errors import check_array
 from pfmocap.observe.silhouette import ObservationFrame, silhouette_errors
 from pfmocap.render.project import CameraArrays
-from pfmocap.render.spans import render_masks
+from pfmocap.render.spans import PartTopology, render_masks
 
 
 @dataclass(frozen=True, eq=False)
 class BodyModel:
-    """A sized body: skeleton (DOFs), segment sizes and the surface mesh built from them."""
+    """A sized body: skeleton (DOFs), segment sizes, the surface mesh built from them and the
+    mesh's per-part edge topology (the fast likelihood path's fold edges)."""
 
     skeleton: Skeleton
     size: BodySize
     mesh: BodyMesh
+    topology: PartTopology
 
     @classmethod
     def build(cls, skeleton: Skeleton, size: BodySize) -> "BodyModel":
-        return cls(skeleton, size, build_mesh(skeleton, size))
+        mesh = build_mesh(skeleton, size)
+        return cls(skeleton, size, mesh,
+                   PartTopology.build(mesh.triangles, mesh.part_ranges, mesh.n_vertices))
 
     def transforms(self, poses: np.ndarray) -> np.ndarray:
         """(P, D) poses -> (P, B, 4, 4) world bone transforms."""
@@ -46,7 +50,8 @@ class BodyModel:
 
     def masks(self, pose: np.ndarray, cams: CameraArrays) -> np.ndarray:
         """(D,) pose -> (C, H, W) bool silhouettes (the fast path's coverage rule)."""
-        return render_masks(self.vertices(np.asarray(pose)[None]), self.mesh.part_ranges, cams)[0]
+        return render_masks(self.vertices(np.asarray(pose)[None]), self.mesh.part_ranges, cams,
+                            topology=self.topology)[0]
 
 
 class SilhouetteScore:
@@ -81,7 +86,7 @@ class SilhouetteScore:
         for s in range(0, poses.shape[0], self.chunk):
             wv = self.body.vertices(poses[s:s + self.chunk])
             out[s:s + self.chunk] = silhouette_errors(wv, self.body.mesh.part_ranges, self.cams,
-                                                      self.obs, **kw)
+                                                      self.obs, topology=self.body.topology, **kw)
         self.calls += 1
         self.evaluations += poses.shape[0]
         return out
