@@ -23,13 +23,17 @@ _PRESET_HELP = "\n".join(f"  {k:<14} {v[0]}" for k, v in PRESETS.items())
               help="Use this calibration file (toml, HumanEva .cal, Qualisys, OpenCV yml) instead of --rig.")
 @click.option("--motion", type=click.Choice(["walk", "reach", "pickup", "turn"]), help="Built-in motion.")
 @click.option("--bvh", type=click.Path(exists=True, dir_okay=False), help="Render this BVH motion instead.")
+@click.option("--bvh-skip", type=click.IntRange(min=0),
+              help="Leading BVH frames to drop (e.g. 1 for the iClone files' prepended T-pose).")
+@click.option("--bvh-scale", type=click.FloatRange(min=0),
+              help="The BVH length unit in metres (0: guess from the skeleton's height).")
 @click.option("--frames", type=click.IntRange(min=1), help="Number of frames.")
 @click.option("--fps", type=click.FloatRange(min=0, min_open=True), help="Frame rate (Hz).")
 @click.option("--seed", type=int, help="Seed of the subject, scene details, rig jitter and noise.")
 @click.option("--scale", type=click.FloatRange(min=0, min_open=True), help="Image downscale factor (2 = half size).")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
-def synth(out, preset_name, config_file, scene, rig, calibration, motion, bvh, frames, fps, seed, scale,
-          no_progress):
+def synth(out, preset_name, config_file, scene, rig, calibration, motion, bvh, bvh_skip, bvh_scale, frames,
+          fps, seed, scale, no_progress):
     """Render a synthetic session into the folder OUT (frames, backgrounds, calibration, ground truth).
 
     Defaults: lab, humaneva rig, walk, 100 frames at 60 Hz, seed 0 (see SynthConfig).
@@ -43,7 +47,7 @@ def synth(out, preset_name, config_file, scene, rig, calibration, motion, bvh, f
         if config_file:
             cfg = _config.load_config(cfg, config_file)
         given = {"scene": scene, "rig": rig, "calibration": calibration, "motion": motion, "bvh": bvh, "frames": frames,
-                     "fps": fps, "seed": seed, "scale": scale}
+                 "bvh_skip": bvh_skip, "bvh_scale": bvh_scale, "fps": fps, "seed": seed, "scale": scale}
         cfg = dataclasses.replace(cfg, **{k: v for k, v in given.items() if v is not None})
         t0 = time.perf_counter()
         path = generate(out, cfg, progress=not no_progress)
