@@ -12,8 +12,8 @@ from pfmocap.tracking import TrackConfig, track
 from pfmocap.tracking.config import InitConfig, OutputConfig
 from pfmocap.tracking.frames import world_to_model
 
-SMALL = dict(particles=120, layers=4, masks="groundtruth", init=InitConfig(passes=2),
-             output=OutputConfig(overlays=False))
+SMALL = {"particles": 120, "layers": 4, "masks": "groundtruth", "init": InitConfig(passes=2),
+         "output": OutputConfig(overlays=False)}
 
 
 @pytest.fixture(scope="module")

@@ -27,7 +27,6 @@ from pathlib import Path
 import click
 import numpy as np
 
-
 #: CMU subject 2 walk (02_01) on the iClone rig, 60 fps, T-pose first (the shared mocap data).
 CMU_WALK = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "mocap" / "cmu" / "iclone_002_01.bvh"
 
@@ -44,16 +43,17 @@ class BenchRun:
 
 
 def default_runs() -> list[BenchRun]:
+    """The paper's comparison, most informative first (partial results stay meaningful)."""
     return [
-        BenchRun("sir", "sir", "reduced"),
+        BenchRun("hierarchical", "hierarchical", "reduced"),
+        BenchRun("ps", "ps", "reduced"),
+        BenchRun("apf-covariance", "apf", "reduced", overrides=(("variant", "covariance"),)),
         BenchRun("apf-constant", "apf", "reduced", overrides=(("variant", "constant"),)),
         BenchRun("apf-variance", "apf", "reduced", overrides=(("variant", "variance"),)),
-        BenchRun("apf-covariance", "apf", "reduced", overrides=(("variant", "covariance"),)),
-        BenchRun("ps", "ps", "reduced"),
-        BenchRun("hierarchical", "hierarchical", "reduced"),
-        BenchRun("apf-covariance full", "apf", "full", overrides=(("variant", "covariance"),)),
-        BenchRun("ps full", "ps", "full"),
+        BenchRun("sir", "sir", "reduced"),
         BenchRun("hierarchical full", "hierarchical", "full"),
+        BenchRun("ps full", "ps", "full"),
+        BenchRun("apf-covariance full", "apf", "full", overrides=(("variant", "covariance"),)),
         BenchRun("hierarchical 1/4 budget", "hierarchical", "reduced", budget_factor=0.25),
     ]
 
@@ -67,7 +67,7 @@ def run_config(run: BenchRun, seed: int, particles: int, layers: int):
     from pfmocap._config import override
     from pfmocap.tracking.config import OutputConfig, TrackConfig
 
-    p = max(8, int(round(particles * run.budget_factor)))
+    p = max(8, round(particles * run.budget_factor))
     cfg = TrackConfig(strategy=run.strategy, dof=run.dof, particles=p, layers=layers, seed=seed,
                       output=OutputConfig(overlays=False))
     if run.overrides:
@@ -101,15 +101,15 @@ def _worker(args):
 
 def summarize(results: list[dict], runs: list[BenchRun]) -> tuple[str, dict]:
     """Markdown table (mean +- std over seeds) and a JSON-friendly summary."""
-    lines = ["| configuration | DOF | budget | mean [mm] | median [mm] | offset-corr. [mm] | lost [%] "
-             "| s/frame | seeds |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [("| configuration | DOF | budget | mean [mm] | median [mm] | offset-corr. [mm] | lost [%] "
+              "| s/frame | seeds |"), "|---|---|---|---|---|---|---|---|---|"]
     summary = {}
     for run in runs:
         rs = [r for r in results if r["name"] == run.name]
         if not rs:
             continue
 
-        def ms(key, scale=1.0):
+        def ms(key, scale=1.0, rs=rs):
             v = np.array([r[key] for r in rs], float) * scale
             return float(v.mean()), float(v.std())
 
@@ -153,8 +153,8 @@ def plot(results: list[dict], runs: list[BenchRun], path: Path) -> None:
 @click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (one thread each).")
 def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
     """Compare sampling strategies at equal budgets; write results.md, results.json, a PNG."""
-    from concurrent.futures import ProcessPoolExecutor
     import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from tqdm import tqdm
 
@@ -178,20 +178,28 @@ def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
         raise click.ClickException(f"{session_dir}: needs groundtruth/joints.csv")
     segment_session(session, progress=True)  # masks cached once, shared by every worker
     runs = [r for r in default_runs() if not only or r.name in only]
+    # seed-major order: every configuration has one seed before any has two
     tasks = [(session_dir, out_dir / "runs" / f"{_slug(r.name)}_s{s}", r, s, particles, layers, 1)
-             for r in runs for s in range(seeds)]
+             for s in range(seeds) for r in runs]
     results = []
     t0 = time.perf_counter()
+
+    def write(final: bool) -> str:
+        table, summary = summarize(results, runs)
+        header = (f"# Sampling strategies at equal budgets\n\nsession: {session_dir} "
+                  f"({len(session.frame_indices)} frames, {len(session.camera_names)} cameras, "
+                  f"{session.fps:g} fps); budget {particles} x {layers} evaluations per frame; "
+                  f"{seeds} seeds; wall {time.perf_counter() - t0:.0f} s; {jobs} worker(s) x 1 thread"
+                  f"{'' if final else f'; PARTIAL: {len(results)} of {len(tasks)} runs'}\n\n")
+        (out_dir / "results.md").write_text(header + table + "\n")
+        (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
+        plot(results, runs, out_dir / "error_per_frame.png")
+        return header + table
+
     with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
-        for res in tqdm(ex.map(_worker, tasks), total=len(tasks), desc="bench strategies"):
-            results.append(res)
-    table, summary = summarize(results, runs)
-    header = (f"# Sampling strategies at equal budgets\n\nsession: {session_dir} ({len(session.frame_indices)} "
-              f"frames, {len(session.camera_names)} cameras, {session.fps:g} fps); budget "
-              f"{particles} x {layers} evaluations per frame; {seeds} seeds; wall {time.perf_counter() - t0:.0f} s; "
-              f"{jobs} worker(s) x 1 thread\n\n")
-    (out_dir / "results.md").write_text(header + table + "\n")
-    (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
-    plot(results, runs, out_dir / "error_per_frame.png")
-    click.echo(header + table)
+        futures = [ex.submit(_worker, t) for t in tasks]
+        for fut in tqdm(as_completed(futures), total=len(tasks), desc="bench strategies"):
+            results.append(fut.result())
+            write(final=False)  # an interrupted benchmark keeps what it measured
+    click.echo(write(final=True))
     click.echo(f"\nwrote {out_dir / 'results.md'}, {out_dir / 'results.json'}, {out_dir / 'error_per_frame.png'}")

@@ -43,13 +43,13 @@ class ObservationSource:
     ``"groundtruth"``: the session's ``groundtruth/masks`` (synthetic sessions, ablations).
     """
 
-    def __init__(self, session, masks: str = "segment", segment: SegmentConfig = SegmentConfig()):
+    def __init__(self, session, masks: str = "segment", segment: SegmentConfig | None = None):
         self.session = session
         self.kind = masks
         if masks == "groundtruth" and not session.has_gt_masks:
             raise SessionError("masks = 'groundtruth' but the session has no groundtruth/masks",
                                session.root)
-        self.segmenter = Segmenter(session, segment) if masks == "segment" else None
+        self.segmenter = Segmenter(session, segment or SegmentConfig()) if masks == "segment" else None
         sizes = np.array([session.image_size(c) for c in session.camera_names])
         regions = [(r.camera, r.polygon) for r in session.occluders]
         self.blocking = BlockingLayer.static(session.camera_names, sizes, regions)

@@ -31,7 +31,7 @@ class BodyModel:
     topology: PartTopology
 
     @classmethod
-    def build(cls, skeleton: Skeleton, size: BodySize) -> "BodyModel":
+    def build(cls, skeleton: Skeleton, size: BodySize) -> BodyModel:
         mesh = build_mesh(skeleton, size)
         return cls(skeleton, size, mesh,
                    PartTopology.build(mesh.triangles, mesh.part_ranges, mesh.n_vertices))

@@ -88,8 +88,9 @@ class Tracker:
     init_pose_offset : (3,) metres added to the initial root position (convergence tests)
     """
 
-    def __init__(self, session, out_dir, config: TrackConfig = TrackConfig(), frames=None,
+    def __init__(self, session, out_dir, config: TrackConfig | None = None, frames=None,
                  init_pose_offset=None):
+        config = TrackConfig() if config is None else config
         self.session = session
         self.out = Path(out_dir)
         self.config = config
@@ -297,7 +298,7 @@ class Tracker:
         return TrackResult(self.out, table.frames, joints.positions, table.poses, spf, resumed_from)
 
 
-def track(session, out_dir, config: TrackConfig = TrackConfig(), frames=None, progress: bool = True,
+def track(session, out_dir, config: TrackConfig | None = None, frames=None, progress: bool = True,
           restart: bool = False, init_pose_offset=None) -> TrackResult:
     """Track ``session`` into ``out_dir`` (resuming a compatible earlier run there)."""
     return Tracker(session, out_dir, config, frames, init_pose_offset).run(progress, restart)

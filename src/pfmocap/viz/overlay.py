@@ -12,6 +12,11 @@ SKELETON_EDGES = ((0, 1), (1, 2), (1, 3), (3, 4), (4, 5), (1, 6), (6, 7), (7, 8)
                   (0, 9), (9, 10), (10, 11), (0, 12), (12, 13), (13, 14))
 
 
+def _pt(xy) -> tuple[int, int]:
+    """Nearest integer pixel of a (2,) point (OpenCV drawing wants ints)."""
+    return int(np.rint(xy[0])), int(np.rint(xy[1]))
+
+
 def overlay_silhouette(image, model_mask, foreground=None, blocked=None,
                        color=(0, 255, 0), thickness: int = 2):
     """Draw the model silhouette outline (and optionally the foreground and blocked regions).
@@ -62,10 +67,10 @@ def draw_joints(image, uv, color=(0, 255, 255), radius: int = 3):
     ok = np.isfinite(uv).all(axis=1)
     for a, b in SKELETON_EDGES:
         if ok[a] and ok[b]:
-            cv2.line(out, tuple(int(round(v)) for v in uv[a]), tuple(int(round(v)) for v in uv[b]),
+            cv2.line(out, _pt(uv[a]), _pt(uv[b]),
                      color, 1, cv2.LINE_AA)
     for j in np.flatnonzero(ok):
-        cv2.circle(out, tuple(int(round(v)) for v in uv[j]), radius, color, -1, cv2.LINE_AA)
+        cv2.circle(out, _pt(uv[j]), radius, color, -1, cv2.LINE_AA)
     return out
 
 
