@@ -29,8 +29,12 @@ def test_outputs_follow_the_session_format(session, tmp_path):
     cfg = TrackConfig(**{**SMALL, "output": OutputConfig(overlays=True)})
     res = track(session, tmp_path / "out", cfg, progress=False)
     out = tmp_path / "out"
-    for name in ("joints.csv", "pose.csv", "motion.bvh", "run.toml", "overlay_000005.png"):
+    for name in ("joints.csv", "pose.csv", "motion.bvh", "joints.trc", "run.toml", "overlay_000005.png"):
         assert (out / name).is_file(), name
+    from pfmocap.io.trc import read_trc, trc_to_joints
+
+    back = trc_to_joints(read_trc(out / "joints.trc"))
+    np.testing.assert_allclose(back.positions, res.joints, atol=1e-6)  # world z-up: exact axis relabel
     joints = read_joints_csv(out / "joints.csv")
     np.testing.assert_array_equal(joints.frames, session.frame_indices)
     assert np.isfinite(joints.positions).all()

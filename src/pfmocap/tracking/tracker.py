@@ -5,8 +5,8 @@ Per frame: the previous posterior is propagated and refined by a sampling strate
 (:mod:`pfmocap.tracking.scoring`). Output (``OUT/``, see docs/session-format.md) is written
 frame by frame: ``joints.csv``, ``pose.csv``, ``diagnostics.csv`` and the particle state
 ``state.npz``, so an interrupted run keeps every frame written and a rerun resumes exactly
-(per-frame random generators are derived from ``(seed, frame)``). ``motion.bvh``, overlays
-and ``run.toml`` complete the folder.
+(per-frame random generators are derived from ``(seed, frame)``). ``motion.bvh``,
+``joints.trc`` (OpenSim), overlays and ``run.toml`` complete the folder.
 """
 
 from __future__ import annotations
@@ -27,7 +27,8 @@ from pfmocap.body.shape import BodySize, size_from_coefficients
 from pfmocap.body.skeleton import make_skeleton
 from pfmocap.errors import ConfigError, SessionError
 from pfmocap.export.pose_csv import read_pose_csv, write_pose_csv
-from pfmocap.io.joints import read_joints_csv, write_joints_csv
+from pfmocap.io.joints import JointTable, read_joints_csv, write_joints_csv
+from pfmocap.io.trc import joints_to_trc, write_trc
 from pfmocap.observe.silhouette import ObservationFrame
 from pfmocap.sampling.state import Hierarchy, ParticleSet, SearchSpace
 from pfmocap.sampling.strategies import make_strategy
@@ -167,7 +168,8 @@ class Tracker:
     def _paths(self):
         o = self.out
         return {"joints": o / "joints.csv", "pose": o / "pose.csv", "diag": o / "diagnostics.csv",
-                "state": o / "state.npz", "run": o / "run.toml", "bvh": o / "motion.bvh"}
+                "state": o / "state.npz", "run": o / "run.toml", "bvh": o / "motion.bvh",
+                "trc": o / "joints.trc"}
 
     def _run_record(self) -> dict:
         return {"pfmocap": {"session": str(Path(self.session.root).resolve()),
@@ -286,6 +288,9 @@ class Tracker:
             # BVH in the world frame only when the world is z-up (the model frame otherwise)
             write_bvh(paths["bvh"], motion_to_bvh(self.skeleton, self.body.size, table.poses,
                                                   self.session.fps))
+            # TRC for OpenSim / Pose2Sim users: Y-up, (X, Y, Z)_trc = (y, z, x) of the z-up model frame
+            model_joints = JointTable(joints.frames, joints.positions @ self.A.T)
+            write_trc(paths["trc"], joints_to_trc(model_joints, self.session.fps))
             if self.config.output.overlays:
                 from pfmocap.tracking.overlays import write_overlays
 
