@@ -1,9 +1,11 @@
 """Fast span rasterizer: one pixel span per image row and convex part (the rasterizer stage;
 ``render_masks`` is the shader for pictures).
 
-Two fast paths with the same result: with a :class:`PartTopology` (built once from the mesh
-triangles) the spans come from the part's fold (silhouette) edges only; without one, from
-the convex hull of the part's projected vertices (the older, slower path).
+Two fast paths: with a :class:`PartTopology` (built once from the mesh triangles) the spans
+come from the part's fold (silhouette) edges only and equal the dense reference exactly (the
+tracker's path); without one, from the convex hull of the part's projected vertices (the older,
+slower path: at near-collinear hull vertices it can differ from the reference by a pixel, seen
+in 6 of 3,200 body renders of ``pfmocap bench likelihood``).
 """
 
 from __future__ import annotations
