@@ -100,3 +100,29 @@ def test_world_to_model_takes_up_to_z(up):
     np.testing.assert_allclose(A @ v, [0, 0, 1])
     np.testing.assert_allclose(A @ A.T, np.eye(3))
     assert np.isclose(np.linalg.det(A), 1.0)
+
+
+def test_posture_anchor_penalizes_posture_not_position(session):
+    """Zero at the anchor's own posture and under any root shift; linear beyond the free radius."""
+    from pfmocap.tracking.scoring import BodyModel, PostureAnchor
+    from pfmocap.tracking.tracker import Tracker
+
+    tr = Tracker(session, "unused", TrackConfig(**SMALL))
+    size, pose, _ = tr.initialize()
+    tr.body = BodyModel.build(tr.skeleton, size)
+    score = tr.score_fn(int(session.frame_indices[0]))
+    joints = tr.body.joints(pose[None])[0]
+    anchor = PostureAnchor(score, joints, weight=1.0, free_m=0.05)
+    fg = float(np.sum(score.obs.count_fb))
+    assert fg > 0
+    shifted = pose.copy()
+    shifted[:3] += (0.4, -0.3, 0.1)  # the whole body moved: posture unchanged
+    np.testing.assert_allclose(anchor.penalty(np.stack([pose, shifted])), 0.0, atol=1e-6 * fg)
+    # one joint moved by 0.25 m relative to the pelvis: (0.25 - 0.05) m beyond -> 0.2 x foreground
+    far = joints.copy()
+    far[8] += (0.25, 0.0, 0.0)  # r_wrist
+    moved = PostureAnchor(score, far, weight=1.0, free_m=0.05)
+    assert moved.penalty(pose[None])[0] == pytest.approx(0.2 * fg, rel=1e-6)
+    np.testing.assert_allclose(moved(pose[None]), score(pose[None]) + 0.2 * fg, rtol=1e-9)
+    with pytest.raises(ValueError, match="pelvis"):
+        PostureAnchor(score, np.full((15, 3), np.nan), 1.0, 0.05)

@@ -33,16 +33,24 @@ class InitConfig:
     ``frames``: extra sampling passes on the first frame (with the root translation std
     widened to ``root_sigma_m`` and rotations widened by ``rot_sigma_scale``) so that a
     start 0.3-0.5 m off still locks on. ``spread_m``: initial particle spread of the root.
+    ``anchor_weight``, ``anchor_free_m``: the first frame's posture prior from init_joints.csv
+    (:class:`pfmocap.tracking.scoring.PostureAnchor`: joints relative to the pelvis more than
+    ``anchor_free_m`` from the clicked ones cost ``anchor_weight`` x the foreground area per
+    metre beyond); ``anchor_weight = 0`` scores the first frame on silhouettes alone.
     """
 
     passes: int = 6
     root_sigma_m: float = 0.12
     rot_sigma_scale: float = 3.0
     spread_m: float = 0.05
+    anchor_weight: float = 1.0
+    anchor_free_m: float = 0.12
 
     def __post_init__(self):
         if self.passes < 0 or self.root_sigma_m < 0 or self.spread_m < 0 or self.rot_sigma_scale <= 0:
             raise ConfigError("init: passes, root_sigma_m, spread_m must be >= 0, rot_sigma_scale > 0")
+        if self.anchor_weight < 0 or self.anchor_free_m < 0:
+            raise ConfigError("init: anchor_weight and anchor_free_m must be >= 0")
 
 
 @dataclass(frozen=True)

@@ -94,3 +94,44 @@ class SilhouetteScore:
     def __call__(self, poses: np.ndarray) -> np.ndarray:
         """(P, D) poses -> (P,) float errors (pixels, summed over cameras)."""
         return self.per_camera(poses).sum(axis=1).astype(np.float64)
+
+
+class PostureAnchor:
+    """``score_fn`` of the first frame: silhouette error + a posture prior from init_joints.csv.
+
+    The clicked joints are an observation of the first frame, noisy by a few centimetres. Where
+    the silhouettes are ambiguous (an arm in front of the torso or behind a table) they keep the
+    posture: every known joint's position RELATIVE TO THE PELVIS that is more than ``free_m``
+    from the clicked one costs ``weight`` x |F & B| (the frame's foreground pixels that count)
+    per metre beyond. The root position stays free, so an initial pose that is off as a whole
+    is still found by the silhouettes alone.
+
+    Parameters
+    ----------
+    score : SilhouetteScore
+    joints : (15, 3) float
+        Clicked joints in the model frame; NaN rows are unknown. Needs the pelvis.
+    weight : float
+        Penalty per metre beyond ``free_m``, as a fraction of the frame's foreground area.
+    free_m : float
+    """
+
+    def __init__(self, score: SilhouetteScore, joints: np.ndarray, weight: float, free_m: float):
+        j = check_array("joints", joints, (15, 3), "f")
+        if not np.all(np.isfinite(j[0])):
+            raise ValueError("PostureAnchor needs the pelvis among the joints")
+        self.score = score
+        self.known = np.flatnonzero(np.all(np.isfinite(j), axis=1)[1:]) + 1
+        self.rel = j[self.known] - j[0]
+        self.free_m = float(free_m)
+        self.px_per_m = float(weight) * float(np.sum(score.obs.count_fb))
+
+    def penalty(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P,) prior cost in pixels."""
+        J = self.score.body.joints(poses)
+        d = np.linalg.norm(J[:, self.known] - J[:, :1] - self.rel, axis=2)
+        return self.px_per_m * np.maximum(d - self.free_m, 0.0).sum(axis=1)
+
+    def __call__(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P,) float errors (pixels)."""
+        return self.score(poses) + self.penalty(poses)

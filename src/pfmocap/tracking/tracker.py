@@ -34,7 +34,7 @@ from pfmocap.sampling.state import Hierarchy, ParticleSet, SearchSpace
 from pfmocap.sampling.strategies import make_strategy
 from pfmocap.tracking.config import TrackConfig
 from pfmocap.tracking.frames import ObservationSource, model_cameras, world_to_model
-from pfmocap.tracking.scoring import BodyModel, SilhouetteScore
+from pfmocap.tracking.scoring import BodyModel, PostureAnchor, SilhouetteScore
 
 log = logging.getLogger(__name__)
 
@@ -147,6 +147,13 @@ class Tracker:
                 "sex": sex or ""}
         return fit.size, pose, meta
 
+    def _anchor_joints(self) -> np.ndarray | None:
+        """(15, 3) init_joints.csv's first row in the model frame, or None without a pelvis."""
+        init = self.session.init_joints
+        if init is None or len(init.frames) == 0 or not np.all(np.isfinite(init.positions[0][0])):
+            return None
+        return init.positions[0] @ self.A.T
+
     def _initial_state(self, pose: np.ndarray, frame: int) -> tuple[ParticleSet, object]:
         """Particles around ``pose``, refined on the first frame by widened passes."""
         cfg = self.config.init
@@ -156,6 +163,9 @@ class Tracker:
         poses[:, :3] += rng.normal(scale=cfg.spread_m, size=(P, 3))
         state = ParticleSet.uniform(self.skeleton.clip(poses))
         score = self.score_fn(frame)
+        anchor = self._anchor_joints()
+        if cfg.anchor_weight > 0 and anchor is not None:
+            score = PostureAnchor(score, anchor, cfg.anchor_weight, cfg.anchor_free_m)
         info = None
         for k in range(cfg.passes):
             t = 1.0 - k / max(cfg.passes, 1)
