@@ -30,7 +30,7 @@ from pfmocap.sampling.strategies import ApfConfig, HierarchicalConfig, PsConfig,
 class InitConfig:
     """How the first frame is found.
 
-    ``frames``: extra sampling passes on the first frame (with the root translation std
+    ``passes``: extra sampling passes on the first frame (with the root translation std
     widened to ``root_sigma_m`` and rotations widened by ``rot_sigma_scale``) so that a
     start 0.3-0.5 m off still locks on. ``spread_m``: initial particle spread of the root.
     ``anchor_weight``, ``anchor_free_m``: the first frame's posture prior from init_joints.csv

@@ -127,15 +127,19 @@ class Tracker:
         return np.random.default_rng([self.config.seed, int(frame) + 1_000_000 * salt])
 
     # ----------------------------------------------------------------- initialization
-    def initialize(self) -> tuple[BodySize, np.ndarray, dict]:
-        """Body size and first pose (model frame) from init_joints.csv (or a fallback)."""
-        subject = self.session.subject or {}
-        height = subject.get("height_m")
+    def _init_joints(self) -> np.ndarray:
+        """(15, 3) the first row of init_joints.csv in the model frame (NaN = unknown joint)."""
         init = self.session.init_joints
         if init is None or len(init.frames) == 0:
             raise SessionError("no init_joints.csv: the tracker needs approximate joints of the first "
                                "frame to start (see docs/session-format.md)", self.session.root)
-        row = init.positions[0] @ self.A.T
+        return init.positions[0] @ self.A.T
+
+    def initialize(self) -> tuple[BodySize, np.ndarray, dict]:
+        """Body size and first pose (model frame) from init_joints.csv."""
+        subject = self.session.subject or {}
+        height = subject.get("height_m")
+        row = self._init_joints()
         sex = subject.get("sex")
         fit = fit_to_joints(self.skeleton, row, height_m=height, sex=sex)
         pose = fit.pose.copy()
@@ -147,13 +151,6 @@ class Tracker:
                 "sex": sex or ""}
         return fit.size, pose, meta
 
-    def _anchor_joints(self) -> np.ndarray | None:
-        """(15, 3) init_joints.csv's first row in the model frame, or None without a pelvis."""
-        init = self.session.init_joints
-        if init is None or len(init.frames) == 0 or not np.all(np.isfinite(init.positions[0][0])):
-            return None
-        return init.positions[0] @ self.A.T
-
     def _initial_state(self, pose: np.ndarray, frame: int) -> tuple[ParticleSet, object]:
         """Particles around ``pose``, refined on the first frame by widened passes."""
         cfg = self.config.init
@@ -163,8 +160,8 @@ class Tracker:
         poses[:, :3] += rng.normal(scale=cfg.spread_m, size=(P, 3))
         state = ParticleSet.uniform(self.skeleton.clip(poses))
         score = self.score_fn(frame)
-        anchor = self._anchor_joints()
-        if cfg.anchor_weight > 0 and anchor is not None:
+        anchor = self._init_joints()
+        if cfg.anchor_weight > 0 and np.all(np.isfinite(anchor[0])):  # the prior needs the pelvis
             score = PostureAnchor(score, anchor, cfg.anchor_weight, cfg.anchor_free_m)
         info = None
         for k in range(cfg.passes):
