@@ -12,6 +12,9 @@ $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) (set PYTHON=...)"; exit 1; }
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
+	@# one OpenCV distribution only: a venv made before the switch to the contrib build is mended
+	if $(BIN)/python -m pip show -q opencv-python-headless >/dev/null 2>&1; then \
+	  $(BIN)/python -m pip uninstall -y -q opencv-python-headless opencv-contrib-python; fi
 	$(BIN)/python -m pip install -q -e ".[dev]"
 	touch $(STAMP)
 
