@@ -1,0 +1,481 @@
+"""The learned person detector: 2D body landmarks AND the person mask from one model call.
+
+MediaPipe Pose (the ``mediapipe`` 0.10.14 wheel, ``pose_landmark_full.tflite`` +
+``pose_detection.tflite``, both shipped in the wheel: nothing is downloaded, ever) gives per
+image the 33 BlazePose landmarks of ONE person and that person's segmentation mask. The
+MediaPipe graph tracks over time (the region of the previous frame seeds the next), which keeps
+it on the subject when other people walk through the background: use one
+:class:`PersonDetector` per camera and feed it that camera's frames in order.
+
+- :class:`PersonDetector` (context manager): ``detect(image_bgr) -> PersonObservation``.
+- :func:`detect_session`: every camera and frame of a session, cached per camera and frame under
+  :func:`person_cache_dir` (``SESSION/cache/person/<cam>/NNNNNN.npz`` with the landmarks,
+  ``NNNNNN.png`` with the mask as 0..255); :func:`read_person_mask` reads one cached mask.
+- :func:`landmarks_to_joints`: the 33 landmarks -> pfmocap's 15 HumanEva joints
+  (:data:`JOINT_FROM_LANDMARKS`), in 2D or 3D.
+
+Coordinates: pixel (0, 0) is the centre of the top-left pixel (the session-format convention;
+MediaPipe's normalized x = 0 is the left image edge, so ``u = x * W - 0.5``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import warnings
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Self
+
+import numpy as np
+
+from pfmocap.errors import ConfigError, PfmocapError, SessionError, check_array
+from pfmocap.io.joints import JOINT_NAMES, N_JOINTS
+
+log = logging.getLogger(__name__)
+
+#: The 33 BlazePose landmarks in MediaPipe's order (left / right are the subject's).
+LANDMARK_NAMES: tuple[str, ...] = (
+    "nose", "left_eye_inner", "left_eye", "left_eye_outer", "right_eye_inner", "right_eye",
+    "right_eye_outer", "left_ear", "right_ear", "mouth_left", "mouth_right",
+    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
+    "left_pinky", "right_pinky", "left_index", "right_index", "left_thumb", "right_thumb",
+    "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
+    "left_heel", "right_heel", "left_foot_index", "right_foot_index",
+)
+N_LANDMARKS = len(LANDMARK_NAMES)
+
+_L = {n: i for i, n in enumerate(LANDMARK_NAMES)}
+
+#: Each of the 15 joints (``pfmocap.io.joints.JOINT_NAMES``) as a mean of landmarks.
+#: ``head`` is the midpoint of the ears: the head CENTRE (the session format's ``head`` is the
+#: top of the head, which BlazePose has no landmark for; see :data:`JOINT_WELL_DEFINED`).
+#: BlazePose's hip landmarks sit a few cm above / outside the hip joint centres.
+JOINT_LANDMARKS: dict[str, tuple[str, ...]] = {
+    "pelvis": ("left_hip", "right_hip"),
+    "thorax": ("left_shoulder", "right_shoulder"),
+    "head": ("left_ear", "right_ear"),
+    "l_shoulder": ("left_shoulder",), "l_elbow": ("left_elbow",), "l_wrist": ("left_wrist",),
+    "r_shoulder": ("right_shoulder",), "r_elbow": ("right_elbow",), "r_wrist": ("right_wrist",),
+    "l_hip": ("left_hip",), "l_knee": ("left_knee",), "l_ankle": ("left_ankle",),
+    "r_hip": ("right_hip",), "r_knee": ("right_knee",), "r_ankle": ("right_ankle",),
+}
+
+
+def _weights() -> np.ndarray:
+    W = np.zeros((N_JOINTS, N_LANDMARKS), np.float64)
+    for j, name in enumerate(JOINT_NAMES):
+        src = JOINT_LANDMARKS[name]
+        for s in src:
+            W[j, _L[s]] = 1.0 / len(src)
+    W.setflags(write=False)
+    return W
+
+
+#: (15, 33) float64: joint = JOINT_FROM_LANDMARKS @ landmarks (rows sum to 1).
+JOINT_FROM_LANDMARKS: np.ndarray = _weights()
+
+#: (15,) bool: False where the landmark-derived joint is a different point than the session
+#: format's joint (``head``: head centre instead of head top). ``thorax`` is the shoulder
+#: midpoint, which is the base of the neck up to a few cm.
+JOINT_WELL_DEFINED: np.ndarray = np.array([n != "head" for n in JOINT_NAMES])
+JOINT_WELL_DEFINED.setflags(write=False)
+
+_MODEL_FILES = ("modules/pose_landmark/pose_landmark_full.tflite",
+                "modules/pose_detection/pose_detection.tflite")
+
+
+@dataclass(frozen=True)
+class PersonConfig:
+    """Settings of the MediaPipe person detector (defaults here only).
+
+    static_image_mode : False: track over the frames of a camera (faster, stays on the subject);
+        True: detect the person anew in every image.
+    model_complexity : 1 (``pose_landmark_full``, the only model the wheel ships; the others
+        would be downloaded, which pfmocap never does).
+    smooth : MediaPipe's temporal filters of landmarks and mask (off: per-frame observations,
+        the tracker does the temporal part).
+    min_detection_confidence, min_tracking_confidence : MediaPipe's thresholds in [0, 1].
+    """
+
+    static_image_mode: bool = False
+    model_complexity: int = 1
+    smooth: bool = False
+    min_detection_confidence: float = 0.5
+    min_tracking_confidence: float = 0.5
+
+    def __post_init__(self):
+        if self.model_complexity != 1:
+            raise ConfigError(
+                f"person: model_complexity must be 1 (the model shipped in the mediapipe wheel), "
+                f"got {self.model_complexity!r}")
+        for k in ("min_detection_confidence", "min_tracking_confidence"):
+            v = getattr(self, k)
+            if not 0.0 <= v <= 1.0:
+                raise ConfigError(f"person: {k} must be in [0, 1], got {v!r}")
+
+
+@dataclass(frozen=True)
+class PersonObservation:
+    """What the detector saw of the person in one image.
+
+    Attributes
+    ----------
+    landmarks : (33, 2) float64 pixel coordinates (u, v) of :data:`LANDMARK_NAMES` in the full
+        image (may lie outside it); NaN when no person was found.
+    visibility : (33,) float32 in [0, 1], MediaPipe's visibility; 0 when no person was found.
+    mask : (H, W) float32 person probability in [0, 1], or None (no person found, or not read).
+    """
+
+    landmarks: np.ndarray
+    visibility: np.ndarray
+    mask: np.ndarray | None = None
+
+    def __post_init__(self):
+        lm = check_array("landmarks", self.landmarks, (N_LANDMARKS, 2), "f")
+        vis = check_array("visibility", self.visibility, (N_LANDMARKS,), "f")
+        object.__setattr__(self, "landmarks", np.asarray(lm, np.float64))
+        object.__setattr__(self, "visibility", np.asarray(vis, np.float32))
+        if self.mask is not None:
+            m = check_array("mask", self.mask, (None, None), "f")
+            object.__setattr__(self, "mask", np.asarray(m, np.float32))
+
+    @property
+    def found(self) -> bool:
+        """True when a person was detected."""
+        return bool(np.all(np.isfinite(self.landmarks)))
+
+    @classmethod
+    def empty(cls, shape: tuple[int, int] | None = None) -> PersonObservation:
+        """No person: NaN landmarks, zero visibility, no mask."""
+        return cls(np.full((N_LANDMARKS, 2), np.nan), np.zeros(N_LANDMARKS, np.float32), None)
+
+
+def _check_models() -> None:
+    import mediapipe
+
+    root = Path(mediapipe.__file__).parent
+    missing = [f for f in _MODEL_FILES if not (root / f).is_file()]
+    if missing:
+        raise PfmocapError(
+            f"the mediapipe package at {root} lacks {', '.join(missing)}; pfmocap does not download "
+            "models: reinstall mediapipe==0.10.14 (make install)")
+
+
+def _import_mediapipe():
+    # MediaPipe's C++ side logs to stderr through glog/absl; keep it to errors
+    os.environ.setdefault("GLOG_minloglevel", "2")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import mediapipe as mp
+    return mp
+
+
+class PersonDetector:
+    """MediaPipe Pose for ONE camera (its graph tracks the person over that camera's frames).
+
+    Use as a context manager (or call :meth:`close`)::
+
+        with PersonDetector() as det:
+            obs = det.detect(image_bgr)
+    """
+
+    def __init__(self, config: PersonConfig = PersonConfig()):
+        self.config = config
+        mp = _import_mediapipe()
+        _check_models()
+        self._pose = mp.solutions.pose.Pose(
+            static_image_mode=config.static_image_mode,
+            model_complexity=config.model_complexity,
+            smooth_landmarks=config.smooth,
+            enable_segmentation=True,
+            smooth_segmentation=config.smooth,
+            min_detection_confidence=config.min_detection_confidence,
+            min_tracking_confidence=config.min_tracking_confidence,
+        )
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the MediaPipe graph."""
+        if self._pose is not None:
+            self._pose.close()
+            self._pose = None
+
+    def detect(self, image_bgr) -> PersonObservation:
+        """Landmarks and mask of the person in one image.
+
+        Parameters
+        ----------
+        image_bgr : (H, W, 3) uint8 BGR (OpenCV order).
+
+        Returns
+        -------
+        PersonObservation, with ``mask`` (H, W) float32 when a person was found.
+        """
+        import cv2
+
+        img = check_array("image_bgr", image_bgr, (None, None, 3), "u")
+        if img.dtype != np.uint8:
+            raise PfmocapError(f"image_bgr must be uint8, got {img.dtype}")
+        if self._pose is None:
+            raise PfmocapError("PersonDetector is closed")
+        H, W = img.shape[:2]
+        rgb = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2RGB)
+        with warnings.catch_warnings():  # protobuf's deprecation notice on every call
+            warnings.filterwarnings("ignore", message=r"SymbolDatabase\.GetPrototype", category=UserWarning)
+            res = self._pose.process(rgb)
+        if res.pose_landmarks is None:
+            return PersonObservation.empty()
+        lm = res.pose_landmarks.landmark
+        xy = np.array([(p.x, p.y) for p in lm], np.float64)
+        uv = xy * np.array([W, H], np.float64) - 0.5
+        vis = np.clip(np.array([p.visibility for p in lm], np.float32), 0.0, 1.0)
+        mask = None
+        if res.segmentation_mask is not None:
+            mask = np.clip(np.asarray(res.segmentation_mask, np.float32), 0.0, 1.0)
+        return PersonObservation(uv, vis, mask)
+
+
+def landmarks_to_joints(landmarks, visibility=None):
+    """The 15 HumanEva joints from BlazePose landmarks (2D pixels or 3D points).
+
+    Parameters
+    ----------
+    landmarks : (..., 33, D) float, D = 2 or 3; NaN = unknown.
+    visibility : (..., 33) float, optional.
+
+    Returns
+    -------
+    joints : (..., 15, D) float64 (:data:`JOINT_FROM_LANDMARKS` means; NaN if a source is NaN).
+    confidence : (..., 15) float64, the smallest visibility of a joint's landmarks (1 without
+        ``visibility``; 0 where the joint is NaN).
+    """
+    lm = np.asarray(landmarks, np.float64)
+    if lm.ndim < 2 or lm.shape[-2] != N_LANDMARKS or lm.shape[-1] not in (2, 3):
+        check_array("landmarks", lm, (N_LANDMARKS, 2))  # raises the ShapeError
+    used = JOINT_FROM_LANDMARKS > 0
+    # per joint over its own landmarks only (0 * NaN of an unused landmark would spread NaN)
+    joints = np.stack([lm[..., used[j], :].mean(axis=-2) for j in range(N_JOINTS)], axis=-2)
+    if visibility is None:
+        conf = np.ones(lm.shape[:-2] + (N_JOINTS,), np.float64)
+    else:
+        vis = np.asarray(visibility, np.float64)
+        if vis.shape != lm.shape[:-1]:
+            check_array("visibility", vis, lm.shape[:-1])
+        conf = np.where(used, vis[..., None, :], np.inf).min(axis=-1)
+    conf = np.where(np.all(np.isfinite(joints), axis=-1), conf, 0.0)
+    return joints, conf
+
+
+# ---------------------------------------------------------------------------------- cache
+def person_cache_dir(session) -> Path:
+    """Root of the person-detector cache of a session: ``SESSION/cache/person``.
+
+    The one place that names it (a session-level cache redirection plugs in here): a session
+    with a ``person_cache_dir`` attribute (e.g. from ``--cache DIR``) uses that instead.
+    """
+    custom = getattr(session, "person_cache_dir", None)
+    if custom is not None:
+        return Path(custom)
+    return Path(session.root) / "cache" / "person"
+
+
+def _frame_stem(frame: int) -> str:
+    return f"{int(frame):06d}"
+
+
+def _config_key(config: PersonConfig) -> dict:
+    import mediapipe
+
+    return {"detector": "mediapipe-pose", "mediapipe": mediapipe.__version__, **asdict(config)}
+
+
+def _cam_cache(session, cam: str, config: PersonConfig) -> Path:
+    """The camera's cache folder; emptied when it was made with another configuration."""
+    d = person_cache_dir(session) / cam
+    meta = d / "config.json"
+    key = _config_key(config)
+    if d.is_dir():
+        try:
+            old = json.loads(meta.read_text())
+        except (OSError, ValueError):
+            old = None
+        if old != key:
+            stale = list(d.glob("*.npz")) + list(d.glob("*.png"))
+            if stale:
+                log.info("%s: person cache made with another configuration; recomputing", d)
+            for p in stale:
+                p.unlink()
+    d.mkdir(parents=True, exist_ok=True)
+    meta.write_text(json.dumps(key, indent=1))
+    return d
+
+
+def _write_cached(d: Path, frame: int, obs: PersonObservation) -> None:
+    import cv2
+
+    stem = _frame_stem(frame)
+    png = d / f"{stem}.png"
+    if obs.mask is not None:
+        if not cv2.imwrite(str(png), np.round(obs.mask * 255.0).astype(np.uint8)):
+            raise SessionError(f"cannot write person mask of frame {frame}", png)
+    elif png.exists():
+        png.unlink()
+    tmp = d / f"{stem}.tmp.npz"
+    np.savez(tmp, landmarks=obs.landmarks, visibility=obs.visibility,
+             has_mask=np.bool_(obs.mask is not None))
+    tmp.replace(d / f"{stem}.npz")  # the npz last: its presence means the frame is complete
+
+
+def _read_cached(d: Path, frame: int, with_mask: bool) -> PersonObservation | None:
+    p = d / f"{_frame_stem(frame)}.npz"
+    if not p.is_file():
+        return None
+    try:
+        with np.load(p) as z:
+            lm, vis, has_mask = z["landmarks"], z["visibility"], bool(z["has_mask"])
+    except (OSError, ValueError, KeyError) as exc:
+        log.warning("%s: unreadable cache entry (%s); recomputing", p, exc)
+        return None
+    mask = None
+    if with_mask and has_mask:
+        mask = _read_mask_png(d / f"{_frame_stem(frame)}.png")
+        if mask is None:
+            return None
+    return PersonObservation(lm, vis, mask)
+
+
+def _read_mask_png(p: Path) -> np.ndarray | None:
+    import cv2
+
+    m = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+    return None if m is None else m.astype(np.float32) / 255.0
+
+
+@dataclass(frozen=True)
+class SessionLandmarks:
+    """Landmarks of every camera and frame of a session.
+
+    Attributes
+    ----------
+    cameras : C camera names.
+    frames : (F,) int64 absolute frame indices.
+    landmarks : (C, F, 33, 2) float64 pixels; NaN where no person was found.
+    visibility : (C, F, 33) float32; 0 where no person was found.
+    """
+
+    cameras: tuple[str, ...]
+    frames: np.ndarray
+    landmarks: np.ndarray
+    visibility: np.ndarray
+
+    @property
+    def found(self) -> np.ndarray:
+        """(C, F) bool: a person was found."""
+        return np.all(np.isfinite(self.landmarks), axis=(-1, -2))
+
+    def joints(self):
+        """(C, F, 15, 2) pixel joints and (C, F, 15) confidences (:func:`landmarks_to_joints`)."""
+        return landmarks_to_joints(self.landmarks, self.visibility)
+
+
+def detect_session(session, config: PersonConfig = PersonConfig(), cameras=None, frames=None,
+                   force: bool = False, progress: bool = False) -> SessionLandmarks:
+    """Run the detector over the frames of a session's cameras; read / write the cache.
+
+    Each camera gets its own :class:`PersonDetector`, fed the frames that are not cached yet in
+    increasing order. The landmarks go to ``<cache>/<cam>/NNNNNN.npz``, the mask to
+    ``NNNNNN.png`` (0..255); ``<cache>/<cam>/config.json`` names the configuration, and a cache
+    of another configuration is recomputed.
+
+    Parameters
+    ----------
+    session : a :class:`pfmocap.io.session.Session`.
+    cameras : camera names (default all); frames : absolute frame indices (default all).
+    force : recompute even what is cached.
+    """
+    cams = tuple(session.camera_names if cameras is None else (str(c) for c in cameras))
+    idx = np.asarray(session.frame_indices if frames is None else list(frames), np.int64)
+    C, F = len(cams), len(idx)
+    lms = np.full((C, F, N_LANDMARKS, 2), np.nan)
+    vis = np.zeros((C, F, N_LANDMARKS), np.float32)
+    for ci, cam in enumerate(cams):
+        d = _cam_cache(session, cam, config)
+        todo = []
+        for fi, f in enumerate(idx):
+            obs = None if force else _read_cached(d, int(f), with_mask=False)
+            if obs is None:
+                todo.append(fi)
+            else:
+                lms[ci, fi], vis[ci, fi] = obs.landmarks, obs.visibility
+        if not todo:
+            continue
+        order = sorted(todo, key=lambda i: idx[i])
+        it = order
+        if progress:
+            from tqdm import tqdm
+
+            it = tqdm(order, desc=f"person {cam}", leave=False)
+        n_lost = 0
+        with PersonDetector(config) as det:
+            for fi in it:
+                f = int(idx[fi])
+                obs = det.detect(session.read_frame(cam, f))
+                _write_cached(d, f, obs)
+                lms[ci, fi], vis[ci, fi] = obs.landmarks, obs.visibility
+                n_lost += not obs.found
+        if n_lost:
+            log.info("camera %s: no person found in %d of %d frames", cam, n_lost, len(order))
+    return SessionLandmarks(cams, idx, lms, vis)
+
+
+def read_person_observation(session, cam: str, frame: int, config: PersonConfig = PersonConfig(),
+                            compute: bool = True) -> PersonObservation:
+    """One camera-frame's observation with its mask: from the cache, else detected and cached.
+
+    A frame detected here alone starts a fresh MediaPipe graph (no tracking from earlier
+    frames): call :func:`detect_session` first for a whole sequence.
+    """
+    d = _cam_cache(session, cam, config)
+    obs = _read_cached(d, int(frame), with_mask=True)
+    if obs is not None:
+        return obs
+    if not compute:
+        raise SessionError(f"camera {cam}, frame {frame}: no cached person observation", d)
+    with PersonDetector(config) as det:
+        obs = det.detect(session.read_frame(cam, int(frame)))
+    _write_cached(d, int(frame), obs)
+    return obs
+
+
+def read_person_mask(session, cam: str, frame: int, config: PersonConfig = PersonConfig()):
+    """(H, W) float32 person probability of one camera-frame (zeros when no person was found)."""
+    obs = read_person_observation(session, cam, frame, config)
+    if obs.mask is not None:
+        return obs.mask
+    w, h = session.image_size(cam)
+    return np.zeros((h, w), np.float32)
+
+
+__all__ = [
+    "JOINT_FROM_LANDMARKS",
+    "JOINT_LANDMARKS",
+    "JOINT_WELL_DEFINED",
+    "LANDMARK_NAMES",
+    "N_LANDMARKS",
+    "PersonConfig",
+    "PersonDetector",
+    "PersonObservation",
+    "SessionLandmarks",
+    "detect_session",
+    "landmarks_to_joints",
+    "person_cache_dir",
+    "read_person_mask",
+    "read_person_observation",
+]
