@@ -15,7 +15,8 @@ import click
 # name -> (module:attribute, one-line help shown by `pfmocap --help` without importing)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "calib": ("pfmocap.cli.calib:calib", "Read, convert and inspect camera calibrations."),
-    "session": ("pfmocap.cli.session:session", "Validate and summarize a session folder."),
+    "session": ("pfmocap.cli.session:session", "Validate, summarize or create a session folder."),
+    "import": ("pfmocap.cli.importer:import_", "Import a Pose2Sim project / trial as session(s)."),
     "synth": ("pfmocap.cli.synth:synth", "Render a synthetic multi-camera session with ground truth."),
     "segment": ("pfmocap.cli.segment:segment", "Compute foreground masks of a session."),
     "track": ("pfmocap.cli.track:track", "Track the person of a session frame by frame."),
@@ -55,7 +56,10 @@ class LazyGroup(click.Group):
 def main(verbose: int) -> None:
     """pfmocap: markerless motion capture from a few calibrated static cameras.
 
-    A typical run:  pfmocap synth OUT_SESSION  ->  pfmocap segment SESSION  ->
+    Your own recording:  pfmocap import pose2sim PROJECT SESSION  (or pfmocap session new)  ->
+    pfmocap segment SESSION  ->  pfmocap track SESSION -o OUT.
+
+    A typical synthetic run:  pfmocap synth OUT_SESSION  ->  pfmocap segment SESSION  ->
     pfmocap track SESSION -o OUT  ->  pfmocap eval OUT/joints.csv SESSION/groundtruth/joints.csv
     """
     level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG

@@ -9,7 +9,7 @@ from pfmocap.errors import SessionError
 
 @click.group()
 def session() -> None:
-    """Validate and summarize a session folder (layout: docs/session-format.md)."""
+    """Validate, summarize or create a session folder (layout: docs/session-format.md)."""
 
 
 def _load(path: str):
@@ -89,6 +89,45 @@ def info(path: str) -> None:
         c = -np.asarray(cam.R).T @ np.asarray(cam.t)
         click.echo(f"  {cam.name:<10} {K[0, 0]:<9.2f} {K[1, 1]:<9.2f} {K[0, 2]:<9.2f} {K[1, 2]:<9.2f} "
                    f"({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:+.3f})")
+
+
+@session.command()
+@click.argument("out", metavar="OUT", type=click.Path(file_okay=False))
+@click.option("--videos", "videos", required=True, type=click.Path(exists=True, file_okay=False),
+              help="Folder with one video per camera (<cam>.mp4, ...) or one image folder per camera.")
+@click.option("--calibration", "calibration", required=True, type=click.Path(exists=True),
+              help="Calibration in any format pfmocap reads (toml, qca.txt, .cal folder, intri/extri.yml).")
+@click.option("--size", nargs=2, type=int, default=None, metavar="W H",
+              help="Image size for calibration formats that do not store it (default: the video size).")
+@click.option("--fps", type=float, default=None, help="Frame rate (default: from the videos).")
+@click.option("--up", type=click.Choice(["x", "y", "z", "-x", "-y", "-z"]), default="z", show_default=True,
+              help="World up axis of the calibration.")
+@click.option("--copy", "copy", is_flag=True, help="Copy the videos / images (default: symbolic links).")
+@click.option("--force", is_flag=True, help="Replace a session that already exists at OUT.")
+def new(out, videos, calibration, size, fps, up, copy, force) -> None:
+    """Create the session OUT from a folder of videos and a calibration file.
+
+    Videos are matched to calibration cameras by name (cam01 = cam_01), else in sorted order.
+
+    \b
+    Example:
+      pfmocap session new my_session --videos rec/videos --calibration rec/Calib.qca.txt
+    """
+    from pfmocap.cameras.calibration import read_calibration
+    from pfmocap.io.create import create_session, find_sources
+
+    try:
+        sources = find_sources(videos)
+        if size is None:  # formats without a size (HumanEva .cal, some yml): the first video's
+            size = sources[0].size
+        rig = read_calibration(calibration, size=size)
+        root = create_session(out, sources, rig, fps=fps, up=up, mode="copy" if copy else "link",
+                              overwrite=force, provenance={"calibration": str(calibration)})
+    except SessionError as exc:
+        raise click.ClickException(str(exc)) from None
+    from pfmocap.cli.importer import _report
+
+    _report([root], copy)
 
 
 __all__ = ["session"]
