@@ -546,7 +546,7 @@ class CameraRig:
             ok &= check_array("valid", valid, (C, N), "b")
         return uv, ok
 
-    def triangulate(self, uv, valid=None, refine: int = 0) -> np.ndarray:
+    def triangulate(self, uv, valid=None, refine: int = 0, weights=None) -> np.ndarray:
         """Triangulate points seen in several cameras (linear DLT on undistorted points).
 
         Parameters
@@ -557,14 +557,21 @@ class CameraRig:
             Which observations to use (default: all finite ones).
         refine : int
             Gauss-Newton steps on the pixel reprojection error after the DLT (0 = none).
+        weights : array (C, N), optional
+            Per-observation weights >= 0 (e.g. detector confidences): each view's DLT rows and
+            its squared reprojection residuals are scaled by them; weight 0 = not a view.
 
         Returns
         -------
         array (N, 3)
             World points, NaN where fewer than two views are valid.
+
+        See :func:`pfmocap.cameras.triangulation.triangulate_robust` for outlier rejection.
         """
         uv, ok = self._check_views(uv, valid)
         C, N = ok.shape
+        w = self._check_weights(weights, ok)
+        ok &= w > 0
         A = np.zeros((N, 2 * C, 4))
         for i, cam in enumerate(self.cameras):
             xy = cam.normalize_points(np.where(ok[i][:, None], uv[i], 0.0))
@@ -574,8 +581,8 @@ class CameraRig:
             rows_x = xy[:, 0:1] * Rt[2] - Rt[0]
             rows_y = xy[:, 1:2] * Rt[2] - Rt[1]
             m = ok[i][:, None]
-            A[:, 2 * i] = np.where(m, rows_x, 0.0)
-            A[:, 2 * i + 1] = np.where(m, rows_y, 0.0)
+            A[:, 2 * i] = np.where(m, rows_x * w[i][:, None], 0.0)
+            A[:, 2 * i + 1] = np.where(m, rows_y * w[i][:, None], 0.0)
         X = np.full((N, 3), np.nan)
         enough = ok.sum(axis=0) >= 2
         if np.any(enough):
@@ -583,24 +590,35 @@ class CameraRig:
             h = vt[:, -1, :]
             X[enough] = h[:, :3] / h[:, 3:4]
         for _ in range(int(refine)):
-            X = self._gauss_newton_step(X, uv, ok)
+            X = self._gauss_newton_step(X, uv, ok, w)
         return X
 
-    def _gauss_newton_step(self, X: np.ndarray, uv: np.ndarray, ok: np.ndarray) -> np.ndarray:
-        good = np.all(np.isfinite(X), axis=1)
+    def _check_weights(self, weights, ok: np.ndarray) -> np.ndarray:
+        """(C, N) float weights (ones when None); NaN / negative weights are errors."""
+        if weights is None:
+            return np.ones(ok.shape)
+        w = check_array("weights", weights, ok.shape, "fiu").astype(np.float64)
+        if np.any(~np.isfinite(w) & ok) or np.any(w < 0):
+            raise ShapeError("weights: must be finite and >= 0 for every valid observation")
+        return np.where(ok, w, 0.0)
+
+    def _gauss_newton_step(self, X: np.ndarray, uv: np.ndarray, ok: np.ndarray,
+                           w: np.ndarray | None = None) -> np.ndarray:
+        good = np.all(np.isfinite(X), axis=1) & (ok.sum(axis=0) >= 2)
         if not np.any(good):
             return X
         Xg = X[good]
         okg = ok[:, good]
+        sw = np.ones(okg.shape) if w is None else np.sqrt(w[:, good])
         eps = 1e-6
         base = self.project(Xg)  # (C, n, 2)
-        r = np.where(okg[..., None], uv[:, good] - base, 0.0)
+        r = np.where(okg[..., None], (uv[:, good] - base) * sw[..., None], 0.0)
         J = np.empty(base.shape + (3,))
         for k in range(3):
             d = np.zeros(3)
             d[k] = eps
             J[..., k] = (self.project(Xg + d) - self.project(Xg - d)) / (2 * eps)
-        J = np.where(okg[..., None, None], J, 0.0)
+        J = np.where(okg[..., None, None], J * sw[..., None, None], 0.0)
         JtJ = np.einsum("cnik,cnil->nkl", J, J)
         Jtr = np.einsum("cnik,cni->nk", J, r)
         try:
@@ -608,8 +626,15 @@ class CameraRig:
         except np.linalg.LinAlgError:
             return X
         out = X.copy()
-        out[good] = Xg + dx
+        out[good] = Xg + np.where(np.isfinite(dx), dx, 0.0)
         return out
+
+    def triangulate_robust(self, uv, weights=None, valid=None, **options):
+        """Triangulation with outlier rejection over views; see
+        :func:`pfmocap.cameras.triangulation.triangulate_robust` (same arguments and result)."""
+        from pfmocap.cameras.triangulation import triangulate_robust
+
+        return triangulate_robust(self, uv, weights=weights, valid=valid, **options)
 
     def reprojection_error(self, X, uv, valid=None) -> np.ndarray:
         """Pixel distance between projected points and observations.
