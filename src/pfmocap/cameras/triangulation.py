@@ -15,10 +15,13 @@ treats every point independently:
    weighted pixel error), inliers re-selected at ``tau`` around the refit, ``iterations`` times.
 4. A point with fewer than ``min_views`` inliers is NaN (with no inliers).
 
-Optional **left/right exchange** (``swap_pairs``): for symmetric keypoint pairs ``(i, j)`` a view
-whose observation of ``i`` fits point ``j`` and vice versa better than as given (MSAC cost of the
-two, with a margin) has the two exchanged, and the pair is triangulated again. The decision is
-per view and per pair (a detector that flips a whole person flips every pair).
+Optional **left/right exchange** (``swap_pairs``): for symmetric keypoint pairs ``(i, j)``, each
+view's two observations are tried exchanged (the pair solved again as above, every candidate in
+one batch); a view whose exchange lowers the pair's MSAC cost below ``swap_margin`` x the cost as
+given has them exchanged, and every point is solved again. Greedy: per round at most one view
+per pair (the best), rounds until nothing improves. The decision is per view and per pair (a
+detector that flips a whole person flips every pair); it needs the other views to agree (a pair
+flipped in half of the views is ambiguous without weights).
 
 Residuals are reported for every valid observation against the final point (inliers or not),
 so callers can judge a view (e.g. a tracking health measure).
@@ -146,6 +149,45 @@ def _solve(rig, uv, ok, w, tau, min_views, refine, iterations):
     return X, inl, _errors(rig, X, uv, ok)
 
 
+def _find_swaps(rig, uv, ok, w, e, pairs, tau, min_views, refine, iterations, margin,
+                done) -> np.ndarray:
+    """(C, S) bool: for each pair, the one view (if any) whose two observations fit best exchanged.
+
+    Every (view, pair) exchange not ``done`` yet is tried as its own 2-point problem (all in one
+    batch): the pair solved again with that view's two observations exchanged. The view whose
+    exchange lowers the pair's MSAC cost most, and below ``margin`` x its cost as given, wins
+    (one per pair and round: two views that each look flipped against the other cannot both
+    be exchanged on the same evidence).
+    """
+    C = ok.shape[0]
+    cand = [(c, s) for s, (i, j) in enumerate(pairs) for c in range(C)
+            if ok[c, i] and ok[c, j] and not done[c, s]]
+    swapped = np.zeros((C, pairs.shape[0]), bool)
+    if not cand:
+        return swapped
+    V = len(cand)
+    idx = np.array([[pairs[s][0], pairs[s][1]] for _, s in cand])  # (V, 2)
+    uv_v, ok_v, w_v = uv[:, idx], ok[:, idx], w[:, idx]  # (C, V, 2[, 2])
+    cams = np.array([c for c, _ in cand])
+    rows = np.arange(V)
+    for a in (uv_v, ok_v, w_v):
+        a[cams, rows, 0], a[cams, rows, 1] = a[cams, rows, 1].copy(), a[cams, rows, 0].copy()
+    _, _, e_v = _solve(rig, uv_v.reshape(C, 2 * V, 2), ok_v.reshape(C, 2 * V), w_v.reshape(C, 2 * V),
+                       tau, min_views, refine, iterations)
+    cost_v = _msac(e_v.reshape(C, V, 2), w_v, tau).sum(axis=-1)  # (V,)
+    e0 = e[:, idx]
+    cost_0 = _msac(e0, w[:, idx], tau).sum(axis=-1)
+    better = cost_v < margin * cost_0
+    best: dict[int, int] = {}
+    for k in np.flatnonzero(better):
+        s = cand[k][1]
+        if s not in best or cost_v[k] - cost_0[k] < cost_v[best[s]] - cost_0[best[s]]:
+            best[s] = k
+    for s, k in best.items():
+        swapped[cams[k], s] = True
+    return swapped
+
+
 def triangulate_robust(rig, uv, weights=None, valid=None, *, threshold_px: float = 15.0,
                        min_views: int = 2, refine: int = 3, iterations: int = 3,
                        swap_pairs=(), swap_margin: float = 0.5) -> RobustTriangulation:
@@ -206,27 +248,17 @@ def triangulate_robust(rig, uv, weights=None, valid=None, *, threshold_px: float
     X, inl, e = _solve(rig, uv, ok, w, tau, int(min_views), refine, iterations)
     swapped = np.zeros((C, pairs.shape[0]), bool)
     if pairs.shape[0]:
-        fix = []
-        for s, (i, j) in enumerate(pairs):
-            if not (np.all(np.isfinite(X[i])) and np.all(np.isfinite(X[j]))):
-                continue
-            both = ok[:, i] & ok[:, j]
-            if not np.any(both):
-                continue
-            cross = _errors(rig, X[[j, i]], uv[:, [i, j]], ok[:, [i, j]])  # obs i at X_j, obs j at X_i
-            as_is = np.minimum(np.nan_to_num(e[:, [i, j]], nan=tau), tau) ** 2
-            exch = np.minimum(np.nan_to_num(cross, nan=tau), tau) ** 2
-            better = both & (exch.sum(axis=1) < float(swap_margin) * as_is.sum(axis=1))
-            if np.any(better):
-                swapped[better, s] = True
-                fix.append((i, j, better))
-        if fix:
-            uv = uv.copy()
-            ok = ok.copy()
-            w = w.copy()
-            for i, j, cams in fix:
+        uv, ok, w = uv.copy(), ok.copy(), w.copy()
+        for _ in range(C):  # greedy: per round at most one more exchanged view per pair
+            sw = _find_swaps(rig, uv, ok, w, e, pairs, tau, int(min_views), refine, iterations,
+                             float(swap_margin), swapped)
+            if not sw.any():
+                break
+            for s, (i, j) in enumerate(pairs):
+                cams = sw[:, s]
                 for a in (uv, ok, w):
                     a[cams, i], a[cams, j] = a[cams, j].copy(), a[cams, i].copy()
+            swapped |= sw
             X, inl, e = _solve(rig, uv, ok, w, tau, int(min_views), refine, iterations)
     return RobustTriangulation(points=readonly(X), inliers=readonly(inl), residuals_px=readonly(e),
                                swapped=readonly(swapped), uv=readonly(uv))
