@@ -75,3 +75,25 @@ def row_range(ymin, ymax, height):
     a = max(a, 0)
     b = min(b, height - 1)
     return a, b
+
+
+def triangle_area2(u0, v0, u1, v1, u2, v2):
+    """Twice the signed area of a projected triangle (the barycentric denominator)."""
+    return (u1 - u0) * (v2 - v0) - (u2 - u0) * (v1 - v0)
+
+
+def inverse_depth(u0, v0, iz0, u1, v1, iz1, u2, v2, iz2, area2, x, y):
+    """Perspective-correct 1 / depth at pixel centre (x, y) of a projected triangle.
+
+    ``iz*`` are the vertices' 1 / camera depth, ``area2`` is :func:`triangle_area2` (not 0).
+    Screen-space barycentrics interpolate 1/z linearly; the result is clamped to the
+    vertices' range (pixels on an edge can sit a rounding error outside). Elementwise on
+    scalars or arrays; the operation order is the contract of the z-buffer kernel.
+    """
+    w0 = ((u1 - x) * (v2 - y) - (u2 - x) * (v1 - y)) / area2
+    w1 = ((u2 - x) * (v0 - y) - (u0 - x) * (v2 - y)) / area2
+    w2 = 1.0 - w0 - w1
+    iz = w0 * iz0 + w1 * iz1 + w2 * iz2
+    lo = min(iz0, min(iz1, iz2))
+    hi = max(iz0, max(iz1, iz2))
+    return min(max(iz, lo), hi)
