@@ -4,6 +4,12 @@
 array and the likelihood is a function ``score_fn(poses (P, D)) -> errors (P,)`` (>= 0,
 lower is better, e.g. silhouette XOR pixel counts). The tracker builds a
 :class:`SearchSpace` from its body model.
+
+A score function may instead return K error terms ``(P, K)`` (e.g. a shape error and an
+appearance error) and declare how they combine with an attribute ``term_weights`` (K,):
+the weighting then uses ``sum_k a_k (1 - NORM(e_k)) / sum_k a_k`` over the current set
+(:func:`pfmocap.sampling.weights.combined_fitness`); column 0 is the primary error reported
+as ``best_error``.
 """
 
 from __future__ import annotations
@@ -18,7 +24,25 @@ from pfmocap._arrays import readonly
 from pfmocap.errors import ConfigError, PfmocapError, ShapeError, check_array
 
 ScoreFn = Callable[[np.ndarray], np.ndarray]
-"""``score_fn(poses (P, D)) -> errors (P,)``: >= 0, lower is better, deterministic."""
+"""``score_fn(poses (P, D)) -> errors (P,)`` (or terms (P, K) with ``score_fn.term_weights``):
+>= 0, lower is better, deterministic."""
+
+
+def primary_errors(errors: np.ndarray) -> np.ndarray:
+    """The primary error (P,) of errors (P,) or error terms (P, K) (column 0)."""
+    e = np.asarray(errors)
+    return e[:, 0] if e.ndim == 2 else e
+
+
+def term_weights_of(score_fn) -> tuple[float, ...] | None:
+    """The ``term_weights`` a score function declares (checked), or None for one error."""
+    tw = getattr(score_fn, "term_weights", None)
+    if tw is None:
+        return None
+    tw = tuple(float(a) for a in tw)
+    if not tw or any(not np.isfinite(a) or a < 0 for a in tw) or sum(tw) <= 0:
+        raise ConfigError(f"score_fn.term_weights: need finite weights >= 0 with a positive sum, got {tw}")
+    return tw
 
 
 class ScoreError(PfmocapError, ValueError):
@@ -40,7 +64,8 @@ class ParticleSet:
     weights : (P,) float
         Non-negative, normalized to sum 1 on construction.
     errors : (P,) float, optional
-        The score of each pose when known (lets the estimate pick the best particle).
+        The score of each pose when known (lets the estimate pick the best particle); or
+        (P, K) error terms (then ``best`` is the heaviest particle).
     """
 
     poses: np.ndarray
@@ -61,7 +86,8 @@ class ParticleSet:
         object.__setattr__(self, "poses", readonly(poses))
         object.__setattr__(self, "weights", readonly(w / total))
         if self.errors is not None:
-            e = check_array("ParticleSet.errors", self.errors, (n,), "fiu").astype(float)
+            shape = (n,) if np.ndim(self.errors) < 2 else (n, None)
+            e = check_array("ParticleSet.errors", self.errors, shape, "fiu").astype(float)
             object.__setattr__(self, "errors", readonly(e))
 
     @classmethod
@@ -90,7 +116,8 @@ class ParticleSet:
 
     def best(self) -> np.ndarray:
         """The lowest-error pose (D,) (the heaviest particle when errors are unknown)."""
-        i = int(np.argmin(self.errors)) if self.errors is not None else int(np.argmax(self.weights))
+        one = self.errors is not None and self.errors.ndim == 1
+        i = int(np.argmin(self.errors)) if one else int(np.argmax(self.weights))
         return self.poses[i].copy()
 
     def ess(self) -> float:
@@ -296,7 +323,8 @@ class StepInfo:
 class CountingScore:
     """Wrap a score function: check its in- and output and enforce a per-frame budget.
 
-    Calling it with ``poses (P, D)`` returns ``errors (P,)``; raises :class:`BudgetError`
+    Calling it with ``poses (P, D)`` returns ``errors (P,)`` (or ``(P, K)`` terms when the score
+    declares ``term_weights`` (K,), kept in :attr:`term_weights`); raises :class:`BudgetError`
     if the call would exceed ``budget`` evaluations (``None`` = unlimited) and
     :class:`ScoreError` if the errors are not finite and >= 0.
     """
@@ -307,6 +335,7 @@ class CountingScore:
         self.budget = None if budget is None else int(budget)
         self.used = 0
         self.calls = 0
+        self.term_weights = term_weights_of(score_fn)
 
     @property
     def remaining(self) -> int | float:
@@ -318,8 +347,9 @@ class CountingScore:
         if self.budget is not None and self.used + n > self.budget:
             raise BudgetError(f"score budget exceeded: {self.used} used + {n} requested > {self.budget}")
         e = np.asarray(self.score_fn(poses), dtype=float)
-        if e.shape != (n,):
-            raise ScoreError(f"score_fn returned shape {e.shape} for {n} poses; expected ({n},)")
+        want = (n,) if self.term_weights is None else (n, len(self.term_weights))
+        if e.shape != want:
+            raise ScoreError(f"score_fn returned shape {e.shape} for {n} poses; expected {want}")
         if not np.all(np.isfinite(e)) or np.any(e < 0):
             raise ScoreError("score_fn returned non-finite or negative errors")
         self.used += n

@@ -64,6 +64,7 @@ from pfmocap.sampling.state import (
     ScoreFn,
     SearchSpace,
     StepInfo,
+    primary_errors,
 )
 from pfmocap.sampling.weights import weigh
 
@@ -221,12 +222,12 @@ class _Run:
 
     def evaluate(self, poses, stage, partition, dofs):
         e = self.score(poses)
-        lw = weigh(e, self.cfg.beta, self.cfg.target_ess)
+        lw = weigh(e, self.cfg.beta, self.cfg.target_ess, self.score.term_weights)
         sig = self.space.sigma[dofs]
         ok = sig > 0
         spread = (float(np.mean(weighted_std(poses, lw.weights, dofs[ok]) / sig[ok]))
                   if np.any(ok) else 0.0)
-        self.layers.append(LayerInfo(stage, partition, len(e), lw.beta, lw.ess, spread, float(e.min())))
+        self.layers.append(LayerInfo(stage, partition, len(e), lw.beta, lw.ess, spread, float(primary_errors(e).min())))
         return e, lw
 
     def propagate(self, n, dofs=None):
@@ -268,7 +269,7 @@ class _Run:
         best = out.best()
         est = out.mean() if self.cfg.estimate == "mean" else best
         info = StepInfo(self.name, self.score.used, self.cfg.budget, est, best,
-                        float(np.min(errors)), tuple(self.layers), tuple(pipelines))
+                        float(np.min(primary_errors(errors))), tuple(self.layers), tuple(pipelines))
         return out, info
 
 
@@ -450,13 +451,13 @@ class Hierarchical:
                 sets.append((kind, [s[0] for s in steps], p, pe, run.score.used - used0))
             allp = np.concatenate([s[2] for s in sets])
             e = np.concatenate([s[3] for s in sets])
-            lwm = weigh(e, c.beta, c.target_ess)
+            lwm = weigh(e, c.beta, c.target_ess, run.score.term_weights)
             poses, w = allp, lwm.weights
             start = 0
             for kind, order, p, pe, used in sets:
                 stop = start + len(p)
                 surv = float(np.sum(w[start:stop]))
-                infos.append(PipelineInfo(gi, kind, tuple(order), len(p), used, float(pe.min()),
+                infos.append(PipelineInfo(gi, kind, tuple(order), len(p), used, float(primary_errors(pe).min()),
                                           surv))
                 start = stop
         if c.spend_leftover:

@@ -5,6 +5,10 @@
 The best particle always gets weight 1 before normalization, the worst 0; ``beta`` (the
 annealing exponent of a layer) sharpens the distribution.
 
+Several error terms (Bandouch & Beetz eq. 2, shape and appearance): errors (P, K) with term
+weights a (K,) give ``u = sum_k a_k (1 - NORM(e_k)) / sum_k a_k`` (each term normalized over
+the current set on its own), and ``w = u ** beta``; one term is the rule above.
+
 Adaptive beta (Deutscher & Reid): pick beta so the effective sample size
 ``ESS(beta) = (sum w)^2 / sum w^2`` is a target fraction of P. With ``w = exp(-beta * l)``,
 ``d log ESS / d beta = 2 (E_2beta[l] - E_beta[l]) <= 0`` (a tempered mean of ``l`` falls as the
@@ -33,6 +37,30 @@ def normalized_errors(errors: np.ndarray) -> np.ndarray:
     if hi <= lo:
         return np.zeros_like(e)
     return (e - lo) / (hi - lo)
+
+
+def combined_fitness(errors: np.ndarray, term_weights=None) -> np.ndarray:
+    """Fitness u (P,) in [0, 1] (higher = better) of errors (P,) or error terms (P, K).
+
+    One term: ``1 - NORM(e)``. K terms with ``term_weights`` a (K,):
+    ``sum_k a_k (1 - NORM(e[:, k])) / sum_k a_k`` (eq. 2 with a = (alpha, beta), the
+    appearance term given as an error whose NORM is 1 - NORM(c_A)).
+    """
+    e = np.asarray(errors)
+    if e.ndim == 1:
+        if term_weights is not None and len(term_weights) != 1:
+            raise ShapeError(f"errors: 1 term but {len(term_weights)} term weights")
+        return 1.0 - normalized_errors(e)
+    e = check_array("errors", e, (None, None), "fiu")
+    K = e.shape[1]
+    a = np.ones(K) if term_weights is None else np.asarray(term_weights, float)
+    if a.shape != (K,) or np.any(a < 0) or not a.sum() > 0:
+        raise ShapeError(f"term_weights: need {K} weights >= 0 with a positive sum, got {a.tolist()}")
+    u = np.zeros(e.shape[0])
+    for k in range(K):
+        if a[k] > 0:
+            u += a[k] * (1.0 - normalized_errors(e[:, k]))
+    return u / a.sum()
 
 
 def _weights_from_u(u: np.ndarray, beta: float) -> np.ndarray:
@@ -111,9 +139,11 @@ class LayerWeights:
     ess: float
 
 
-def weigh(errors: np.ndarray, beta: float | None = None, target_fraction: float = 0.5) -> LayerWeights:
-    """Weights of one layer from errors (P,): fixed ``beta``, or adaptive when ``beta`` is None."""
-    u = 1.0 - normalized_errors(errors)
+def weigh(errors: np.ndarray, beta: float | None = None, target_fraction: float = 0.5,
+          term_weights=None) -> LayerWeights:
+    """Weights of one layer from errors (P,) (or terms (P, K) with ``term_weights``, see
+    :func:`combined_fitness`): fixed ``beta``, or adaptive when ``beta`` is None."""
+    u = combined_fitness(errors, term_weights)
     if beta is None:
         b = _adaptive_beta_u(u, target_fraction)
     elif not beta >= 0:
