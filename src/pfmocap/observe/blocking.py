@@ -110,3 +110,33 @@ class BlockingLayer:
         for _, m in self.layers[1:]:
             out &= m
         return out
+
+    def with_human(self, fg, human) -> tuple[BlockingLayer, np.ndarray]:
+        """The dynamic blocking equations of the implicit environment model (paper eqs. 5-7).
+
+        I'_F = AND(I_F, I_H); I'_B = AND(I_B, NOT(DIFF(I_F, I'_F))); I''_B = OR(I'_B, I'_F):
+        foreground that does not look human is blocked (not penalized), and human-looking
+        foreground inside a static region (an arm above the table) counts again. In the stack,
+        I'_F is ORed into the first (static) layer and NOT(DIFF(I_F, I'_F)) is ANDed in as the
+        layer "nonhuman", so ``.mask`` is I''_B when the stack held only the static layer.
+
+        Parameters
+        ----------
+        fg : (C, H, W) bool foreground I_F; human : (C, H, W) bool human appearance mask I_H.
+
+        Returns
+        -------
+        (the new BlockingLayer, I'_F (C, H, W) bool).
+        """
+        base = self.layers[0][1]
+        f = check_array("fg", fg, base.shape, "bui").astype(bool)
+        h = check_array("human", human, base.shape, "bui").astype(bool)
+        fgp = f & h
+        nonhuman = f & ~fgp
+        first = base | fgp
+        first.setflags(write=False)
+        keep = ~nonhuman
+        keep.setflags(write=False)
+        fgp.setflags(write=False)
+        layers = ((self.layers[0][0], first),) + self.layers[1:] + (("nonhuman", keep),)
+        return BlockingLayer(layers, self.size, self.names), fgp

@@ -1,0 +1,54 @@
+"""Colour appearance of the body model and the implicit environment model (paper secs. 3.3-3.4).
+
+- ``colour``: HLS voxels, bitmask clusters (3 uint32 per cluster), the masking lookup tables.
+- ``model``: :class:`AppearanceModel`, one cluster per mesh triangle, learned from a z-buffer
+  render of the estimate (``pfmocap.render.zbuffer``) and refined while tracking; its
+  32,768-entry lookup tables (per part, and I_H).
+- ``likelihood``: :class:`AppearanceFrame` (I_H, the blocking equations, per-part match rows)
+  and :func:`appearance_errors` (e_S and c_A per pose in one span pass), exact against
+  :func:`appearance_errors_reference`.
+"""
+
+from pfmocap.observe.appearance.colour import (
+    ClusterConfig,
+    ColourConfig,
+    cluster_from_samples,
+    colour_masks,
+    matches,
+    to_hls,
+    voxel_index,
+)
+from pfmocap.observe.appearance.likelihood import (
+    AppearanceFrame,
+    appearance_errors,
+    appearance_errors_reference,
+    frame_problem,
+    human_and_part_bits,
+    match_bits_reference,
+)
+from pfmocap.observe.appearance.model import (
+    AppearanceConfig,
+    AppearanceModel,
+    part_lut,
+    part_lut_reference,
+)
+
+__all__ = [
+    "AppearanceConfig",
+    "AppearanceFrame",
+    "AppearanceModel",
+    "ClusterConfig",
+    "ColourConfig",
+    "appearance_errors",
+    "appearance_errors_reference",
+    "cluster_from_samples",
+    "colour_masks",
+    "frame_problem",
+    "human_and_part_bits",
+    "match_bits_reference",
+    "matches",
+    "part_lut",
+    "part_lut_reference",
+    "to_hls",
+    "voxel_index",
+]

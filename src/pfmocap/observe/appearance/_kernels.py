@@ -1,0 +1,188 @@
+"""numba kernels of the appearance model (private; see ``pfmocap.observe.appearance``).
+
+- ``part_lut_kernel``: the 32,768-entry part lookup table from the clusters.
+- ``match_bits_kernel``: per part the bit-packed rows of pixels whose colour matches the part
+  and that count (foreground and not blocked).
+- ``appearance_edges_kernel``: the silhouette error e_S and the appearance correlation c_A of
+  P poses in one pass over the fold-edge row spans (``pfmocap.observe._kernels`` does e_S
+  alone the same way): per part the span words are ORed into the silhouette row bits and,
+  ANDed with the part's match bits, into a second row of "consistent" bits; c_A is the
+  popcount of that union, so a pixel covered by two parts counts once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from pfmocap.observe._kernels import popcount
+from pfmocap.render._kernels import _pixel_span, fold_edge_extents, project_into, split_xyz
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def part_lut_kernel(clusters, parts, masks, out):
+    """out[v] (uint64) |= 1 << parts[k] for every cluster k (K, 3) uint32 that voxel v matches."""
+    K = clusters.shape[0]
+    N = masks.shape[0]
+    for v in prange(N):
+        mh = masks[v, 0]
+        ml = masks[v, 1]
+        ms = masks[v, 2]
+        acc = np.uint64(0)
+        for k in range(K):
+            if (clusters[k, 0] & mh) != 0 and (clusters[k, 1] & ml) != 0 and (clusters[k, 2] & ms) != 0:
+                acc |= np.uint64(1) << np.uint64(parts[k])
+        out[v] = acc
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def match_bits_kernel(partbits, valid, out):
+    """out (C, Q, H, NW) uint64: bit j of word w of row r = pixel x = 64 w + j < W is valid and
+    its colour matches part q (bit q of partbits (C, H, W) uint64); valid (C, H, W) bool."""
+    C, H, W = partbits.shape
+    Q = out.shape[1]
+    NW = out.shape[3]
+    for c in range(C):
+        for r in prange(H):
+            for q in range(Q):
+                for w in range(NW):
+                    out[c, q, r, w] = 0
+            for x in range(W):
+                if not valid[c, r, x]:
+                    continue
+                b = partbits[c, r, x]
+                if b == 0:
+                    continue
+                w = x >> 6
+                bit = np.uint64(1) << np.uint64(x & 63)
+                for q in range(Q):
+                    if (b >> np.uint64(q)) & np.uint64(1):
+                        out[c, q, r, w] |= bit
+
+
+@njit(cache=True, error_model="numpy")
+def _or_extents_match(r0, r1, ext, W, mbits, rowbits, abits, wlo, whi):
+    """OR the part's row spans (extents ext (2, H)) into rowbits (H, NW) and, ANDed with the
+    part's match rows mbits (H, NW), into abits; widen the touched word ranges."""
+    full = ~np.uint64(0)
+    for r in range(r0, r1 + 1):
+        lo = -ext[0, r]
+        hi = ext[1, r]
+        if not (lo <= hi):
+            continue
+        a, b = _pixel_span(lo, hi, W)
+        if a > b:
+            continue
+        wa = a >> 6
+        wb = b >> 6
+        ma = full << np.uint64(a & 63)
+        mb = full >> np.uint64(63 - (b & 63))
+        if wa == wb:
+            m = ma & mb
+            rowbits[r, wa] |= m
+            abits[r, wa] |= m & mbits[r, wa]
+        else:
+            rowbits[r, wa] |= ma
+            abits[r, wa] |= ma & mbits[r, wa]
+            rowbits[r, wb] |= mb
+            abits[r, wb] |= mb & mbits[r, wb]
+            for w in range(wa + 1, wb):
+                rowbits[r, w] = full
+                abits[r, w] |= mbits[r, w]
+        wlo[r] = min(wlo[r], wa)
+        whi[r] = max(whi[r], wb)
+
+
+@njit(cache=True, error_model="numpy")
+def _count_clear(rmin, rmax, bits, rowbits, abits, wlo, whi):
+    """(|P&B|, |P&F&B|, c_A) of the rows rmin..rmax; clears the scratch rows."""
+    pb = 0
+    pfb = 0
+    pa = 0
+    NW = rowbits.shape[1]
+    for r in range(rmin, rmax + 1):
+        for w in range(wlo[r], whi[r] + 1):
+            m = rowbits[r, w]
+            pb += popcount(m & bits[r, w, 0])
+            pfb += popcount(m & bits[r, w, 1])
+            pa += popcount(abits[r, w])
+            rowbits[r, w] = 0
+            abits[r, w] = 0
+        wlo[r] = NW
+        whi[r] = -1
+    return pb, pfb, pa
+
+
+@njit(cache=True, error_model="numpy")
+def _one_render(xyz, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                K, dist, R, t, W, H, near, bits, mbits, uvz, sign, prod, ext, rowbits, abits, wlo, whi):
+    Q = part_ranges.shape[0]
+    ux = uvz[0]
+    uy = uvz[1]
+    z = uvz[2]
+    project_into(xyz[0], xyz[1], xyz[2], K, dist, R, t, ux, uy, z)
+    rmin = H
+    rmax = -1
+    for q in range(Q):
+        s = part_ranges[q, 0]
+        e = part_ranges[q, 1]
+        if e <= s:
+            continue
+        ok = True
+        ymin = np.inf
+        ymax = -np.inf
+        for v in range(s, e):
+            if not (z[v] > near):
+                ok = False
+                break
+            yv = uy[v]
+            ymin = min(ymin, yv)
+            ymax = max(ymax, yv)
+        if not ok:
+            continue
+        r0, r1 = fold_edge_extents(ux, uy, tri, part_tris[q, 0], part_tris[q, 1], edges, et0, et1, eflip, edir,
+                                   part_edges[q, 0], part_edges[q, 1], ymin, ymax, H, sign, prod, ext)
+        if r0 <= r1:
+            _or_extents_match(r0, r1, ext, W, mbits[q], rowbits, abits, wlo, whi)
+            rmin = min(rmin, r0)
+            rmax = max(rmax, r1)
+    return _count_clear(rmin, rmax, bits, rowbits, abits, wlo, whi)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def appearance_edges_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                            K, dist, R, t, size, near, bits, count_fb, mbits, n_chunks, out):
+    """out (P, C, 2) int64: [e_S, c_A] per pose and camera.
+
+    As ``pfmocap.observe._kernels.silhouette_edges_kernel`` (same arguments up to count_fb),
+    plus mbits (C, Q, Hm, NW) uint64, the parts' match rows (:func:`match_bits_kernel`).
+    e_S = |P&B| + |F&B| - 2 |P&F&B|; c_A = |OR_q (P_q AND M_q)| (M_q within F & B already).
+    """
+    P = wv.shape[0]
+    V = wv.shape[1]
+    C = K.shape[0]
+    T = tri.shape[0]
+    Hm = bits.shape[1]
+    NW = bits.shape[2]
+    E = edges.shape[0]
+    xyz = np.empty((n_chunks, 3, V))
+    uvz = np.empty((n_chunks, 3, V))
+    sign = np.zeros((n_chunks, T + 1))
+    prod = np.empty((n_chunks, max(E, 1)))
+    ext = np.empty((n_chunks, 2, Hm))
+    rowbits = np.zeros((n_chunks, Hm, NW), np.uint64)
+    abits = np.zeros((n_chunks, Hm, NW), np.uint64)
+    wlo = np.full((n_chunks, Hm), NW, np.int64)
+    whi = np.full((n_chunks, Hm), -1, np.int64)
+    for k in prange(n_chunks):
+        lo = (k * P) // n_chunks
+        hi = ((k + 1) * P) // n_chunks
+        for p in range(lo, hi):
+            split_xyz(wv[p], xyz[k, 0], xyz[k, 1], xyz[k, 2])
+            for c in range(C):
+                pb, pfb, pa = _one_render(xyz[k], part_ranges, tri, part_tris, edges, et0, et1, eflip, edir,
+                                          part_edges, K[c], dist[c], R[c], t[c], size[c, 0], size[c, 1], near,
+                                          bits[c], mbits[c], uvz[k], sign[k], prod[k], ext[k], rowbits[k],
+                                          abits[k], wlo[k], whi[k])
+                out[p, c, 0] = pb + count_fb[c] - 2 * pfb
+                out[p, c, 1] = pa

@@ -1,0 +1,191 @@
+"""HLS colour voxels and bitmask clusters (paper sec. 3.3).
+
+The HLS colour space (OpenCV's full-range 8-bit HLS: hue 0..255 round the circle, luminance
+and saturation 0..255) is split into 32 x 32 x 32 voxels (the top 5 bits of each channel),
+voxel index ``h << 10 | l << 5 | s`` (32,768 colours). A colour cluster is 3 uint32
+bitmasks (hue, luminance, saturation; bit i = voxel i of that channel is inside); a colour
+matches when all three ANDs of its own channel masks with the cluster's are non-zero.
+
+Hue and saturation mean little at very high or low luminance, and hue means little at low
+saturation: the colour's own masks come from lookup tables (:func:`colour_masks`) that set
+every hue / saturation bit there, so such a colour matches any hue / saturation of a cluster.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pfmocap.errors import ConfigError, ShapeError, check_array
+
+N_VOXELS = 32 * 32 * 32
+FULL = np.uint32(0xFFFFFFFF)
+
+
+@dataclass(frozen=True)
+class ColourConfig:
+    """Thresholds of the colour lookup tables, in voxel units (0..31; 8 grey levels each).
+
+    lum_low, lum_high : luminance voxels < lum_low or > lum_high have no hue and saturation.
+    sat_low : saturation voxels < sat_low have no hue.
+    """
+
+    lum_low: int = 3
+    lum_high: int = 28
+    sat_low: int = 3
+
+    def __post_init__(self):
+        if not 0 <= self.lum_low <= self.lum_high <= 31 or not 0 <= self.sat_low <= 31:
+            raise ConfigError("appearance.colour: need 0 <= lum_low <= lum_high <= 31 and 0 <= sat_low <= 31, "
+                              f"got {self.lum_low}, {self.lum_high}, {self.sat_low}")
+
+
+def to_hls(image) -> np.ndarray:
+    """(..., H, W, 3) uint8 BGR image(s) -> same-shape uint8 HLS (H, L, S each 0..255)."""
+    import cv2
+
+    img = check_array("image", image, (None, None, 3), "u") if np.ndim(image) == 3 else \
+        check_array("image", image, (None, None, None, 3), "u")
+    if img.dtype != np.uint8:
+        raise ShapeError(f"image: expected uint8 BGR, got {img.dtype}")
+    if img.ndim == 3:
+        return cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2HLS_FULL)
+    return np.stack([cv2.cvtColor(np.ascontiguousarray(i), cv2.COLOR_BGR2HLS_FULL) for i in img])
+
+
+def voxel_index(hls) -> np.ndarray:
+    """(..., 3) uint8 HLS -> (...) uint16 voxel index ``h >> 3 << 10 | l >> 3 << 5 | s >> 3``."""
+    a = np.asarray(hls)
+    if a.shape[-1:] != (3,) or a.dtype != np.uint8:
+        raise ShapeError(f"hls: expected (..., 3) uint8, got {a.shape} {a.dtype}")
+    h = (a[..., 0] >> 3).astype(np.uint16)
+    l = (a[..., 1] >> 3).astype(np.uint16)
+    s = (a[..., 2] >> 3).astype(np.uint16)
+    return (h << 10) | (l << 5) | s
+
+
+def colour_masks(cfg: ColourConfig = ColourConfig()) -> np.ndarray:
+    """The lookup table of every voxel's own channel masks: (32768, 3) uint32 (hue, lum, sat).
+
+    Luminance: one bit. Saturation: one bit, all bits at extreme luminance. Hue: one bit, all
+    bits at extreme luminance or low saturation.
+    """
+    idx = np.arange(N_VOXELS)
+    h, l, s = idx >> 10, (idx >> 5) & 31, idx & 31
+    one = np.uint32(1)
+    out = np.empty((N_VOXELS, 3), np.uint32)
+    extreme = (l < cfg.lum_low) | (l > cfg.lum_high)
+    out[:, 0] = np.where(extreme | (s < cfg.sat_low), FULL, one << h.astype(np.uint32))
+    out[:, 1] = one << l.astype(np.uint32)
+    out[:, 2] = np.where(extreme, FULL, one << s.astype(np.uint32))
+    out.setflags(write=False)
+    return out
+
+
+def matches(clusters, masks, idx) -> np.ndarray:
+    """Does colour voxel ``idx`` lie in cluster k? Broadcast over ``clusters (..., 3)`` uint32 and
+    ``idx (...)``: all three ANDs of the colour's masks (``masks`` from :func:`colour_masks`)
+    with the cluster's are non-zero."""
+    c = np.asarray(clusters, np.uint32)
+    m = np.asarray(masks)[np.asarray(idx, np.int64)]
+    return np.all((c & m) != 0, axis=-1)
+
+
+def range_bits(lo: float, hi: float) -> np.uint32:
+    """uint32 mask of the voxels (value >> 3) covering values lo..hi, clipped to 0..255."""
+    a = int(np.clip(np.floor(lo), 0, 255)) >> 3
+    b = int(np.clip(np.floor(hi), 0, 255)) >> 3
+    m = 0
+    for i in range(a, b + 1):
+        m |= 1 << i
+    return np.uint32(m)
+
+
+def hue_bits(mean: float, half: float) -> np.uint32:
+    """uint32 mask of the hue voxels covering mean +- half on the hue circle (0..256)."""
+    if half >= 128:
+        return FULL
+    a = int(np.floor(mean - half)) >> 3
+    b = int(np.floor(mean + half)) >> 3
+    m = 0
+    for i in range(a, b + 1):
+        m |= 1 << (i % 32)
+    return np.uint32(m)
+
+
+@dataclass(frozen=True)
+class ClusterConfig:
+    """How a cluster's box is drawn round its colours.
+
+    k_sigma : half width in standard deviations (the axis-aligned bounding box of the
+        k-sigma ellipsoid of the colours' covariance: mean +- k sqrt(diag cov), i.e. from the
+        mean and the eigenvalues / eigenvectors, as far as a box can hold it).
+    min_half : smallest half width in grey levels (sensor noise; one voxel = 8).
+    min_chromatic : fraction of colours that must have a meaningful hue for the cluster to
+        restrict hue (else every hue bit is set).
+    """
+
+    k_sigma: float = 2.5
+    min_half: float = 6.0
+    min_chromatic: float = 0.5
+
+    def __post_init__(self):
+        if not self.k_sigma > 0 or self.min_half < 0 or not 0 <= self.min_chromatic <= 1:
+            raise ConfigError("appearance.cluster: need k_sigma > 0, min_half >= 0, 0 <= min_chromatic <= 1")
+
+
+def circular_mean_hue(h) -> float:
+    """Mean hue (0..256 circle) of hue values ``h (N,)``."""
+    a = np.asarray(h, float) * (2 * np.pi / 256.0)
+    m = np.arctan2(np.sin(a).mean(), np.cos(a).mean())
+    return float((m * 256.0 / (2 * np.pi)) % 256.0)
+
+
+def cluster_stats(samples, ccfg: ColourConfig = ColourConfig()):
+    """Mean (3,) and covariance (3, 3) of HLS ``samples (N, 3)`` (hue unwrapped round its circular
+    mean) plus the chromatic fraction; hue / saturation statistics from the colours where
+    they mean something (non-extreme luminance; and enough saturation for hue)."""
+    x = check_array("samples", samples, (None, 3), "u").astype(float)
+    lv = x[:, 1].astype(int) >> 3
+    sv = x[:, 2].astype(int) >> 3
+    lum_ok = (lv >= ccfg.lum_low) & (lv <= ccfg.lum_high)
+    chrom = lum_ok & (sv >= ccfg.sat_low)
+    mean = np.full(3, np.nan)
+    cov = np.full((3, 3), np.nan)
+    mean[1] = x[:, 1].mean()
+    cov[1, 1] = x[:, 1].var()
+    if lum_ok.any():
+        mean[2] = x[lum_ok, 2].mean()
+        cov[2, 2] = x[lum_ok, 2].var()
+    if chrom.any():
+        mh = circular_mean_hue(x[chrom, 0])
+        d = (x[chrom, 0] - mh + 128.0) % 256.0 - 128.0
+        y = np.stack([d, x[chrom, 1], x[chrom, 2]], axis=1)
+        mean[0] = mh
+        cov_c = np.cov(y.T, bias=True) if len(y) > 1 else np.zeros((3, 3))
+        cov[0, 0] = cov_c[0, 0]
+    return mean, cov, float(chrom.mean()) if len(x) else 0.0
+
+
+def cluster_from_samples(samples, ccfg: ColourConfig = ColourConfig(),
+                         cfg: ClusterConfig = ClusterConfig()) -> np.ndarray:
+    """The cluster (3,) uint32 (hue, lum, sat masks) of HLS colours ``samples (N, 3)`` uint8.
+
+    Each channel's box is mean +- max(k_sigma * std, min_half); hue only where at least
+    ``min_chromatic`` of the colours have a hue (else all hue bits), saturation only from
+    colours of non-extreme luminance (none: all bits). No samples: the empty cluster (0, 0, 0).
+    """
+    x = np.asarray(samples)
+    if len(x) == 0:
+        return np.zeros(3, np.uint32)
+    mean, cov, chrom = cluster_stats(x, ccfg)
+    half = np.maximum(cfg.k_sigma * np.sqrt(np.maximum(np.diag(cov), 0.0)), cfg.min_half)
+    out = np.empty(3, np.uint32)
+    out[1] = range_bits(mean[1] - half[1], mean[1] + half[1])
+    out[2] = FULL if not np.isfinite(mean[2]) else range_bits(mean[2] - half[2], mean[2] + half[2])
+    if not np.isfinite(mean[0]) or chrom < cfg.min_chromatic:
+        out[0] = FULL
+    else:
+        out[0] = hue_bits(mean[0], half[0])
+    return out

@@ -1,0 +1,218 @@
+"""Appearance in the observation model: I_H, the blocking equations and c_A (secs. 3.3-3.4).
+
+Per frame (:meth:`AppearanceFrame.build`):
+
+- the human appearance mask I_H = ``human_lut[voxel(pixel)]`` and the per-part match masks
+  M_q = ``part_lut[voxel] >> q & 1`` (lookup tables of :class:`AppearanceModel`);
+- optionally the dynamic blocking equations (``BlockingLayer.with_human``):
+  I'_F = AND(I_F, I_H); I'_B = AND(I_B, NOT(DIFF(I_F, I'_F))); I''_B = OR(I'_B, I'_F);
+- the silhouette observation of (I'_F, I''_B) (or (I_F, I_B)) and, per part, the bit-packed
+  rows of M_q AND F AND B.
+
+Per pose (:func:`appearance_errors`): e_S = COUNT(XOR(I_P, F) AND B) and the appearance
+correlation c_A = COUNT(OR_q(AND(I_Pq, M_q)) AND F AND B): the counted pixels under the
+projected model whose colour is consistent with the part that covers them (a part's
+appearance is the union of its triangles' clusters: the span engine renders parts, not
+triangles). Both come from one pass over the same fold-edge row spans.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from pfmocap.errors import ShapeError, check_array
+from pfmocap.observe.appearance.colour import to_hls, voxel_index
+from pfmocap.observe.silhouette import ObservationFrame, _check_obs, _n_chunks, downsample_mask
+from pfmocap.render.project import DEFAULT_NEAR, as_camera_arrays, check_part_ranges, project_mesh
+from pfmocap.render.reference import rasterize_triangles, triangle_parts
+from pfmocap.render.spans import PartTopology, resolve_topology
+
+log = logging.getLogger(__name__)
+
+
+def frame_problem(image) -> str | None:
+    """Why a camera image cannot be trusted for colour, or None: 'grayscale' (all channels equal),
+    'black' (almost no light) or 'saturated' (almost all white). ``image (H, W, 3)`` uint8 BGR."""
+    img = np.asarray(image)
+    sub = img[::4, ::4].astype(np.int16)
+    if sub.size == 0:
+        return "empty"
+    if np.array_equal(sub[..., 0], sub[..., 1]) and np.array_equal(sub[..., 1], sub[..., 2]):
+        return "grayscale"
+    lum = sub.max(axis=2)
+    if np.percentile(lum, 99) < 16:
+        return "black"
+    if np.percentile(sub.min(axis=2), 5) > 247:
+        return "saturated"
+    return None
+
+
+def human_and_part_bits(images, model) -> tuple[np.ndarray, np.ndarray]:
+    """I_H (C, H, W) bool and the per-pixel part bits (C, H, W) uint64 of images (C, H, W, 3) BGR."""
+    idx = voxel_index(to_hls(images))
+    bits = model.part_lut[idx]
+    return bits != 0, bits
+
+
+def _pack_bits(partbits, valid, n_parts: int) -> np.ndarray:
+    from pfmocap.observe.appearance import _kernels
+
+    C, H, W = partbits.shape
+    out = np.empty((C, n_parts, H, -(-W // 64)), np.uint64)
+    _kernels.match_bits_kernel(np.ascontiguousarray(partbits, dtype=np.uint64),
+                               np.ascontiguousarray(valid, dtype=bool), out)
+    return out
+
+
+def match_bits_reference(partbits, valid, n_parts: int) -> np.ndarray:
+    """Numpy reference of the per-part match rows: (C, Q, H, NW) uint64."""
+    C, H, W = partbits.shape
+    NW = -(-W // 64)
+    out = np.zeros((C, n_parts, H, NW), np.uint64)
+    for q in range(n_parts):
+        m = ((partbits >> np.uint64(q)) & np.uint64(1)).astype(bool) & valid
+        pad = np.zeros((C, H, NW * 64), bool)
+        pad[:, :, :W] = m
+        # bit j of word w is column 64 w + j: little-endian bit order per byte, bytes little-endian
+        packed = np.packbits(pad.reshape(C, H, NW, 64), axis=-1, bitorder="little")
+        out[:, q] = packed.reshape(C, H, NW * 8).view("<u8").reshape(C, H, NW)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class AppearanceFrame:
+    """One frame's observation with appearance, prepared once for every pose hypothesis.
+
+    Attributes
+    ----------
+    obs : ObservationFrame of the foreground and blocking layer the shape error uses.
+    mbits : (C, Q, Hs, NW) uint64 per part the bit rows of M_q AND F AND B (at ``obs.scale``).
+    count_a : (C,) int64 |OR_q M_q AND F AND B| (the largest possible c_A).
+    use : (C,) bool cameras whose appearance is used (False: a fallback to shape only).
+    """
+
+    obs: ObservationFrame
+    mbits: np.ndarray
+    count_a: np.ndarray
+    use: np.ndarray
+
+    @classmethod
+    def build(cls, fg, block, partbits, n_parts: int, scale: int = 1, use=None) -> AppearanceFrame:
+        """From full-resolution masks.
+
+        Parameters
+        ----------
+        fg : (C, H, W) bool foreground the shape term uses (I_F or I'_F).
+        block : (C, H, W) bool blocking layer (I_B or I''_B).
+        partbits : (C, H, W) uint64 bit q = the pixel's colour matches part q.
+        n_parts : Q.
+        scale : 1, 2, 4 (the masks M_q AND F AND B are majority-downsampled per part).
+        use : (C,) bool cameras with appearance (default all); the others get no match bits.
+        """
+        obs = ObservationFrame.build(fg, block, scale)
+        f = check_array("fg", fg, (None, None, None), "bui").astype(bool)
+        b = check_array("block", block, f.shape, "bui").astype(bool)
+        pb = check_array("partbits", partbits, f.shape, "u").astype(np.uint64)
+        C = f.shape[0]
+        use = np.ones(C, bool) if use is None else check_array("use", use, (C,), "b").astype(bool)
+        valid = f & b & use[:, None, None]
+        if scale == 1:
+            mbits = _pack_bits(pb, valid, n_parts)
+        else:
+            Cq = np.zeros((C,) + obs.fg.shape[1:], np.uint64)
+            for q in range(n_parts):
+                m = ((pb >> np.uint64(q)) & np.uint64(1)).astype(bool) & valid
+                Cq |= downsample_mask(m, scale).astype(np.uint64) << np.uint64(q)
+            mbits = _pack_bits(Cq, np.ones(Cq.shape, bool), n_parts)
+        union = np.bitwise_or.reduce(mbits, axis=1) if n_parts else np.zeros(mbits.shape[:1] + mbits.shape[2:], np.uint64)
+        count_a = np.unpackbits(union.view(np.uint8).reshape(C, -1), axis=1).sum(axis=1).astype(np.int64)
+        for a in (mbits, count_a, use):
+            a.setflags(write=False)
+        return cls(obs, mbits, count_a, use)
+
+    @property
+    def n_parts(self) -> int:
+        return self.mbits.shape[1]
+
+
+def appearance_errors(world_vertices, part_ranges, cams, frame: AppearanceFrame, near: float = DEFAULT_NEAR, *,
+                      topology: PartTopology | None = None, triangles=None) -> np.ndarray:
+    """Shape error and appearance correlation of P poses (numba, parallel over poses).
+
+    Parameters
+    ----------
+    world_vertices : (P, V, 3) float posed vertices, metres.
+    part_ranges : (Q, 2) int [start, stop) vertex rows of each convex part (Q = frame.n_parts).
+    cams : CameraArrays or CameraRig, full resolution (scaled to the observation's scale).
+    frame : AppearanceFrame of the current frame.
+    topology : PartTopology of the mesh (or ``triangles (T, 3)``): required (fold-edge spans).
+
+    Returns
+    -------
+    (P, C, 2) int64: [..., 0] = e_S per camera, [..., 1] = c_A per camera.
+    """
+    from pfmocap.observe.appearance import _kernels
+
+    obs = frame.obs
+    cs = _check_obs(as_camera_arrays(cams), obs)
+    wv = np.ascontiguousarray(check_array("world_vertices", world_vertices, (None, None, 3), "fiu"),
+                              dtype=np.float64)
+    pr = check_part_ranges(part_ranges, wv.shape[1])
+    if pr.shape[0] != frame.n_parts:
+        raise ShapeError(f"part_ranges: {pr.shape[0]} parts, the appearance frame has {frame.n_parts}")
+    topo = resolve_topology(topology, triangles, pr, wv.shape[1])
+    if topo is None:
+        raise ShapeError("appearance_errors: needs the mesh topology (topology= or triangles=)")
+    P = wv.shape[0]
+    out = np.zeros((P, cs.n, 2), np.int64)
+    if P == 0:
+        return out
+    _kernels.appearance_edges_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
+                                     obs.bits, obs.count_fb, frame.mbits, _n_chunks(P), out)
+    return out
+
+
+def _unpack(mbits_cq, W) -> np.ndarray:
+    """(H, NW) uint64 bit rows -> (H, W) bool."""
+    H, NW = mbits_cq.shape
+    b = np.unpackbits(np.ascontiguousarray(mbits_cq).view(np.uint8).reshape(H, NW * 8), axis=1, bitorder="little")
+    return b[:, :W].astype(bool)
+
+
+def appearance_errors_reference(world_vertices, part_ranges, triangles, cams, frame: AppearanceFrame,
+                                near: float = DEFAULT_NEAR) -> np.ndarray:
+    """Dense reference of :func:`appearance_errors`: every part rasterized per triangle (slow, exact).
+
+    Returns (P, C, 2) int64 [e_S, c_A].
+    """
+    obs = frame.obs
+    cs = _check_obs(as_camera_arrays(cams), obs)
+    wv = check_array("world_vertices", world_vertices, (None, None, 3), "fiu").astype(np.float64)
+    pr = check_part_ranges(part_ranges, wv.shape[1])
+    tri = check_array("triangles", triangles, (None, 3), "iu")
+    tpart = triangle_parts(tri, pr)
+    uv, drawable = project_mesh(cs, wv, pr, near)
+    P, C = uv.shape[:2]
+    _, H, W = obs.fg.shape
+    out = np.zeros((P, C, 2), np.int64)
+    for c in range(C):
+        w, h = cs.size[c]
+        M = [np.zeros((H, W), bool) for _ in range(pr.shape[0])]
+        for q in range(pr.shape[0]):
+            M[q] = _unpack(frame.mbits[c, q], W)
+        for p in range(P):
+            union = np.zeros((H, W), bool)
+            cons = np.zeros((H, W), bool)
+            for q in range(pr.shape[0]):
+                if not drawable[p, c, q]:
+                    continue
+                mq = np.zeros((H, W), bool)
+                mq[:h, :w] = rasterize_triangles(uv[p, c], tri[tpart == q], (w, h))
+                union |= mq
+                cons |= mq & M[q]
+            out[p, c, 0] = int(((union ^ obs.fg[c]) & obs.block[c]).sum())
+            out[p, c, 1] = int((cons & obs.fg[c] & obs.block[c]).sum())
+    return out

@@ -1,0 +1,258 @@
+"""Appearance model (HLS bitmask clusters, lookup tables, c_A, blocking equations): every kernel
+against a numpy reference, and invariants on rendered scenes."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from pfmocap.errors import ConfigError, ShapeError
+from pfmocap.observe import BlockingLayer, silhouette_errors
+from pfmocap.observe.appearance import (
+    AppearanceConfig,
+    AppearanceFrame,
+    AppearanceModel,
+    ColourConfig,
+    appearance_errors,
+    appearance_errors_reference,
+    cluster_from_samples,
+    colour_masks,
+    frame_problem,
+    human_and_part_bits,
+    match_bits_reference,
+    matches,
+    part_lut,
+    part_lut_reference,
+    to_hls,
+)
+from pfmocap.observe.appearance.colour import hue_bits
+from pfmocap.observe.appearance.likelihood import _pack_bits
+from pfmocap.render.reference import triangle_parts
+from pfmocap.render.spans import PartTopology
+from pfmocap.render.synthetic import random_poses, ring_rig, standin_body
+from pfmocap.render.zbuffer import facing_cameras, render_triangle_ids
+
+SIZE = (120, 96)
+
+
+@pytest.fixture(scope="module")
+def body():
+    return standin_body(n_ring=6)
+
+
+@pytest.fixture(scope="module")
+def cams():
+    return ring_rig(3, size=SIZE, focal=150.0, rng=np.random.default_rng(5))
+
+
+def test_colour_masks_mask_hue_and_saturation():
+    cfg = ColourConfig()
+    m = colour_masks(cfg)
+    idx = np.arange(32768)
+    h, l, s = idx >> 10, (idx >> 5) & 31, idx & 31
+    full = np.uint32(0xFFFFFFFF)
+    assert np.all(m[:, 1] == (np.uint32(1) << l.astype(np.uint32)))
+    extreme = (l < cfg.lum_low) | (l > cfg.lum_high)
+    assert np.all(m[extreme, 0] == full) and np.all(m[extreme, 2] == full)
+    grey = ~extreme & (s < cfg.sat_low)
+    assert np.all(m[grey, 0] == full) and np.all(m[grey, 2] == (np.uint32(1) << s[grey].astype(np.uint32)))
+    chrom = ~extreme & ~grey
+    assert np.all(m[chrom, 0] == (np.uint32(1) << h[chrom].astype(np.uint32)))
+
+
+def test_cluster_contains_its_colours_and_not_others():
+    rng = np.random.default_rng(0)
+    for mean_h in (10.0, 128.0, 250.0):  # 250 and 10: hue wraps round the circle
+        x = np.stack([(mean_h + rng.normal(0, 4, 400)) % 256, rng.normal(120, 10, 400),
+                      rng.normal(150, 12, 400)], axis=1).clip(0, 255).astype(np.uint8)
+        cl = cluster_from_samples(x)
+        m = colour_masks()
+        from pfmocap.observe.appearance import voxel_index
+
+        assert matches(cl, m, voxel_index(x)).mean() > 0.95
+        other = x.copy()
+        other[:, 0] = (other[:, 0].astype(int) + 128) % 256
+        assert matches(cl, m, voxel_index(other)).mean() < 0.02
+        darker = x.copy()
+        darker[:, 1] = 40
+        assert matches(cl, m, voxel_index(darker)).mean() < 0.02
+    grey = np.stack([rng.integers(0, 256, 200), rng.normal(128, 5, 200), rng.integers(0, 10, 200)],
+                    axis=1).clip(0, 255).astype(np.uint8)
+    assert cluster_from_samples(grey)[0] == np.uint32(0xFFFFFFFF)  # no hue from achromatic colours
+    assert np.all(cluster_from_samples(np.zeros((0, 3), np.uint8)) == 0)
+    assert hue_bits(2.0, 5.0) == np.uint32(1 | (1 << 31))  # -3..7 wraps: voxels 31 and 0
+
+
+def test_part_lut_kernel_equals_reference():
+    rng = np.random.default_rng(1)
+    T = 60
+    cl = rng.integers(0, 2**32, (T, 3), dtype=np.uint64).astype(np.uint32)
+    cl &= rng.integers(0, 2**32, (T, 3), dtype=np.uint64).astype(np.uint32)  # sparser masks
+    cl[5] = 0
+    tp = rng.integers(0, 40, T)
+    m = colour_masks()
+    fast = part_lut(cl, tp, m)
+    ref = part_lut_reference(cl, tp, m)
+    assert np.array_equal(fast, ref)
+    assert fast.any() and not fast.all()
+    with pytest.raises(ShapeError):
+        part_lut(cl, np.full(T, 64), m)
+
+
+def test_match_bits_kernel_equals_reference():
+    rng = np.random.default_rng(2)
+    C, H, W, Q = 2, 7, 150, 5
+    pb = rng.integers(0, 2**Q, (C, H, W)).astype(np.uint64)
+    valid = rng.random((C, H, W)) < 0.6
+    assert np.array_equal(_pack_bits(pb, valid, Q), match_bits_reference(pb, valid, Q))
+
+
+def _random_frame(rng, body, cams, Q, scale=1):
+    W, H = SIZE
+    C = cams.n
+    fg = np.zeros((C, H, W), bool)
+    fg[:, 10:80, 30:90] = True
+    fg ^= rng.random((C, H, W)) < 0.05
+    block = rng.random((C, H, W)) > 0.1
+    pb = rng.integers(0, 2**Q, (C, H, W)).astype(np.uint64) & rng.integers(0, 2**Q, (C, H, W)).astype(np.uint64)
+    return AppearanceFrame.build(fg, block, pb, Q, scale)
+
+
+@pytest.mark.parametrize("scale", [1, 2])
+def test_appearance_errors_equal_reference_and_silhouette(body, cams, scale):
+    v, pr, tri = body
+    rng = np.random.default_rng(3 + scale)
+    Q = len(pr)
+    frame = _random_frame(rng, body, cams, Q, scale)
+    poses = random_poses(rng, v, pr, 6, sigma_rot=0.3, sigma_root=0.15)
+    topo = PartTopology.build(tri, pr, len(v))
+    fast = appearance_errors(poses, pr, cams, frame, topology=topo)
+    ref = appearance_errors_reference(poses, pr, tri, cams, frame)
+    assert np.array_equal(fast, ref)
+    assert np.array_equal(fast[..., 0], silhouette_errors(poses, pr, cams, frame.obs, topology=topo))
+    assert np.all(fast[..., 1] > 0) and np.all(fast[..., 1] <= frame.count_a)
+
+
+def test_use_flags_switch_a_camera_off(body, cams):
+    v, pr, tri = body
+    rng = np.random.default_rng(9)
+    Q = len(pr)
+    fr = _random_frame(rng, body, cams, Q)
+    off = AppearanceFrame.build(fr.obs.fg, fr.obs.block, np.full(fr.obs.fg.shape, 2**Q - 1, np.uint64), Q,
+                                use=np.array([True, False, True]))
+    e = appearance_errors(v[None], pr, cams, off, triangles=tri)
+    assert e[0, 1, 1] == 0 and off.count_a[1] == 0 and e[0, 0, 1] > 0
+
+
+def test_blocking_equations_literal():
+    rng = np.random.default_rng(4)
+    C, H, W = 2, 30, 40
+    names = ("a", "b")
+    poly = np.array([[5.0, 5], [30, 5], [30, 20], [5, 20]])
+    bl = BlockingLayer.static(names, [(W, H)] * C, [("a", poly)])
+    I_F = rng.random((C, H, W)) < 0.5
+    I_H = rng.random((C, H, W)) < 0.5
+    I_B = bl.mask
+    new, fgp = bl.with_human(I_F, I_H)
+    Fp = I_F & I_H                                   # eq. 5
+    Bp = I_B & ~(I_F & ~Fp)                          # eq. 6 (DIFF = A and not B)
+    Bpp = Bp | Fp                                    # eq. 7
+    assert np.array_equal(fgp, Fp)
+    assert np.array_equal(new.mask, Bpp)
+    assert [n for n, _ in new.layers] == ["static", "nonhuman"]
+    assert np.array_equal(new.without("nonhuman").mask, I_B | Fp)
+
+
+def _paint(zb, tri_part, palette, background):
+    """A BGR image per camera: each pixel the colour of the part its triangle belongs to."""
+    ids = zb.ids
+    img = np.broadcast_to(np.asarray(background, np.uint8), ids.shape + (3,)).copy()
+    m = ids >= 0
+    img[m] = palette[tri_part[ids[m]]]
+    return img
+
+
+def _palette(Q, rng):
+    import cv2
+
+    hls = np.stack([np.linspace(0, 240, Q).astype(np.uint8), np.full(Q, 120, np.uint8), np.full(Q, 200, np.uint8)],
+                   axis=1)[None]
+    return cv2.cvtColor(hls, cv2.COLOR_HLS2BGR_FULL)[0]
+
+
+def test_model_learns_rendered_colours(body, cams, caplog):
+    v, pr, tri = body
+    Q = len(pr)
+    rng = np.random.default_rng(6)
+    tpart = triangle_parts(tri, pr)
+    palette = _palette(Q, rng)
+    zb = render_triangle_ids(v, pr, tri, cams)
+    img = _paint(zb, tpart, palette, (90, 90, 90))
+    noise = rng.normal(0, 2, img.shape)
+    img = np.clip(img + noise, 0, 255).astype(np.uint8)
+    fg = zb.mask.copy()
+    block = np.ones_like(fg)
+    fg[2] = False  # the person is hidden in camera 2: it must not teach, and is logged
+    model = AppearanceModel(tri, tpart, Q, AppearanceConfig(erode_px=0), cameras=("c0", "c1", "c2"))
+    face = facing_cameras(v, tri, cams, model.config.facing_cos)
+    with caplog.at_level(logging.WARNING):
+        info = model.learn(img, zb.ids, face, fg, block, frame=0, initial=True)
+    assert info["hidden"] == ("c2",) and "c2" in caplog.text and "learn later" in caplog.text
+    assert set(info["cameras"]) == {"c0", "c1"}
+    human, bits = human_and_part_bits(img, model)
+    body_px = zb.mask[:2]
+    assert human[:2][body_px].mean() > 0.95
+    assert human[:2][~body_px].mean() < 0.01         # grey background is not human
+    # a pixel's part bit holds for the part that drew it
+    q = tpart[zb.ids[:2][body_px]]
+    assert (((bits[:2][body_px] >> q.astype(np.uint64)) & np.uint64(1)) == 1).mean() > 0.9
+    # later, camera 2 teaches when the person is visible there
+    n0 = model.count.sum()
+    with caplog.at_level(logging.INFO):
+        info2 = model.learn(img, zb.ids, face, zb.mask, block, frame=7, confident=True)
+    assert "c2" in info2["cameras"] and model.count.sum() > n0
+    # refinement keeps only colours close to the mean: a repainted body teaches nothing
+    red = _paint(zb, np.zeros_like(tpart), np.array([[0, 0, 255]], np.uint8), (90, 90, 90))
+    assert model.learn(red, zb.ids, face, zb.mask, block, frame=8, confident=True)["added"] == 0
+    assert model.learn(img, zb.ids, face, zb.mask, block, frame=9, confident=False)["added"] == 0
+
+
+def test_c_a_prefers_the_true_pose(body, cams):
+    v, pr, tri = body
+    Q = len(pr)
+    rng = np.random.default_rng(7)
+    tpart = triangle_parts(tri, pr)
+    zb = render_triangle_ids(v, pr, tri, cams)
+    img = _paint(zb, tpart, _palette(Q, rng), (90, 90, 90))
+    model = AppearanceModel(tri, tpart, Q, AppearanceConfig(erode_px=0))
+    model.learn(img, zb.ids, facing_cameras(v, tri, cams, 0.3), zb.mask, np.ones_like(zb.mask), initial=True)
+    _, bits = human_and_part_bits(img, model)
+    frame = AppearanceFrame.build(zb.mask, np.ones_like(zb.mask), bits, Q)
+    poses = np.concatenate([v[None], random_poses(rng, v, pr, 20, sigma_rot=0.2, sigma_root=0.05)])
+    e = appearance_errors(poses, pr, cams, frame, triangles=tri).sum(axis=1)
+    assert e[0, 1] >= e[1:, 1].max()
+    assert e[0, 1] > 0.9 * frame.count_a.sum()
+
+
+def test_frame_problems():
+    rng = np.random.default_rng(0)
+    col = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    assert frame_problem(col) is None
+    assert frame_problem(np.repeat(col[..., :1], 3, axis=2)) == "grayscale"
+    assert frame_problem(np.zeros((40, 50, 3), np.uint8) + rng.integers(0, 3, (40, 50, 3)).astype(np.uint8)) == "black"
+    assert frame_problem(np.full((40, 50, 3), 255, np.uint8) - rng.integers(0, 3, (40, 50, 3)).astype(np.uint8)) \
+        == "saturated"
+
+
+def test_config_and_input_errors(body):
+    _, pr, tri = body
+    with pytest.raises(ConfigError):
+        AppearanceConfig(alpha=-1)
+    with pytest.raises(ConfigError):
+        ColourConfig(lum_low=30, lum_high=3)
+    with pytest.raises(ShapeError):
+        to_hls(np.zeros((4, 4, 3), np.uint16))
+    model = AppearanceModel(tri, triangle_parts(tri, pr), len(pr))
+    with pytest.raises(ShapeError):
+        model.learn(np.zeros((2, 4, 4), np.uint8), np.zeros((2, 4, 4), np.int32), np.zeros((2, len(tri)), bool),
+                    np.zeros((2, 4, 4), bool), np.zeros((2, 4, 4), bool), initial=True)
