@@ -65,6 +65,23 @@ def test_find_sessions_refuses_clashes_and_empty_folders(tmp_path):
         find_sessions([tmp_path / "missing"])
 
 
+def test_a_pose2sim_project_is_imported_once_then_reused(tmp_path):
+    from conftest import shared_path
+
+    demo = shared_path("pose2sim_demo")
+    items = find_sessions([demo], import_root=tmp_path / "_sessions")
+    assert [i.name for i in items] == ["balancing", "static"]
+    for it in items:
+        assert it.session == (tmp_path / "_sessions" / "pose2sim_demo" / it.name).resolve()
+        assert (it.session / "session.toml").is_file() and (it.session / "calibration.toml").is_file()
+    marker = items[0].session / "init_joints.csv"
+    marker.write_text("frame\n")  # a file a user added to the imported session stays
+    again = find_sessions([demo], import_root=tmp_path / "_sessions")
+    assert again == items and marker.read_text() == "frame\n"
+    with pytest.raises(SessionError, match="import it first"):
+        find_sessions([demo])
+
+
 def test_frame_count_follows_the_range(tmp_path):
     s = make_tiny_session(tmp_path / "s", first=10, count=5)
     assert frame_count(s) == 5

@@ -1,30 +1,47 @@
-"""Pose2Sim batch projects as batch input: each trial imported into a session folder first.
+"""Pose2Sim projects as batch input: each trial imported into a session folder first.
 
-A Pose2Sim project folder holds a ``Config.toml`` and one subfolder per trial (each with its
-own ``videos/``); the calibration sits in the project. The conversion of one trial into a
-pfmocap session folder is ``pfmocap import pose2sim`` (:mod:`pfmocap.io.pose2sim`); the batch
-only calls it per trial, into ``OUT_ROOT/_sessions/<trial>/``.
+A Pose2Sim project (a trial folder with ``videos/``, or a folder of trials, Pose2Sim's batch
+layout) is converted by the importer of ``pfmocap import pose2sim``
+(:func:`pfmocap.io.pose2sim.import_pose2sim`, videos linked, not copied) into
+``OUT_ROOT/_sessions/<project>/<trial>/`` and each session is then tracked like any other.
+Sessions imported by an earlier batch are reused as they are (so files added to them, e.g. an
+``init_joints.csv``, stay); delete ``OUT_ROOT/_sessions/<project>`` to import again.
 """
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 from pfmocap.errors import SessionError
 
-
-def is_pose2sim_project(path: Path) -> bool:
-    """True when ``path`` looks like a Pose2Sim project (a Config.toml, no session.toml)."""
-    p = Path(path)
-    return (p / "Config.toml").is_file() and not (p / "session.toml").is_file()
+log = logging.getLogger(__name__)
 
 
-def import_project(project: Path, dest_root: Path) -> list[Path]:
-    """Import every trial of ``project`` into ``dest_root/<trial>/``; returns the session folders."""
+def pose2sim_trials(path: Path) -> list | None:
+    """The trials of ``path`` when it is a Pose2Sim project or trial, else None."""
+    from pfmocap.io.pose2sim import find_trials
+
     try:
-        from pfmocap.io import pose2sim as importer  # pfmocap import pose2sim (issue 10)
-    except ImportError:
-        raise SessionError("a Pose2Sim project, but this pfmocap has no Pose2Sim import yet "
-                           "(pfmocap import pose2sim); convert the trials to session folders first",
-                           project) from None
-    return importer.import_batch(project, dest_root)
+        return find_trials(path)
+    except SessionError:
+        return None
+
+
+def import_project(project: Path, dest_root: Path, trials=None) -> list[Path]:
+    """Sessions of every trial of ``project`` under ``dest_root/<project name>/`` (imported if needed)."""
+    from pfmocap.io.pose2sim import import_pose2sim
+
+    project = Path(project)
+    trials = pose2sim_trials(project) if trials is None else trials
+    if not trials:
+        raise SessionError("not a Pose2Sim project (no trial folder with videos/)", project)
+    dest = Path(dest_root) / project.resolve().name
+    single = len(trials) == 1 and trials[0].root.resolve() == project.resolve()
+    want = [dest] if single else [dest / t.name for t in trials]
+    have = [(p / "session.toml").is_file() for p in want]
+    if all(have):
+        log.info("batch: reusing the sessions imported from %s in %s", project, dest)
+        return want
+    log.info("batch: importing the Pose2Sim project %s (%d trials) into %s", project, len(trials), dest)
+    return [Path(p) for p in import_pose2sim(project, dest, overwrite=any(have))]

@@ -147,7 +147,8 @@ def ray_instance(options: BatchOptions, threads: int, workers: int | None):
                         os.cpu_count() or 1)
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # nothing leaves this machine
         ray.init(num_cpus=n * threads, include_dashboard=False, log_to_driver=False,
-                 object_store_memory=options.object_store_mb * 2**20, runtime_env=env)
+                 object_store_memory=options.object_store_mb * 2**20, runtime_env=env,
+                 logging_level=logging.WARNING)
     try:
         yield n
     finally:

@@ -2,8 +2,8 @@
 
 A *session folder* holds a ``session.toml`` (docs/session-format.md). A folder without one is
 a *folder of sessions*: every direct subfolder with a ``session.toml`` is one session (hidden
-folders and ``_``-prefixed ones are skipped). A folder with a Pose2Sim ``Config.toml`` and no
-``session.toml`` is a *Pose2Sim project*: its trials are imported into session folders first
+folders and ``_``-prefixed ones are skipped). Otherwise a folder with Pose2Sim trials (``videos/``
+folders) is a *Pose2Sim project*: its trials are imported into session folders first
 (:mod:`pfmocap.batch.pose2sim`). Each session's output goes to ``OUT_ROOT/<name>/``; names
 must be unique within one batch.
 """
@@ -67,16 +67,15 @@ def find_sessions(paths, import_root: Path | None = None) -> list[BatchItem]:
         else:
             found = _children(p)
             if not found:
-                from pfmocap.batch.pose2sim import import_project, is_pose2sim_project
+                from pfmocap.batch.pose2sim import import_project, pose2sim_trials
 
-                if is_pose2sim_project(p):
-                    if import_root is None:
-                        raise SessionError("a Pose2Sim project: import it first "
-                                           "(pfmocap import pose2sim) or give an output root", p)
-                    found = import_project(p, Path(import_root))
-                else:
-                    raise SessionError("holds no session.toml and no subfolder with one (a session "
-                                       "folder, a folder of sessions or a Pose2Sim project)", p)
+                trials = pose2sim_trials(p)
+                if not trials:
+                    raise SessionError("holds no session.toml, no subfolder with one and no Pose2Sim "
+                                       "trial (a folder with videos/)", p)
+                if import_root is None:
+                    raise SessionError("a Pose2Sim project: import it first (pfmocap import pose2sim)", p)
+                found = import_project(p, Path(import_root), trials)
         items.extend(BatchItem(s.name, s.resolve()) for s in found)
     seen: dict[str, Path] = {}
     for it in items:
