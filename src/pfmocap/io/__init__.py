@@ -2,7 +2,7 @@
 
 ``load_session(path)`` validates a whole session folder (``docs/session-format.md``) and
 returns a :class:`Session` that reads frames lazily; ``read_joints_csv`` / ``write_joints_csv``
-handle the 15-joint tables; ``read_trc`` / ``write_trc`` the OpenSim / Pose2Sim marker files.
+handle the 15-joint tables, ``read_pose_csv`` / ``write_pose_csv`` the tracker's pose.csv; ``read_trc`` / ``write_trc`` the OpenSim / Pose2Sim marker files.
 """
 
 from pfmocap.io.joints import (
@@ -13,6 +13,7 @@ from pfmocap.io.joints import (
     read_joints_csv,
     write_joints_csv,
 )
+from pfmocap.io.pose_csv import PoseTable, read_pose_csv, write_pose_csv
 from pfmocap.io.session import (
     UP_AXES,
     OccluderRegion,
@@ -44,6 +45,7 @@ __all__ = [
     "UP_AXES",
     "JointTable",
     "OccluderRegion",
+    "PoseTable",
     "Session",
     "TrcData",
     "axis_matrix",
@@ -51,6 +53,7 @@ __all__ = [
     "joints_to_trc",
     "load_session",
     "read_joints_csv",
+    "read_pose_csv",
     "read_trc",
     "trc_to_joints",
     "write_background_png",
@@ -58,6 +61,7 @@ __all__ = [
     "write_gt_mask_png",
     "write_joints_csv",
     "write_occluders_toml",
+    "write_pose_csv",
     "write_session_toml",
     "write_subject_toml",
     "write_trc",
