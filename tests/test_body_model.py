@@ -60,7 +60,7 @@ def test_partitions_cover_every_dof_once(variant):
     assert np.array_equal(np.sort(idx), np.arange(sk.n_dofs))
     names = [n for n, _ in sk.partitions]
     assert names[:3] == ["root", "upper_torso", "head"]
-    assert list(sk.hierarchy.torso_partitions) == names[:3]
+    assert list(sk.hierarchy.torso) == names[:3]
     limbs = [p for group in sk.hierarchy.limb_groups for limb in group for p in limb]
     assert sorted(limbs + names[:3]) == sorted(names)
     # every partition's dofs belong to bones of one body region; root holds the root translation

@@ -55,9 +55,18 @@ import math
 import numpy as np
 
 from pfmocap._arrays import readonly
+from pfmocap._hierarchy import Hierarchy
 from pfmocap.errors import ConfigError, check_array
 
-__all__ = ["BONE_NAMES", "BONE_PARENTS", "N_FULL_DOF", "Hierarchy", "Skeleton", "make_skeleton"]
+__all__ = ["BONE_NAMES", "BONE_PARENTS", "N_FULL_DOF", "N_ROOT_DOF", "ROOT_ROTATION", "ROOT_TRANSLATION",
+           "Hierarchy", "Skeleton", "make_skeleton"]
+
+#: The root (pelvis) DOFs lead every pose vector, in both variants: translation x, y, z (m),
+#: then yaw, pitch, roll (rad). ``pose[ROOT_TRANSLATION]``, ``pose[ROOT_ROTATION]``; every
+#: other DOF is ``pose[N_ROOT_DOF:]`` (:attr:`Skeleton.non_root`).
+ROOT_TRANSLATION = slice(0, 3)
+ROOT_ROTATION = slice(3, 6)
+N_ROOT_DOF = 6
 
 _D = math.pi / 180.0
 
@@ -150,19 +159,6 @@ _DOF_TABLE = _dofs()
 N_FULL_DOF = len(_DOF_TABLE)
 
 
-@dataclasses.dataclass(frozen=True)
-class Hierarchy:
-    """Which partitions form the torso and how the limbs group (for hierarchical sampling).
-
-    ``torso_partitions``: partition names sampled first, in order. ``limb_groups``: a tuple
-    of groups (legs, arms); each group a tuple of limbs; each limb a proximal-to-distal tuple
-    of partition names. Limbs of one group are independent given the torso.
-    """
-
-    torso_partitions: tuple[str, ...]
-    limb_groups: tuple[tuple[tuple[str, ...], ...], ...]
-
-
 @dataclasses.dataclass(frozen=True, eq=False)
 class Skeleton:
     """The kinematic tree and its active DOFs (built by :func:`make_skeleton`).
@@ -199,6 +195,11 @@ class Skeleton:
     @property
     def n_dofs(self) -> int:
         return len(self.dof_names)
+
+    @property
+    def non_root(self) -> np.ndarray:
+        """Indices of every DOF but the root's six (``arange(N_ROOT_DOF, D)``)."""
+        return np.arange(N_ROOT_DOF, self.n_dofs)
 
     def bone_index(self, name: str) -> int:
         """Index of a bone by name (``KeyError`` naming the bone if unknown)."""
@@ -290,7 +291,7 @@ def make_skeleton(variant: str = "full") -> Skeleton:
     present = {p for p, _ in parts}
     legs = tuple(tuple(p for p in (f"{s}_thigh", f"{s}_shank", f"{s}_foot") if p in present) for s in "lr")
     arms = tuple((f"{s}_upper_arm", f"{s}_forearm") for s in "lr")
-    hier = Hierarchy(torso_partitions=("root", "upper_torso", "head"), limb_groups=(legs, arms))
+    hier = Hierarchy(torso=("root", "upper_torso", "head"), limb_groups=(legs, arms))
     return Skeleton(
         variant=variant,
         bone_names=BONE_NAMES,

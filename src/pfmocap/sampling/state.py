@@ -15,12 +15,13 @@ as ``best_error``.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from pfmocap._arrays import readonly
+from pfmocap._hierarchy import Hierarchy
 from pfmocap.errors import ConfigError, PfmocapError, ShapeError, check_array
 
 ScoreFn = Callable[[np.ndarray], np.ndarray]
@@ -125,39 +126,6 @@ class ParticleSet:
         return float(1.0 / np.sum(self.weights**2))
 
 
-@dataclass(frozen=True)
-class Hierarchy:
-    """Which partitions the hierarchical strategy anneals first and how limbs group.
-
-    ``torso``: partition names annealed together first. ``limb_groups``: groups of limbs
-    searched by parallel pipelines, each limb a proximal-to-distal tuple of partition names,
-    e.g. ``((("l_thigh", "l_shank"), ("r_thigh", "r_shank")), (("l_upper_arm", ...), ...))``.
-    """
-
-    torso: tuple[str, ...]
-    limb_groups: tuple[tuple[tuple[str, ...], ...], ...] = ()
-
-    @classmethod
-    def coerce(cls, obj) -> Hierarchy | None:
-        """Accept a Hierarchy, a mapping or any object with ``torso`` (or ``torso_partitions``,
-        as ``pfmocap.body.skeleton.Hierarchy`` names it) and ``limb_groups``."""
-        if obj is None or isinstance(obj, Hierarchy):
-            return obj
-        get = obj.get if isinstance(obj, Mapping) else (lambda k, d=None: getattr(obj, k, d))
-        torso = get("torso", None)
-        torso = get("torso_partitions", ()) if torso is None else torso
-        groups = get("limb_groups", ())
-        return cls(tuple(str(t) for t in torso),
-                   tuple(tuple(tuple(str(s) for s in limb) for limb in g) for g in groups))
-
-    def names(self) -> list[str]:
-        out = list(self.torso)
-        for g in self.limb_groups:
-            for limb in g:
-                out.extend(limb)
-        return out
-
-
 @dataclass(frozen=True, eq=False)
 class SearchSpace:
     """Where and how far the samplers search.
@@ -171,7 +139,7 @@ class SearchSpace:
     partitions : sequence of (name, dof indices)
         Ordered, disjoint, in partitioned-sampling order (proximal first).
         Defaults to one partition ``"all"``.
-    hierarchy : Hierarchy, mapping or None
+    hierarchy : Hierarchy (:mod:`pfmocap._hierarchy`, e.g. a skeleton's), mapping or None
         Needed only by the ``hierarchical`` strategy.
     """
 
