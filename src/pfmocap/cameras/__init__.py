@@ -3,9 +3,12 @@
 ``Camera`` / ``CameraRig`` follow OpenCV's pinhole + 5-term distortion model with
 ``X_c = R X_w + t`` (see :mod:`pfmocap.cameras.camera` for the conventions);
 :mod:`pfmocap.cameras.calibration` reads and writes anipose/Pose2Sim toml, HumanEva .cal,
-Qualisys .qca.txt and OpenCV/EasyMocap yml.
+Qualisys .qca.txt and OpenCV/EasyMocap yml. :class:`~pfmocap.cameras.arrays.CameraArrays`
+(``CameraRig.arrays()``) is the stacked form the render / observe kernels take; the lens model
+is written once in :mod:`pfmocap.cameras._lens`.
 """
 
+from pfmocap.cameras.arrays import CameraArrays, as_camera_arrays
 from pfmocap.cameras.calibration import (
     FORMATS,
     detect_format,
@@ -20,13 +23,16 @@ from pfmocap.cameras.calibration import (
     write_humaneva_cal,
     write_opencv_yml,
 )
-from pfmocap.cameras.camera import Camera, CameraRig, rodrigues, rodrigues_to_matrix
+from pfmocap.cameras.camera import Camera, CameraRig, look_at, rodrigues, rodrigues_to_matrix
 
 __all__ = [
     "FORMATS",
     "Camera",
+    "CameraArrays",
     "CameraRig",
+    "as_camera_arrays",
     "detect_format",
+    "look_at",
     "read_calibration",
     "read_calibration_toml",
     "read_humaneva_cal",

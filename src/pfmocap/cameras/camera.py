@@ -32,9 +32,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pfmocap._arrays import readonly
+from pfmocap.cameras._lens import distort_to_pixel, look_at, scaled_intrinsics
 from pfmocap.errors import CalibrationError, ShapeError, check_array
 
-__all__ = ["Camera", "CameraRig", "rodrigues", "rodrigues_to_matrix"]
+__all__ = ["Camera", "CameraRig", "look_at", "rodrigues", "rodrigues_to_matrix"]
 
 _ORTHO_TOL = 1e-4  # max |R R^T - I| accepted (calibration files print R with ~6 digits)
 
@@ -65,14 +66,9 @@ def rodrigues(R) -> np.ndarray:
 
 
 def _distort_normalized(x: np.ndarray, y: np.ndarray, dist: np.ndarray):
-    """Apply OpenCV's 5-term distortion to normalized coordinates (any equal shapes)."""
-    k1, k2, p1, p2, k3 = dist
-    x2, y2, xy = x * x, y * y, x * y
-    r2 = x2 + y2
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x2)
-    yd = y * radial + p1 * (r2 + 2.0 * y2) + 2.0 * p2 * xy
-    return xd, yd
+    """Apply OpenCV's 5-term distortion to normalized coordinates (any equal shapes): the one
+    lens polynomial of :mod:`pfmocap.cameras._lens` with a unit pinhole."""
+    return distort_to_pixel(x, y, 1.0, 1.0, 0.0, 0.0, *dist)
 
 
 def _undistort_normalized(xd: np.ndarray, yd: np.ndarray, dist: np.ndarray, iterations: int = 50):
@@ -441,12 +437,7 @@ class Camera:
         f = float(factor)
         if not (f > 0 and math.isfinite(f)):
             raise ValueError(f"camera {self.name!r}: scale factor must be positive, got {factor!r}")
-        K = self.K.copy()
-        K[0, 0] /= f
-        K[0, 1] /= f
-        K[1, 1] /= f
-        K[0, 2] = (K[0, 2] + 0.5) / f - 0.5
-        K[1, 2] = (K[1, 2] + 0.5) / f - 0.5
+        K = scaled_intrinsics(self.K, f)
         size = tuple(max(1, math.ceil(n / f - 1e-9)) for n in self.size)
         return Camera(self.name, size, K, self.dist, self.R, self.t)
 
@@ -507,6 +498,12 @@ class CameraRig:
     def scaled(self, factor: float) -> CameraRig:
         """Every camera scaled for images resized by ``1 / factor`` (see :meth:`Camera.scaled`)."""
         return CameraRig(tuple(c.scaled(factor) for c in self.cameras))
+
+    def arrays(self):
+        """The cameras stacked as :class:`pfmocap.cameras.arrays.CameraArrays` (render / observe)."""
+        from pfmocap.cameras.arrays import CameraArrays
+
+        return CameraArrays.from_rig(self)
 
     @property
     def centers(self) -> np.ndarray:

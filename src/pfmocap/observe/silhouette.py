@@ -14,8 +14,9 @@ from functools import cached_property
 
 import numpy as np
 
+from pfmocap.cameras.arrays import CameraArrays, as_camera_arrays
 from pfmocap.errors import ConfigError, ShapeError, check_array
-from pfmocap.render.project import DEFAULT_NEAR, CameraArrays, as_camera_arrays, check_part_ranges
+from pfmocap.render.project import DEFAULT_NEAR, check_part_ranges
 from pfmocap.render.reference import reference_masks
 from pfmocap.render.spans import PartTopology, resolve_topology
 

@@ -10,28 +10,9 @@ from __future__ import annotations
 
 import math
 
+from pfmocap.cameras._lens import camera_point, distort_to_pixel  # the lens model, once (cameras/)
 
-def distort_to_pixel(xn, yn, fx, fy, cx, cy, k1, k2, p1, p2, k3):
-    """OpenCV distortion (k1 k2 p1 p2 k3) of normalized coordinates, then the pinhole K.
-
-    Works elementwise on scalars or arrays; the operation order is the contract.
-    """
-    r2 = xn * xn + yn * yn
-    r4 = r2 * r2
-    r6 = r4 * r2
-    radial = 1.0 + k1 * r2 + k2 * r4 + k3 * r6
-    xy2 = 2.0 * xn * yn
-    xd = xn * radial + p1 * xy2 + p2 * (r2 + 2.0 * xn * xn)
-    yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + p2 * xy2
-    return fx * xd + cx, fy * yd + cy
-
-
-def camera_point(X, Y, Z, R, t):
-    """World -> camera coordinates ``R X + t`` written out term by term (no BLAS reordering)."""
-    xc = R[0, 0] * X + R[0, 1] * Y + R[0, 2] * Z + t[0]
-    yc = R[1, 0] * X + R[1, 1] * Y + R[1, 2] * Z + t[1]
-    zc = R[2, 0] * X + R[2, 1] * Y + R[2, 2] * Z + t[2]
-    return xc, yc, zc
+__all__ = ["camera_point", "canonical", "distort_to_pixel", "edge_slope", "edge_x", "pixel_span", "row_range"]
 
 
 def edge_slope(ax, ay, bx, by):

@@ -7,19 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pfmocap.render.project import CameraArrays
-
-
-def look_at(center, target, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
-    """R (3, 3), t (3,) of a camera at ``center`` looking at ``target`` (OpenCV axes: y down)."""
-    c = np.asarray(center, float)
-    f = np.asarray(target, float) - c
-    f /= np.linalg.norm(f)
-    x = np.cross(f, np.asarray(up, float))
-    x /= np.linalg.norm(x)
-    y = np.cross(f, x)
-    R = np.stack([x, y, f])
-    return R, -R @ c
+from pfmocap.cameras import CameraArrays, look_at
 
 
 def ring_rig(n_cameras: int = 4, radius: float = 3.5, height: float = 1.5, size=(656, 490),

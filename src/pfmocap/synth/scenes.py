@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pfmocap.cameras import Camera, CameraRig
+from pfmocap.cameras import Camera, CameraRig, look_at
 from pfmocap.errors import ConfigError
 from pfmocap.synth import raycast as rc
 from pfmocap.synth.motions import Stage, smoothstep
@@ -232,18 +232,6 @@ def make_scene(name: str, rng: np.random.Generator, motion: str = "walk", camera
 
 
 # ------------------------------------------------------------------ camera rigs
-def look_at(center, target, up=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
-    """World -> camera ``R (3, 3)``, ``t (3,)`` of a camera at ``center`` looking at ``target`` (OpenCV axes)."""
-    c = np.asarray(center, float)
-    z = np.asarray(target, float) - c
-    z /= np.linalg.norm(z)
-    x = np.cross(z, up)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    R = np.stack([x, y, z])
-    return R, -R @ c
-
-
 def make_rig(name: str, rng: np.random.Generator) -> CameraRig:
     """Camera rig ``humaneva`` (4 colour cameras, 656x490, around a ~3x2 m area) or ``ring6``."""
     if name not in RIGS:
