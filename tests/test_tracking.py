@@ -126,3 +126,25 @@ def test_posture_anchor_penalizes_posture_not_position(session):
     np.testing.assert_allclose(moved(pose[None]), score(pose[None]) + 0.2 * fg, rtol=1e-9)
     with pytest.raises(ValueError, match="pelvis"):
         PostureAnchor(score, np.full((15, 3), np.nan), 1.0, 0.05)
+
+
+def test_one_observation_and_one_score_per_frame(session, tmp_path):
+    """Masks are read once per frame and the score is built once per frame through the factory
+    (the pluggable place of the likelihood); the estimate's error comes from that same score."""
+    from pfmocap.tracking.scoring import make_score
+    from pfmocap.tracking.tracker import Tracker
+
+    built = []
+
+    def factory(body, cams, obs, config):
+        built.append(obs.frame)
+        return make_score(body, cams, obs, config)
+
+    tr = Tracker(session, tmp_path / "o", TrackConfig(**SMALL), frames=(0, 4), score_factory=factory)
+    reads = []
+    fg = tr.source.foreground
+    tr.source.foreground = lambda f: (reads.append(f), fg(f))[1]
+    res = tr.run(progress=False)
+    assert built == reads == [0, 1, 2, 3]
+    plain = track(session, tmp_path / "p", TrackConfig(**SMALL), frames=(0, 4), progress=False)
+    np.testing.assert_array_equal(res.poses, plain.poses)

@@ -3,16 +3,20 @@
 The body model is z-up. A session whose world ``up`` is another axis is tracked in a
 *model frame* ``X_m = A X_w`` with ``A`` a rotation taking the world up axis to +z; cameras
 are re-expressed there (``R' = R A^T``) and joints are rotated back on output.
+
+:class:`FrameObservation` is one frame's observation (masks, prepared silhouettes, images),
+built once per frame and shared by every score of that frame (:class:`FrameCache`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from pfmocap.cameras.arrays import CameraArrays
 from pfmocap.errors import SessionError
 from pfmocap.observe.blocking import BlockingLayer
 from pfmocap.observe.segment import SegmentConfig, Segmenter
-from pfmocap.render.project import CameraArrays
+from pfmocap.observe.silhouette import ObservationFrame
 
 _UP = {"x": (0, 1.0), "y": (1, 1.0), "z": (2, 1.0), "-x": (0, -1.0), "-y": (1, -1.0), "-z": (2, -1.0)}
 
@@ -32,8 +36,7 @@ def world_to_model(up: str) -> np.ndarray:
 
 def model_cameras(rig, A: np.ndarray) -> CameraArrays:
     """The rig's cameras as stacked arrays in the model frame (``R' = R A^T``)."""
-    ca = CameraArrays.from_rig(rig)
-    return CameraArrays(ca.K, ca.dist, ca.R @ A.T, ca.t, ca.size, ca.names)
+    return rig.arrays().transformed(A)
 
 
 class ObservationSource:
@@ -67,3 +70,71 @@ class ObservationSource:
                                    self.session.root)
             out[c, :m.shape[0], :m.shape[1]] = m
         return out
+
+
+class FrameObservation:
+    """Everything the likelihood sees of one frame, built ONCE per frame and shared.
+
+    The masks are read (or segmented) on first use and kept; the silhouette observation (its
+    bit rows) is prepared on first use and kept, so every score of the frame (the strategy's
+    layers, the estimate's score, the first frame's anchor, overlays) uses the same arrays.
+    An extra likelihood term (appearance, ...) adds its own per-frame data here as another
+    cached property (e.g. the camera ``images``), and its score in
+    :func:`pfmocap.tracking.scoring.make_score`.
+
+    Parameters
+    ----------
+    source : ObservationSource
+    frame : int, absolute frame index
+    scale : int, the likelihood's mask downsampling (``LikelihoodConfig.scale``)
+    """
+
+    def __init__(self, source: ObservationSource, frame: int, scale: int = 1):
+        self.source = source
+        self.frame = int(frame)
+        self.scale = int(scale)
+        self._fg = None
+        self._silhouette = None
+        self._images = None
+
+    @property
+    def foreground(self) -> np.ndarray:
+        """(C, H, W) bool foreground masks at full resolution."""
+        if self._fg is None:
+            self._fg = self.source.foreground(self.frame)
+        return self._fg
+
+    @property
+    def blocking(self) -> np.ndarray:
+        """(C, H, W) bool blocking layer at full resolution (True = pixel counts)."""
+        return self.source.blocking.mask
+
+    @property
+    def silhouette(self) -> ObservationFrame:
+        """The prepared silhouette observation (downsampled by ``scale``)."""
+        if self._silhouette is None:
+            self._silhouette = ObservationFrame.build(self.foreground, self.blocking, scale=self.scale)
+        return self._silhouette
+
+    @property
+    def images(self) -> list:
+        """The frame's camera images, (H, W, 3) uint8 BGR per camera (read on first use)."""
+        if self._images is None:
+            s = self.source.session
+            self._images = [s.read_frame(cam, self.frame) for cam in s.camera_names]
+        return self._images
+
+
+class FrameCache:
+    """The current frame's :class:`FrameObservation` (one kept: frames are visited in order)."""
+
+    def __init__(self, source: ObservationSource, scale: int = 1):
+        self.source = source
+        self.scale = int(scale)
+        self._current: FrameObservation | None = None
+
+    def get(self, frame: int) -> FrameObservation:
+        """The observation of ``frame``, built on first request."""
+        if self._current is None or self._current.frame != int(frame):
+            self._current = FrameObservation(self.source, frame, self.scale)
+        return self._current

@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pfmocap.viz.overlay import draw_joints, overlay_silhouette, tile_images
+from pfmocap.render.pictures import draw_joints, overlay_silhouette, tile_images
 
 
 def frame_overlays(tracker, frame: int, pose: np.ndarray, joints_world: np.ndarray) -> list[np.ndarray]:
@@ -15,13 +15,13 @@ def frame_overlays(tracker, frame: int, pose: np.ndarray, joints_world: np.ndarr
 
     Parameters
     ----------
-    tracker : Tracker (session, cameras, body, observation source)
+    tracker : Tracker (session, cameras, body, per-frame observations)
     pose : (D,) model-frame pose
     joints_world : (15, 3) world joints
     """
     masks = tracker.body.masks(pose, tracker.cams)
-    fg = tracker.source.foreground(frame)
-    block = tracker.source.blocking.mask
+    obs = tracker.observation(frame)
+    fg, block = obs.foreground, obs.blocking
     uv = tracker.session.rig.project(joints_world)  # (C, 15, 2)
     out = []
     for c, cam in enumerate(tracker.session.camera_names):

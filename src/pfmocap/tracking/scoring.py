@@ -2,11 +2,18 @@
 
 `sampling` sees only ``score_fn(poses (P, D)) -> errors (P,)``; this module builds that
 function for one frame's observation from the body model and the cameras.
+
+:func:`make_score` is the ONE place where a frame's score is put together (the tracker calls
+it once per frame, through ``Tracker.score_factory``): to add a likelihood term (appearance,
+...), give :class:`pfmocap.tracking.frames.FrameObservation` the frame data it needs and
+combine the term here (or pass another factory of the same signature to the tracker).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -14,10 +21,14 @@ from pfmocap.body.kinematics import forward_kinematics, joint_positions
 from pfmocap.body.shape import BodySize
 from pfmocap.body.skeleton import Skeleton
 from pfmocap.body.surface import BodyMesh, build_mesh, posed_vertices
+from pfmocap.cameras.arrays import CameraArrays
 from pfmocap.errors import check_array
 from pfmocap.observe.silhouette import ObservationFrame, silhouette_errors
-from pfmocap.render.project import CameraArrays
 from pfmocap.render.spans import PartTopology, render_masks
+
+if TYPE_CHECKING:
+    from pfmocap.tracking.config import TrackConfig
+    from pfmocap.tracking.frames import FrameObservation
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,3 +146,21 @@ class PostureAnchor:
     def __call__(self, poses: np.ndarray) -> np.ndarray:
         """(P, D) poses -> (P,) float errors (pixels)."""
         return self.score(poses) + self.penalty(poses)
+
+
+def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
+               config: TrackConfig) -> SilhouetteScore:
+    """The score of one frame: ``score_fn(poses (P, D)) -> errors (P,)`` (the tracker's likelihood).
+
+    Parameters
+    ----------
+    body : BodyModel
+    cams : CameraArrays, full resolution, model frame
+    obs : FrameObservation, the frame's observation (built once per frame)
+    config : TrackConfig (``chunk``, ``likelihood``)
+    """
+    return SilhouetteScore(body, cams, obs.silhouette, config.chunk, near=config.likelihood.near)
+
+
+#: ``factory(body, cams, obs, config) -> score_fn``: what ``Tracker(score_factory=...)`` accepts.
+ScoreFactory = Callable[[BodyModel, CameraArrays, "FrameObservation", "TrackConfig"], Callable]
