@@ -12,7 +12,8 @@ evaluations):
 and the HumanEva error (mean over joints per frame; mean, median, offset-corrected, lost
 fraction over frames) is reported as mean +- std over seeds, with the median seconds per
 frame. Writes ``results.md`` (table), ``results.json`` and ``error_per_frame.png``.
-Runs go in parallel worker processes (one numba thread each) with ``--jobs``.
+Runs go in parallel worker processes with ``--jobs``, each with ``PFMOCAP_THREADS`` numba
+threads (``pfmocap --threads N``; default one).
 """
 
 from __future__ import annotations
@@ -150,7 +151,7 @@ def plot(results: list[dict], runs: list[BenchRun], path: Path) -> None:
 @click.option("--particles", type=int, default=800, show_default=True)
 @click.option("--layers", type=int, default=10, show_default=True)
 @click.option("--only", multiple=True, help="Run only these configuration names (repeatable).")
-@click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (one thread each).")
+@click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (PFMOCAP_THREADS threads each, default 1).")
 def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
     """Compare sampling strategies at equal budgets; write results.md, results.json, a PNG."""
     import multiprocessing as mp
@@ -179,7 +180,8 @@ def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
     segment_session(session, progress=True)  # masks cached once, shared by every worker
     runs = [r for r in default_runs() if not only or r.name in only]
     # seed-major order: every configuration has one seed before any has two
-    tasks = [(session_dir, out_dir / "runs" / f"{_slug(r.name)}_s{s}", r, s, particles, layers, 1)
+    threads = int(os.environ.get("PFMOCAP_THREADS") or 1)  # per worker (`pfmocap --threads N`)
+    tasks = [(session_dir, out_dir / "runs" / f"{_slug(r.name)}_s{s}", r, s, particles, layers, threads)
              for s in range(seeds) for r in runs]
     results = []
     t0 = time.perf_counter()
@@ -189,7 +191,7 @@ def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
         header = (f"# Sampling strategies at equal budgets\n\nsession: {session_dir} "
                   f"({len(session.frame_indices)} frames, {len(session.camera_names)} cameras, "
                   f"{session.fps:g} fps); budget {particles} x {layers} evaluations per frame; "
-                  f"{seeds} seeds; wall {time.perf_counter() - t0:.0f} s; {jobs} worker(s) x 1 thread"
+                  f"{seeds} seeds; wall {time.perf_counter() - t0:.0f} s; {jobs} worker(s) x {threads} thread(s)"
                   f"{'' if final else f'; PARTIAL: {len(results)} of {len(tasks)} runs'}\n\n")
         (out_dir / "results.md").write_text(header + table + "\n")
         (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))

@@ -53,8 +53,11 @@ class LazyGroup(click.Group):
 
 @click.group(cls=LazyGroup, lazy=SUBCOMMANDS, context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
+@click.option("--threads", type=click.IntRange(min=1), envvar="PFMOCAP_THREADS", default=None,
+              help="Threads of the parallel kernels, for every command [env PFMOCAP_THREADS; "
+                   "default: every core].")
 @click.version_option(package_name="pfmocap")
-def main(verbose: int) -> None:
+def main(verbose: int, threads: int | None) -> None:
     """pfmocap: markerless motion capture from a few calibrated static cameras.
 
     Your own recording:  pfmocap import pose2sim PROJECT SESSION  (or pfmocap session new)  ->
@@ -65,6 +68,13 @@ def main(verbose: int) -> None:
     """
     level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    if threads is not None:  # configured once, here, for whichever subcommand runs
+        import os
+
+        from pfmocap._threads import configure_threads
+
+        os.environ["PFMOCAP_THREADS"] = str(threads)  # worker processes inherit it
+        configure_threads(threads)
 
 
 if __name__ == "__main__":  # pragma: no cover

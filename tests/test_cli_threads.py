@@ -1,0 +1,30 @@
+"""PFMOCAP_THREADS / --threads is honoured by every command: the CLI configures numba once."""
+
+import numba
+import pytest
+from click.testing import CliRunner
+
+from pfmocap.cli import main
+
+
+@pytest.fixture
+def restore_threads():
+    n = numba.get_num_threads()
+    yield
+    numba.set_num_threads(n)
+
+
+@pytest.mark.parametrize("how", ["env", "option"])
+def test_threads_set_before_any_subcommand(restore_threads, how, monkeypatch):
+    monkeypatch.delenv("PFMOCAP_THREADS", raising=False)
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    args, env = (["calib", "--help"], {"PFMOCAP_THREADS": "1"}) if how == "env" else \
+        (["--threads", "1", "calib", "--help"], {})
+    res = CliRunner().invoke(main, args, env=env)
+    assert res.exit_code == 0, res.output
+    assert numba.get_num_threads() == 1
+
+
+def test_threads_must_be_positive():
+    res = CliRunner().invoke(main, ["--threads", "0", "calib", "--help"])
+    assert res.exit_code == 2 and "threads" in res.output.lower()
