@@ -193,6 +193,7 @@ def fit_to_joints(
     restarts: int = 6,
     seed: int = 0,
     noise_m: float = 0.01,
+    size_coeffs=None,
 ) -> FitResult:
     """Fit size coefficients and pose so that the model's 15 joints match ``joints``.
 
@@ -212,6 +213,9 @@ def fit_to_joints(
         coefficients (small = trust the joints; ~the noise = MAP estimate).
     restarts : int
         Extra limb restarts tried when a joint stays > 2 cm off (deterministic, ``seed``).
+    size_coeffs : (K,) float, optional
+        A known size (e.g. :func:`pfmocap.body.sizing.estimate_size` over several frames): the
+        pose alone is fitted, with ``height_m`` as the reference height (required then).
 
     Returns
     -------
@@ -225,6 +229,12 @@ def fit_to_joints(
         raise SessionError(f"fit_to_joints: only {int(known.sum())} of 15 joints are known (need >= 4)")
     h_ref = float(height_m) if height_m is not None else estimate_height(j)
     free_c = np.arange(N_SIZE_COEFFS) if height_m is None else np.arange(1, N_SIZE_COEFFS)
+    base_c = np.zeros(N_SIZE_COEFFS)
+    if size_coeffs is not None:
+        if height_m is None:
+            raise ValueError("fit_to_joints: size_coeffs needs height_m (its reference height)")
+        base_c = check_array("size_coeffs", size_coeffs, (N_SIZE_COEFFS,), "fiu").astype(np.float64)
+        free_c = np.arange(0)
     K, D = free_c.size, skeleton.n_dofs
     lo = np.concatenate([SIZE_COEFF_BOUNDS[free_c, 0], skeleton.lower])
     hi = np.concatenate([SIZE_COEFF_BOUNDS[free_c, 1], skeleton.upper])
@@ -233,7 +243,7 @@ def fit_to_joints(
     prior_ref = skeleton.default[prior_idx]
 
     def unpack(x):
-        c = np.zeros(N_SIZE_COEFFS)
+        c = base_c.copy()
         c[free_c] = x[:K]
         return c, x[K:]
 

@@ -27,11 +27,13 @@ ankles
 
 :func:`triangulate_joints` triangulates the landmarks of one frame with outlier rejection
 (:func:`pfmocap.cameras.triangulation.triangulate_robust`, detector visibility as weights,
-left/right exchanges repaired) and maps them to the 15 joints.
+left/right exchanges repaired, a view that mostly disagrees dropped whole) and maps them to the
+15 joints.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -47,6 +49,8 @@ __all__ = ["HEAD_TOP_RATIO", "HUMANEVA_JOINTS", "MEDIAPIPE_POSE", "LandmarkJoint
 
 #: vertex - ear = HEAD_TOP_RATIO x (ear - shoulder midpoint), see the module docstring.
 HEAD_TOP_RATIO = 0.6
+
+log = logging.getLogger(__name__)
 
 MEDIAPIPE_NAMES: tuple[str, ...] = (
     "nose", "left_eye_inner", "left_eye", "left_eye_outer", "right_eye_inner", "right_eye",
@@ -162,7 +166,7 @@ class LandmarkJoints:
     ----------
     joints : (15, 3) float, NaN where the rule lacks a landmark
     landmarks : RobustTriangulation of the N landmarks (points, inliers, residuals_px, swapped)
-    views : (C,) bool, views where the subject was detected
+    views : (C,) bool, views where the subject was detected (and that agree with the others)
     """
 
     joints: np.ndarray
@@ -172,7 +176,7 @@ class LandmarkJoints:
 
 def triangulate_joints(rig, uv, confidence, layout: LandmarkLayout = MEDIAPIPE_POSE, *,
                        threshold_px: float = 20.0, min_confidence: float = 0.5, min_views: int = 2,
-                       frame: int | None = None) -> LandmarkJoints:
+                       min_view_inliers: float = 0.5, frame: int | None = None) -> LandmarkJoints:
     """Triangulate one frame's landmarks robustly and map them to the 15 joints.
 
     Parameters
@@ -184,6 +188,8 @@ def triangulate_joints(rig, uv, confidence, layout: LandmarkLayout = MEDIAPIPE_P
     threshold_px : inlier reprojection threshold (pixels)
     min_confidence : observations below are not used
     min_views : fewest views that must see the subject (and each landmark)
+    min_view_inliers : a view where fewer than this fraction of its used landmarks are inliers
+        is dropped whole (its detection is of something else), the rest triangulated again
     frame : for the error message
 
     Raises
@@ -205,5 +211,18 @@ def triangulate_joints(rig, uv, confidence, layout: LandmarkLayout = MEDIAPIPE_P
     w = np.where(np.isfinite(conf) & (conf >= float(min_confidence)) & views[:, None], conf, 0.0)
     tri = triangulate_robust(rig, uv, weights=w, threshold_px=threshold_px, min_views=min_views,
                              swap_pairs=layout.swap_pairs)
+    # a view whose detection mostly disagrees found something else (another person, a ghost):
+    # drop it whole rather than keep the few landmarks that happen to fit
+    used = w > 0
+    frac = tri.inliers.sum(axis=1) / np.maximum(used.sum(axis=1), 1)
+    drop = views & (frac < float(min_view_inliers))
+    if drop.any() and (views & ~drop).sum() >= max(int(min_views), 2):
+        log.info("%sview(s) %s: only %s of the landmarks agree with the other views: not used",
+                 "" if frame is None else f"frame {frame}: ", [n for n, d in zip(rig.names, drop) if d],
+                 [f"{f:.0%}" for f, d in zip(frac, drop) if d])
+        views = views & ~drop
+        w[drop] = 0.0
+        tri = triangulate_robust(rig, uv, weights=w, threshold_px=threshold_px, min_views=min_views,
+                                 swap_pairs=layout.swap_pairs)
     joints = layout.to_joints(tri.points)
     return LandmarkJoints(joints=readonly(joints), landmarks=tri, views=readonly(views))
