@@ -29,6 +29,14 @@ class ConfigError(PfmocapError):
     """A configuration file or value is invalid (unknown key, wrong type, out of range)."""
 
 
+class CacheError(PfmocapError):
+    """A cache folder is stale (and refused), unreadable or cannot be written."""
+
+
+class OutputError(PfmocapError):
+    """An output folder cannot be written or holds other work (resume refused)."""
+
+
 class ShapeError(PfmocapError, ValueError):
     """An array argument has the wrong shape or dtype."""
 

@@ -168,6 +168,21 @@ def iou(a, b) -> float:
     return 1.0 if u == 0 else np.count_nonzero(a & b) / u
 
 
+#: Version of the masks this module writes (part of the cache key): bump it when the output of
+#: :func:`segment_image` or of the background model changes for the same inputs and config.
+MASKS_VERSION = "segment-1"
+
+
+def mask_cache_key(session, config: SegmentConfig):
+    """The :class:`pfmocap.io.cache.CacheKey` of a session's masks: every frame file (or video)
+    and background plate (size + mtime), the resolved SegmentConfig and :data:`MASKS_VERSION`."""
+    from pfmocap._config import to_dict
+    from pfmocap.io.cache import CacheKey
+
+    files = session.input_files() if hasattr(session, "input_files") else {}
+    return CacheKey.build("masks", MASKS_VERSION, to_dict(config), files, root=session.root)
+
+
 def mask_path(session, cam: str, frame: int) -> Path:
     """Cache path of one mask: ``<session.mask_cache_dir>/<cam>/NNNNNN.png``."""
     base = Path(getattr(session, "mask_cache_dir", Path(session.root) / "masks"))
@@ -178,14 +193,29 @@ class Segmenter:
     """Foreground masks of a session (``pfmocap.io.session.Session``), cached on disk.
 
     Background models are built lazily per camera: from the plates when there are any,
-    else from the temporal median of ``config.median_frames`` sampled frames.
+    else from the temporal median of ``config.median_frames`` sampled frames. The cache folder
+    carries a manifest (:func:`mask_cache_key`): masks computed from other frames, plates,
+    config or code are recomputed (``on_stale="rebuild"``, a warning) or refused
+    (``"refuse"``, a :class:`~pfmocap.errors.CacheError`) on first use.
     """
 
-    def __init__(self, session, config: SegmentConfig = SegmentConfig()):
+    def __init__(self, session, config: SegmentConfig = SegmentConfig(), on_stale: str = "rebuild"):
         self.session = session
         self.config = config
+        self.on_stale = on_stale
         self._models: dict[str, BackgroundModel] = {}
         self._median_logged = False
+        self._cache_checked = False
+
+    def check_cache(self) -> Path:
+        """Validate (or rebuild) the mask cache against the current inputs once; its folder."""
+        from pfmocap.io.cache import open_cache
+
+        folder = Path(getattr(self.session, "mask_cache_dir", Path(self.session.root) / "masks"))
+        if not self._cache_checked:
+            open_cache(folder, mask_cache_key(self.session, self.config), self.on_stale)
+            self._cache_checked = True
+        return folder
 
     def model(self, cam: str) -> BackgroundModel:
         """The background model of camera ``cam``."""
@@ -207,6 +237,7 @@ class Segmenter:
         """(H, W) bool foreground of ``cam`` at ``frame``: read from the cache or computed + written."""
         import cv2
 
+        self.check_cache()
         p = mask_path(self.session, cam, frame)
         if p.is_file() and not force:
             m = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
@@ -214,9 +245,14 @@ class Segmenter:
                 raise SessionError(f"camera {cam}, frame {frame}: unreadable cached mask", p)
             return m > 127
         m = segment_image(self.session.read_frame(cam, frame), self.model(cam), self.config)
-        p.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SessionError(f"cannot create the mask cache ({exc.strerror}); "
+                               "a read-only session needs --cache DIR", p.parent) from None
         if not cv2.imwrite(str(p), m.astype(np.uint8) * 255):
-            raise SessionError(f"camera {cam}, frame {frame}: cannot write mask", p)
+            raise SessionError(f"camera {cam}, frame {frame}: cannot write mask "
+                               "(a read-only session needs --cache DIR)", p)
         return m
 
     def frame_masks(self, frame: int, force: bool = False) -> np.ndarray:
@@ -241,20 +277,17 @@ class CameraSegmentStats:
 
 
 def segment_session(session, config: SegmentConfig = SegmentConfig(), force: bool = False,
-                    frames=None, progress: bool = False) -> list[CameraSegmentStats]:
+                    frames=None, progress: bool = False, on_stale: str = "rebuild") -> list[CameraSegmentStats]:
     """Compute (or read cached) masks of every camera and frame; summarize per camera."""
-    seg = Segmenter(session, config)
+    seg = Segmenter(session, config, on_stale)
     idx = list(session.frame_indices if frames is None else frames)
     stats = []
     it_cams = list(session.camera_names)
     for cam in it_cams:
         fr, ious = [], []
-        it = idx
-        if progress:
-            from tqdm import tqdm
+        from pfmocap._progress import progress_bar
 
-            it = tqdm(idx, desc=f"segment {cam}", leave=False)
-        for f in it:
+        for f in progress_bar(idx, progress, desc=f"segment {cam}", leave=False):
             m = seg.mask(cam, int(f), force)
             fr.append(m.mean())
             gt = session.read_gt_mask(cam, int(f))
