@@ -137,7 +137,14 @@ def load_toml(path: str | Path) -> dict:
     except FileNotFoundError as exc:
         raise ConfigError(f"{p}: file not found") from exc
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: invalid TOML: {exc}") from exc
+        raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
+                          "save it as UTF-8") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a folder, expected a TOML file") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from None
 
 
 def load_config(cls_or_obj: Any, path: str | Path | None) -> Any:
@@ -154,4 +161,10 @@ def write_toml(path: str | Path, data: dict | Any, header: str | None = None) ->
     text = tomli_w.dumps(d)
     if header:
         text = "".join(f"# {line}\n" for line in header.splitlines()) + "\n" + text
-    Path(path).write_text(text)
+    p = Path(path)
+    try:
+        p.write_text(text)
+    except OSError as exc:
+        from pfmocap.errors import OutputError
+
+        raise OutputError(f"{p}: cannot write: {exc.strerror or exc}") from None

@@ -157,8 +157,7 @@ def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    from tqdm import tqdm
-
+    from pfmocap._progress import progress_bar
     from pfmocap.io.session import load_session
     from pfmocap.observe.segment import segment_session
 
@@ -200,7 +199,7 @@ def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
 
     with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
         futures = [ex.submit(_worker, t) for t in tasks]
-        for fut in tqdm(as_completed(futures), total=len(tasks), desc="bench strategies"):
+        for fut in progress_bar(as_completed(futures), total=len(tasks), desc="bench strategies"):
             results.append(fut.result())
             write(final=False)  # an interrupted benchmark keeps what it measured
     click.echo(write(final=True))

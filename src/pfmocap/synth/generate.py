@@ -11,8 +11,9 @@ import cv2
 import numpy as np
 
 from pfmocap import _config
+from pfmocap._gates import MIN_IMAGE_PX
 from pfmocap.cameras import CameraRig, read_calibration, write_calibration_toml
-from pfmocap.errors import ConfigError
+from pfmocap.errors import ConfigError, OutputError, PfmocapError
 from pfmocap.io import (
     write_background_png,
     write_frame_png,
@@ -185,13 +186,71 @@ def table_polygons(plan: Plan) -> list[dict]:
     return out
 
 
+#: What a synthesized session folder holds (deleted first when it is overwritten).
+SESSION_PARTS = ("frames", "videos", "background", "groundtruth", "cache", "session.toml", "calibration.toml",
+                 "occluders.toml", "init_joints.csv", "subject.toml", "synth.toml")
+
+
+def holds_session(out_dir, config: SynthConfig | None = None) -> bool:
+    """True when ``out_dir`` holds a complete synthesized session (of ``config``, if given).
+
+    ``synth.toml`` is written last, so an interrupted ``generate`` is not complete.
+    """
+    p = Path(out_dir) / "synth.toml"
+    if not p.is_file():
+        return False
+    if config is None:
+        return True
+    try:
+        return _config.load_config(SynthConfig, p) == config
+    except PfmocapError:
+        return False
+
+
+def _prepare_out(out: Path, overwrite: bool) -> None:
+    """Refuse a non-empty OUT unless it holds a session and ``overwrite``; then delete that session."""
+    import shutil
+
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out}: is a file, not a folder")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputError(f"{out}: cannot create the folder: {parent} is a file")
+            break
+    try:
+        content = sorted(out.iterdir()) if out.exists() else []
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot read the folder: {exc.strerror or exc}") from None
+    if content:
+        names = {c.name for c in content}
+        if not names & {"session.toml", "synth.toml"}:
+            raise OutputError(f"{out}: the folder is not empty and holds no session; choose a new or empty folder")
+        if not overwrite:
+            raise OutputError(f"{out}: already holds a session; pass --overwrite to replace it "
+                              "(its frames, plates, ground truth and caches are deleted first)")
+        try:
+            for c in content:
+                if c.name in SESSION_PARTS:
+                    shutil.rmtree(c) if c.is_dir() and not c.is_symlink() else c.unlink()
+        except OSError as exc:
+            raise OutputError(f"{out}: cannot delete the old session: {exc.strerror or exc}") from None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot create the folder: {exc.strerror or exc}") from None
+
+
 def generate(out_dir, config: SynthConfig | None = None, rng: np.random.Generator | None = None,
-             progress: bool = False) -> Path:
+             progress: bool = False, overwrite: bool = False) -> Path:
     """Render the session of ``config`` into the folder ``out_dir`` and return its path.
 
     Writes session.toml, calibration.toml, frames/, background/, occluders.toml (kitchen),
-    init_joints.csv, subject.toml, groundtruth/joints.csv, groundtruth/masks/ and synth.toml
-    (the resolved config). ``rng`` defaults to ``numpy.random.default_rng(config.seed)``.
+    init_joints.csv, subject.toml, groundtruth/joints.csv, groundtruth/masks/ and, last,
+    synth.toml (the resolved config: the session is complete). ``rng`` defaults to
+    ``numpy.random.default_rng(config.seed)``. A folder that already holds a session is
+    refused unless ``overwrite`` (the old session is then deleted first, so no old frame
+    stays behind); a non-empty folder without a session is always refused.
     """
     config = SynthConfig() if config is None else config
     if not isinstance(config, SynthConfig):
@@ -200,12 +259,15 @@ def generate(out_dir, config: SynthConfig | None = None, rng: np.random.Generato
     rng = np.random.default_rng(config.seed) if rng is None else rng
     r_plan, r_noise, r_init = rng.spawn(3)
     p = plan(config, r_plan)
-    out.mkdir(parents=True, exist_ok=True)
+    small = [f"{c.name} {c.size[0]}x{c.size[1]}" for c in p.rig if min(c.size) < MIN_IMAGE_PX]
+    if small:
+        raise ConfigError(f"synth: scale {config.scale:g} gives images too small to track ({', '.join(small[:3])} px; "
+                          f"need >= {MIN_IMAGE_PX} px a side)")
+    _prepare_out(out, overwrite)
     F = config.frames
     write_session_toml(out, config.fps, "z", 0, F)
     write_calibration_toml(out / "calibration.toml", p.rig)
     write_subject_toml(out / "subject.toml", {"height_m": round(float(p.subject.height), 4), "sex": p.subject.sex})
-    _config.write_toml(out / "synth.toml", config, header="pfmocap synth: the resolved configuration")
     gt = p.joints
     write_joints_csv(out / "groundtruth" / "joints.csv", np.arange(F), gt)
     init = gt[:1] + r_init.normal(0.0, config.init_noise, gt[:1].shape)
@@ -225,11 +287,9 @@ def generate(out_dir, config: SynthConfig | None = None, rng: np.random.Generato
     person = p.person()
     objs = p.objects()
     n_obj = 1 if p.motion.obj_pos is not None else 0
-    frames = range(F)
-    if progress:
-        from tqdm import tqdm
+    from pfmocap._progress import progress_bar
 
-        frames = tqdm(frames, desc="synth", unit="frame")
+    frames = progress_bar(range(F), progress, desc="synth", unit="frame")
     t0 = time.perf_counter()
     for f in frames:
         dyn = np.concatenate([person[f], objs[f]])
@@ -239,6 +299,7 @@ def generate(out_dir, config: SynthConfig | None = None, rng: np.random.Generato
             img, mask, _ = vr.render(dyn, len(person[f]), casters, r_noise, config.noise)
             write_frame_png(out, name, f, img)
             write_gt_mask_png(out, name, f, mask)
+    _config.write_toml(out / "synth.toml", config, header="pfmocap synth: the resolved configuration")
     dt = time.perf_counter() - t0
     log.info("synth: %d frames x %d cameras in %.1f s (%.3f s per camera-frame)", F, len(p.rig), dt,
              dt / (F * len(p.rig)))
