@@ -343,14 +343,16 @@ def test_cli_check_and_info(tiny_session):
                          [OccluderRegion("c2", "table", np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]]))])
     runner = CliRunner()
     r = runner.invoke(main, ["session", "check", "--deep", str(tiny_session)])
-    assert r.exit_code == 0, r.output
+    # a valid folder, but `track` cannot start without init_joints.csv: check says so, like track
+    assert r.exit_code == 1, r.output
     assert "fps      25" in r.output and "c2           32x24" in r.output
-    assert "occluder regions: 1 (table)" in r.output and r.output.rstrip().endswith("OK (every frame decoded)")
+    assert "occluder regions: 1 (table)" in r.output and "cannot track: no init_joints.csv" in r.output
+    assert "OK" not in r.output.splitlines()[-1]
     r = runner.invoke(main, ["session", "info", str(tiny_session)])
     assert r.exit_code == 0 and "fx" in r.output
     (tiny_session / "frames" / "c1" / "000002.png").write_bytes(b"junk")
     r = runner.invoke(main, ["session", "check", str(tiny_session)])
-    assert r.exit_code == 0  # only the first frame is decoded on a plain check
+    assert "frame 2" not in r.output  # only the first frame is decoded on a plain check
     r = runner.invoke(main, ["session", "check", "--deep", str(tiny_session)])
     assert r.exit_code == 1 and "camera c1, frame 2" in r.output and "Traceback" not in r.output
     (tiny_session / "session.toml").write_text("fps = -1.0\ncount = 3\n")

@@ -30,6 +30,7 @@ import numpy as np
 from pfmocap._arrays import readonly
 from pfmocap.body.skeleton import BONE_NAMES
 from pfmocap.errors import ConfigError, check_array
+from pfmocap.io.session import STATURE_RANGE_M
 
 __all__ = ["N_SIZE_COEFFS", "SIZE_COEFF_BOUNDS", "BodySize", "n_size_coeffs", "normalize_sex",
            "size_from_coefficients"]
@@ -142,8 +143,9 @@ def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str 
         c > SIZE_COEFF_BOUNDS[:, 1] + 1e-9
     ):
         raise ConfigError(f"size coefficients {c.tolist()} outside the plausible bounds [-3, 3]")
-    if not (0.5 <= float(height_m) <= 2.6):
-        raise ConfigError(f"height {height_m!r} m is not a plausible human stature (0.5..2.6 m)")
+    lo, hi = STATURE_RANGE_M
+    if not (lo <= float(height_m) <= hi):
+        raise ConfigError(f"height {height_m!r} m is not a plausible human stature ({lo}..{hi} m)")
     sex = normalize_sex(sex)
     f = 1.0 + _MODE_STD * c
     H = float(height_m) * f[0]

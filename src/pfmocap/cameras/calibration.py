@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import tomllib
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
@@ -197,7 +198,7 @@ def read_humaneva_cal(path, size=HUMANEVA_SIZE, name: str | None = None) -> Came
         raise _err(path, f"camera {name!r}: non-numeric value in .cal file ({exc})") from None
     if v.size != 22:
         raise _err(path, f"camera {name!r}: a HumanEva .cal file holds 22 numbers "
-                         "(fc 2, cc 2, alpha_c 1, kc 5, R 9, T 3), got {v.size}")
+                         f"(fc 2, cc 2, alpha_c 1, kc 5, R 9, T 3), got {v.size}")
     if not np.all(np.isfinite(v)):
         raise _err(path, f"camera {name!r}: non-finite values (NaN/inf) in .cal file")
     fc, cc, alpha, kc, R, T = v[0:2], v[2:4], v[4], v[5:10], v[10:19].reshape(3, 3), v[19:22]
@@ -254,7 +255,10 @@ def read_qualisys(path, divide_dist: bool = True, naming: str = "index") -> Came
         Divide k1, k2, p1, p2 by 64 like Pose2Sim (default, so the rig matches Pose2Sim's
         converted toml); ``False`` takes them as written in the file.
     naming : ``"index"`` or ``"serial"``
-        Camera names ``cam_01, cam_02, ...`` (Pose2Sim's) or the camera serials.
+        Camera names ``cam_01, cam_02, ...`` (Pose2Sim's) or the camera serials. With
+        ``"index"``, serials that are all a name and a distinct small number (``cam01``, ``cam03``) give
+        the number (``cam_01``, ``cam_03``), so that a file with a camera removed keeps the
+        names of the others; otherwise the position in the file is the number.
     """
     path = Path(path)
     if naming not in ("index", "serial"):
@@ -266,9 +270,13 @@ def read_qualisys(path, divide_dist: bool = True, naming: str = "index") -> Came
     except ET.ParseError as exc:
         raise _err(path, f"not a valid Qualisys XML file: {exc}") from None
     cams = []
-    for i, tag in enumerate(root.iter("camera")):
+    tags = list(root.iter("camera"))
+    numbers = [re.fullmatch(r"[A-Za-z_-]+0*(\d{1,3})", tag.get("serial", "")) for tag in tags]
+    by_serial = all(numbers) and len({int(m.group(1)) for m in numbers}) == len(tags)
+    for i, tag in enumerate(tags):
         serial = tag.get("serial", str(i + 1))
-        name = f"cam_{i + 1:02d}" if naming == "index" else serial
+        number = int(numbers[i].group(1)) if by_serial else i + 1
+        name = f"cam_{number:02d}" if naming == "index" else serial
         where = f"camera {name!r} (serial {serial})"
 
         def num(elem_name: str, attr: str, tag=tag, where=where) -> float:

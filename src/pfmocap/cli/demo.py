@@ -30,15 +30,17 @@ def demo(out_dir, scene, frames, particles, layers, seed):
     from pfmocap.io.session import load_session
     from pfmocap.observe.segment import segment_session
     from pfmocap.synth import generate, preset
+    from pfmocap.synth.generate import holds_session
     from pfmocap.tracking.tracker import track
     from pfmocap.viz.plots import plot_error_per_frame
 
     session_dir = out_dir / "session"
     track_dir = out_dir / "track"
     t0 = time.perf_counter()
-    if not (session_dir / "session.toml").exists():
+    synth_cfg = preset("demo", scene=scene, frames=frames, seed=seed)
+    if not holds_session(session_dir, synth_cfg):  # another scene, length or seed: made again
         click.echo(f"[1/4] synthesizing the '{scene}' scene ({frames} frames) -> {session_dir}")
-        generate(session_dir, preset("demo", scene=scene, frames=frames, seed=seed), progress=True)
+        generate(session_dir, synth_cfg, progress=True, overwrite=True)
     else:
         click.echo(f"[1/4] using the session already in {session_dir}")
     session = load_session(session_dir)

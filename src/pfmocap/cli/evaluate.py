@@ -9,6 +9,22 @@ import click
 from pfmocap.errors import PfmocapError
 
 
+def check_writable_file(path, option: str, suffixes: tuple[str, ...] = ()) -> None:
+    """Refuse (click.BadParameter naming ``option``) a file path that cannot be written."""
+    import os
+    from pathlib import Path
+
+    p = Path(path)
+    if suffixes and p.suffix.lower() not in suffixes:
+        raise click.BadParameter(f"{p}: unsupported file type {p.suffix or '(none)'!r}; use one of "
+                                 f"{', '.join(suffixes)}", param_hint=option)
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise click.BadParameter(f"{p}: the folder {parent} does not exist", param_hint=option)
+    if p.is_dir() or not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise click.BadParameter(f"{p}: cannot write here", param_hint=option)
+
+
 @click.command("eval")
 @click.argument("pred", type=click.Path(exists=True))
 @click.argument("gt", type=click.Path(exists=True))
@@ -25,6 +41,8 @@ def evaluate(pred: str, gt: str, as_json: bool, plot: str | None, lost_mm: float
     """
     from pfmocap.evaluate import evaluate_files, format_table
 
+    if plot:
+        check_writable_file(plot, "--plot", suffixes=(".png", ".pdf", ".svg", ".jpg"))
     try:
         res = evaluate_files(pred, gt, lost_mm=lost_mm)
     except PfmocapError as exc:

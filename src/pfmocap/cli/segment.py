@@ -2,9 +2,47 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from pfmocap.errors import PfmocapError
+
+
+def parse_range(text: str | None, option: str = "--frames"):
+    """``"A:B"`` (either side may be empty) -> (A or None, B or None); ``None`` -> None.
+
+    Refuses a malformed range, a negative bound and an empty range (``B <= A``) with a
+    :class:`click.BadParameter` naming ``option``.
+    """
+    if not text:
+        return None
+    if ":" not in text:
+        raise click.BadParameter(f"expected A:B, got {text!r}", param_hint=option)
+    a, b = text.split(":", 1)
+    try:
+        lo, hi = (int(a) if a.strip() else None, int(b) if b.strip() else None)
+    except ValueError:
+        raise click.BadParameter(f"expected integers in A:B, got {text!r}", param_hint=option) from None
+    if (lo is not None and lo < 0) or (hi is not None and hi < 0):
+        raise click.BadParameter(f"frame numbers are >= 0, got {text!r}", param_hint=option)
+    if lo is not None and hi is not None and hi <= lo:
+        raise click.BadParameter(f"empty range {text!r}: B must be greater than A (B is exclusive)",
+                                 param_hint=option)
+    return (lo, hi)
+
+
+def select_frames(indices, rng, option: str = "--frames") -> list[int]:
+    """The frames of ``indices`` inside ``rng = (A, B)``; refuses a range outside the session."""
+    idx = [int(f) for f in indices]
+    if rng is None:
+        return idx
+    a = idx[0] if rng[0] is None else rng[0]
+    b = idx[-1] + 1 if rng[1] is None else rng[1]
+    if not (idx[0] <= a < b <= idx[-1] + 1):
+        raise click.BadParameter(f"{a}:{b} is not inside the session's frames {idx[0]}:{idx[-1] + 1}",
+                                 param_hint=option)
+    return [f for f in idx if a <= f < b]
 
 
 @click.command()
@@ -12,28 +50,30 @@ from pfmocap.errors import PfmocapError
 @click.option("--force", is_flag=True, help="Recompute masks even when cached.")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
               help="TOML file overriding SegmentConfig fields.")
-@click.option("--frames", default=None, help="Frame range FIRST:STOP (absolute, stop exclusive).")
-@click.option("--progress/--no-progress", default=True, help="Show a progress bar per camera.")
-def segment(path: str, force: bool, config_path: str | None, frames: str | None, progress: bool) -> None:
+@click.option("--frames", default=None, callback=lambda _c, _p, v: parse_range(v),
+              help="Frame range FIRST:STOP (absolute, stop exclusive).")
+@click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Folder of the caches (default SESSION/cache): for a read-only session.")
+@click.option("--progress/--no-progress", default=True,
+              help="Show a progress bar per camera (only on a terminal).")
+def segment(path: str, force: bool, config_path: str | None, frames, cache_dir, progress: bool) -> None:
     """Compute (or reuse cached) foreground masks of SESSION; print per-camera foreground
-    fractions and, when groundtruth/masks exist, the IoU per camera."""
+    fractions and, when groundtruth/masks exist, the IoU per camera.
+
+    Cached masks computed from other frames, plates or settings are recomputed (a warning
+    says why): the cache folder's manifest.json records what they were computed from.
+    """
     from pfmocap._config import load_config, write_toml
     from pfmocap.io.session import load_session
     from pfmocap.observe.segment import SegmentConfig, segment_session
 
     try:
         config = load_config(SegmentConfig, config_path)
-        with load_session(path) as s:
-            idx = None
-            if frames:
-                try:
-                    a, b = (int(v) for v in frames.split(":"))
-                except ValueError:
-                    raise click.BadParameter(f"expected FIRST:STOP, got {frames!r}", param_hint="--frames") from None
-                idx = [f for f in s.frame_indices if a <= f < b]
+        with load_session(path, cache_dir=cache_dir) as s:
+            idx = select_frames(s.frame_indices, frames)
             stats = segment_session(s, config, force=force, frames=idx, progress=progress)
-            s.mask_cache_dir.mkdir(parents=True, exist_ok=True)
-            write_toml(s.mask_cache_dir / "segment_config.toml", config, header="resolved SegmentConfig of the cached masks")
+            write_toml(s.mask_cache_dir / "segment_config.toml", config,
+                       header="resolved SegmentConfig of the cached masks (manifest.json: every input)")
             click.echo(f"masks in {s.mask_cache_dir}")
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from None

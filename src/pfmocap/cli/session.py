@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from pfmocap._gates import GATES
+from pfmocap.cli.segment import parse_range
 from pfmocap.errors import SessionError
 
 
@@ -52,8 +54,22 @@ def _summary(s) -> list[str]:
 @session.command()
 @click.argument("path", metavar="SESSION", type=click.Path())
 @click.option("--deep", is_flag=True, help="Also decode every frame of every camera (slow on long videos).")
-def check(path: str, deep: bool) -> None:
-    """Validate SESSION and print a summary; exit status 1 with the problems if it is invalid."""
+@click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="The tracking config (TOML) to check against, as for `pfmocap track --config`.")
+@click.option("--frames", default=None, callback=lambda _c, _p, v: parse_range(v),
+              help="Frame range A:B to check, as for `pfmocap track --frames`.")
+@click.option("--accept", "accept", multiple=True, type=click.Choice(GATES),
+              help="Override one plausibility gate (repeatable), as for `pfmocap track --accept`.")
+def check(path: str, deep: bool, config_file, frames, accept) -> None:
+    """Validate SESSION and print a summary; exit status 1 with the problems if it is invalid.
+
+    Runs the same checks as `pfmocap track` before it writes anything (folder contract,
+    init_joints.csv, image size, colour, first-frame foreground, initial body fit): a
+    session that passes here starts tracking with the same config and --accept options.
+    """
+    from pfmocap.cli.track import build_config
+    from pfmocap.tracking.preflight import preflight
+
     s = _load(path)
     with s:
         if deep:
@@ -71,6 +87,9 @@ def check(path: str, deep: bool) -> None:
                 )
         for line in _summary(s):
             click.echo(line)
+        report = preflight(s, build_config(config_file), frames=frames, accept=accept)
+        for line in report.notes + report.accepted:
+            click.echo(f"track    {line}")
         click.echo("OK" + (" (every frame decoded)" if deep else ""))
 
 

@@ -29,11 +29,13 @@ _PRESET_HELP = "\n".join(f"  {k:<14} {v[0]}" for k, v in PRESETS.items())
               help="The BVH length unit in metres (0: guess from the skeleton's height).")
 @click.option("--frames", type=click.IntRange(min=1), help="Number of frames.")
 @click.option("--fps", type=click.FloatRange(min=0, min_open=True), help="Frame rate (Hz).")
-@click.option("--seed", type=int, help="Seed of the subject, scene details, rig jitter and noise.")
+@click.option("--seed", type=click.IntRange(min=0), help="Seed >= 0 of the subject, scene details, rig jitter and noise.")
 @click.option("--scale", type=click.FloatRange(min=0, min_open=True), help="Image downscale factor (2 = half size).")
-@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@click.option("--overwrite", is_flag=True,
+              help="Replace the session already in OUT (deleting its frames, plates, ground truth and caches).")
+@click.option("--no-progress", is_flag=True, help="No progress bar (none is drawn when stderr is not a terminal).")
 def synth(out, preset_name, config_file, scene, rig, calibration, motion, bvh, bvh_skip, bvh_scale, frames,
-          fps, seed, scale, no_progress):
+          fps, seed, scale, overwrite, no_progress):
     """Render a synthetic session into the folder OUT (frames, backgrounds, calibration, ground truth).
 
     Defaults: lab, humaneva rig, walk, 100 frames at 60 Hz, seed 0 (see SynthConfig).
@@ -50,7 +52,7 @@ def synth(out, preset_name, config_file, scene, rig, calibration, motion, bvh, b
                  "bvh_skip": bvh_skip, "bvh_scale": bvh_scale, "fps": fps, "seed": seed, "scale": scale}
         cfg = dataclasses.replace(cfg, **{k: v for k, v in given.items() if v is not None})
         t0 = time.perf_counter()
-        path = generate(out, cfg, progress=not no_progress)
+        path = generate(out, cfg, progress=not no_progress, overwrite=overwrite)
         dt = time.perf_counter() - t0
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from exc

@@ -7,18 +7,34 @@ from pathlib import Path
 
 import click
 
+from pfmocap._gates import GATES
+
 
 def parse_frames(text: str | None):
     """``"A:B"`` (either side may be empty) -> (A or None, B or None); ``None`` -> None."""
-    if not text:
-        return None
-    if ":" not in text:
-        raise click.BadParameter(f"expected A:B, got {text!r}", param_hint="--frames")
-    a, b = text.split(":", 1)
+    from pfmocap.cli.segment import parse_range
+
+    return parse_range(text, "--frames")
+
+
+def prepare_out(out_dir: Path) -> Path:
+    """Create OUT (and its parents) and check that it is a writable folder; OutputError if not."""
+    import os
+
+    from pfmocap.errors import OutputError
+
+    for parent in [out_dir, *out_dir.parents]:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputError(f"{out_dir}: cannot create the output folder: {parent} is a file")
+            break
     try:
-        return (int(a) if a else None, int(b) if b else None)
-    except ValueError:
-        raise click.BadParameter(f"expected integers in A:B, got {text!r}", param_hint="--frames") from None
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out_dir}: cannot create the output folder: {exc.strerror or exc}") from None
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise OutputError(f"{out_dir}: the output folder is not writable")
+    return out_dir
 
 
 def build_config(config_file, **overrides):
@@ -61,15 +77,20 @@ def _print_config(ctx, _param, value):
               help="Body model: reduced (38 DOF) or full (51 DOF) [default: reduced].")
 @click.option("--frames", "frames", default=None, callback=lambda _c, _p, v: parse_frames(v),
               help="Frame range A:B (B exclusive), e.g. 0:50.")
-@click.option("--seed", type=int, default=None, help="Random seed (runs are reproducible) [default: 0].")
+@click.option("--seed", type=click.IntRange(min=0), default=None,
+              help="Random seed >= 0 (runs are reproducible) [default: 0].")
 @click.option("--masks", type=click.Choice(["segment", "groundtruth"]), default=None,
               help="Foreground masks: background subtraction, or the session's ground truth (ablation).")
 @click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help="TOML file overriding the defaults (see docs/configuration.md).")
 @click.option("--restart", is_flag=True, help="Discard an earlier run in OUT instead of resuming it.")
-@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Folder of the session's caches (default SESSION/cache): for a read-only session.")
+@click.option("--accept", "accept", multiple=True, type=click.Choice(GATES),
+              help="Override one plausibility gate (repeatable): " + ", ".join(GATES) + ".")
+@click.option("--no-progress", is_flag=True, help="No progress bar (none is drawn when stderr is not a terminal).")
 def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, masks, config_file,
-          restart, no_progress):
+          restart, cache_dir, accept, no_progress):
     """Track the person of SESSION_DIR and write OUT.
 
     Initializes body size and pose from init_joints.csv, then estimates every frame with the
@@ -79,13 +100,15 @@ def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, 
     """
     from pfmocap.errors import PfmocapError
     from pfmocap.io.session import load_session
+    from pfmocap.tracking.preflight import preflight
     from pfmocap.tracking.tracker import track as run_track
 
     try:
         cfg = build_config(config_file, strategy=strategy, particles=particles, layers=layers, dof=dof,
                            seed=seed, masks=masks)
-        session = load_session(session_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
+        session = load_session(session_dir, cache_dir=cache_dir)
+        preflight(session, cfg, frames=frames, accept=accept)
+        prepare_out(out_dir)
         handler = logging.FileHandler(out_dir / "track.log")
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
         logging.getLogger("pfmocap").addHandler(handler)

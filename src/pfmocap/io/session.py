@@ -34,6 +34,12 @@ _FRAME_RE = re.compile(r"^(\d{6})\.png$")
 _SESSION_KEYS = ("fps", "up", "first", "count")
 _MAX_LISTED = 5
 
+#: Plausible human stature (m): subject.toml's height_m and the body model agree on it.
+STATURE_RANGE_M = (0.5, 2.6)
+#: Joints of one row spread wider than this (m, per axis) mean the table is not in metres
+#: (a person spans < 3 m; centimetres and millimetres give > 30).
+MAX_JOINT_SPAN_M = 10.0
+
 
 @dataclass(frozen=True)
 class OccluderRegion:
@@ -89,8 +95,13 @@ def _load_toml(path: Path) -> dict:
         raise SessionError("file not found", path) from None
     except tomllib.TOMLDecodeError as exc:
         raise SessionError(f"invalid TOML: {exc}", path) from None
+    except UnicodeDecodeError as exc:
+        raise SessionError(f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
+                           "save it as UTF-8", path) from None
+    except IsADirectoryError:
+        raise SessionError("is a folder, expected a file", path) from None
     except OSError as exc:
-        raise SessionError(f"cannot read: {exc}", path) from None
+        raise SessionError(f"cannot read: {exc.strerror or exc}", path) from None
 
 
 def _is_number(v) -> bool:
@@ -212,8 +223,9 @@ def _read_subject(path: Path, out: list[str] | None = None) -> dict:
     problems: list[str] = []
     if "height_m" in d:
         h = d["height_m"]
-        if not _is_number(h) or not (0.3 < h < 3.0):
-            problems.append(f"height_m must be a number between 0.3 and 3.0 (metres), got {h!r}")
+        lo, hi = STATURE_RANGE_M
+        if not _is_number(h) or not (lo <= h <= hi):
+            problems.append(f"height_m must be a number between {lo} and {hi} (metres), got {h!r}")
     if "sex" in d and d["sex"] not in ("m", "f"):
         problems.append(f"sex must be 'm' or 'f', got {d['sex']!r}")
     _report(path, problems, out)
@@ -290,9 +302,28 @@ class Session:
         return set(self.gt_mask_cameras) == set(self.camera_names)
 
     @property
+    def cache_root(self) -> Path:
+        """Folder of every cache of this session: ``--cache DIR`` or ``SESSION/cache``."""
+        return Path(self.cache_dir) if self.cache_dir is not None else self.root / "cache"
+
+    def cache_path(self, kind: str) -> Path:
+        """Folder of one cache (``masks``, ``person``, ...): ``<cache_root>/<kind>``."""
+        return self.cache_root / kind
+
+    @property
     def mask_cache_dir(self) -> Path:
-        """Folder for cached foreground masks: ``<cache>/<cam>/NNNNNN.png`` (default ``SESSION/cache/masks``)."""
-        return Path(self.cache_dir) if self.cache_dir is not None else self.root / "cache" / "masks"
+        """Folder for cached foreground masks: ``<cache_root>/masks/<cam>/NNNNNN.png``."""
+        return self.cache_path("masks")
+
+    def input_files(self) -> dict[str, list[Path]]:
+        """The image inputs of the session: ``{"frames": [...], "plates": [...]}`` (frame files or
+        videos in camera order, then the background plates); for cache keys and OUT identity."""
+        if self.source == "videos":
+            frames = [Path(self.video_paths[n]) for n in self.camera_names]
+        else:
+            frames = [self.frame_path(n, int(f)) for n in self.camera_names for f in self.frame_indices]
+        plates = [Path(p) for n in self.camera_names for p in self.background_paths.get(n, ())]
+        return {"frames": frames, "plates": plates}
 
     def occluders_for(self, cam: str | int) -> tuple[OccluderRegion, ...]:
         """The occluder regions of one camera."""
@@ -553,6 +584,19 @@ def _check_table_range(table: JointTable, path: str, first: int, count: int, pro
     if len(table) == 0:
         problems.append(f"{path}: no rows")
         return
+    pos = np.asarray(table.positions)
+    span = np.zeros(len(table))
+    for i, row in enumerate(pos):
+        known = row[np.all(np.isfinite(row), axis=1)]
+        if len(known) >= 2:
+            span[i] = float(np.max(known.max(axis=0) - known.min(axis=0)))
+    if span.max() > MAX_JOINT_SPAN_M:
+        i = int(np.argmax(span))
+        unit = "millimetres" if span[i] > 300 else "centimetres" if span[i] > 30 else "another unit"
+        problems.append(
+            f"{path}: the joints of frame {int(table.frames[i])} span {span[i]:.1f} m: the table looks like "
+            f"{unit}; joint tables are in metres"
+        )
     out = table.frames[(table.frames < first) | (table.frames >= first + count)]
     if out.size:
         problems.append(
@@ -583,7 +627,8 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
     Parameters
     ----------
     path : the session folder (layout in ``docs/session-format.md``).
-    cache_dir : where foreground masks are cached (default ``SESSION/cache/masks``).
+    cache_dir : the folder of the session's caches (default ``SESSION/cache``; masks go to
+        ``<cache_dir>/masks``): ``--cache DIR`` for a read-only session.
 
     Raises
     ------
@@ -629,7 +674,7 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
         root, "occluders.toml", lambda p: _read_occluders(p, names, problems), (), problems,
         "no blocking layer (every pixel counts)")
     init_joints = _read_optional(root, "init_joints.csv", joints, None, problems,
-                                 "the first pose is searched from the default pose")
+                                 "pfmocap track needs it to start (approximate joints of the first frame)")
     subject: dict = _read_optional(root, "subject.toml", lambda p: _read_subject(p, problems), {},
                                    problems, "body size from default proportions")
     groundtruth = _read_optional(root, "groundtruth/joints.csv", joints, None, problems,
@@ -750,6 +795,8 @@ def write_gt_mask_png(root: str | Path, cam: str, frame: int, mask) -> Path:
 
 
 __all__ = [
+    "MAX_JOINT_SPAN_M",
+    "STATURE_RANGE_M",
     "UP_AXES",
     "OccluderRegion",
     "Session",

@@ -64,6 +64,8 @@ class SynthConfig:
             bad.append(f"fps must be > 0, got {self.fps}")
         if not self.scale > 0:
             bad.append(f"scale must be > 0, got {self.scale}")
+        if self.seed < 0:
+            bad.append(f"seed must be >= 0, got {self.seed}")
         if self.noise < 0 or self.init_noise < 0 or self.shadow_px < 0:
             bad.append("noise, init_noise and shadow_px must be >= 0")
         if self.backgrounds < 1:

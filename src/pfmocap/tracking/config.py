@@ -47,8 +47,10 @@ class InitConfig:
     anchor_free_m: float = 0.12
 
     def __post_init__(self):
-        if self.passes < 0 or self.root_sigma_m < 0 or self.spread_m < 0 or self.rot_sigma_scale <= 0:
-            raise ConfigError("init: passes, root_sigma_m, spread_m must be >= 0, rot_sigma_scale > 0")
+        if self.passes < 1:
+            raise ConfigError(f"init.passes must be >= 1 (the first frame needs a sampling pass), got {self.passes}")
+        if self.root_sigma_m < 0 or self.spread_m < 0 or self.rot_sigma_scale <= 0:
+            raise ConfigError("init: root_sigma_m, spread_m must be >= 0, rot_sigma_scale > 0")
         if self.anchor_weight < 0 or self.anchor_free_m < 0:
             raise ConfigError("init: anchor_weight and anchor_free_m must be >= 0")
 
@@ -105,7 +107,10 @@ class TrackConfig:
 
     def __post_init__(self):
         if self.particles < 1 or self.layers < 1 or self.chunk < 1:
-            raise ConfigError("particles, layers and chunk must be >= 1")
+            raise ConfigError(f"particles, layers and chunk must be >= 1, got {self.particles}, "
+                              f"{self.layers}, {self.chunk}")
+        if self.seed < 0:
+            raise ConfigError(f"seed must be an integer >= 0, got {self.seed}")
 
     @property
     def budget(self) -> int:

@@ -10,6 +10,8 @@ built once per frame and shared by every score of that frame (:class:`FrameCache
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from pfmocap.cameras.arrays import CameraArrays
@@ -17,6 +19,8 @@ from pfmocap.errors import SessionError
 from pfmocap.observe.blocking import BlockingLayer
 from pfmocap.observe.segment import SegmentConfig, Segmenter
 from pfmocap.observe.silhouette import ObservationFrame
+
+log = logging.getLogger(__name__)
 
 _UP = {"x": (0, 1.0), "y": (1, 1.0), "z": (2, 1.0), "-x": (0, -1.0), "-y": (1, -1.0), "-z": (2, -1.0)}
 
@@ -59,6 +63,14 @@ class ObservationSource:
 
     def foreground(self, frame: int) -> np.ndarray:
         """(C, H, W) bool foreground masks of ``frame`` (padded to the largest camera)."""
+        out = self._foreground(frame)
+        if not out.any() and getattr(self, "_unobserved", None) != frame:
+            self._unobserved = frame  # once per frame (a frame is scored more than once)
+            log.warning("frame %d: no foreground in any camera: this frame's pose is not observed "
+                        "(its error 0 means nothing)", frame)
+        return out
+
+    def _foreground(self, frame: int) -> np.ndarray:
         if self.segmenter is not None:
             return self.segmenter.frame_masks(frame)
         block = self.blocking.mask
