@@ -315,6 +315,11 @@ class Session:
         """Folder for cached foreground masks: ``<cache_root>/masks/<cam>/NNNNNN.png``."""
         return self.cache_path("masks")
 
+    @property
+    def person_cache_dir(self) -> Path:
+        """Folder of the person-detector cache: ``<cache_root>/person``."""
+        return self.cache_path("person")
+
     def input_files(self) -> dict[str, list[Path]]:
         """The image inputs of the session: ``{"frames": [...], "plates": [...]}`` (frame files or
         videos in camera order, then the background plates); for cache keys and OUT identity."""
