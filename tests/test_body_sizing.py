@@ -69,7 +69,7 @@ def test_many_noisy_frames_beat_one_and_outliers_are_dropped():
 def test_known_height_and_fixed_size_pose_fit():
     sk = make_skeleton("reduced")
     size = size_from_coefficients(TRUE_C, 1.70)
-    q, J = frames_of(sk, size, np.random.default_rng(3), 8)
+    _, J = frames_of(sk, size, np.random.default_rng(3), 8)
     est = estimate_size(sk, J, height_m=size.height)
     assert est.coeffs[0] == 0.0 and est.reference_height == size.height
     r = fit_to_joints(sk, J[0], height_m=est.reference_height, size_coeffs=est.coeffs)

@@ -166,7 +166,7 @@ def test_resynthesized_session_recomputes_the_masks(sess):
 
 
 def test_cache_dir_holds_the_masks_elsewhere(sess, tmp_path):
-    _, seg, a = _masks(sess, cache_dir=tmp_path / "c")
+    _, _, a = _masks(sess, cache_dir=tmp_path / "c")
     assert (tmp_path / "c" / "masks" / MANIFEST).is_file() and not (sess / "cache").exists()
     _, _, b = _masks(sess)
     np.testing.assert_array_equal(a, b)

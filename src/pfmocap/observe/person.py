@@ -417,11 +417,9 @@ def detect_session(session, config: PersonConfig = PersonConfig(), cameras=None,
         if not todo:
             continue
         order = sorted(todo, key=lambda i: idx[i])
-        it = order
-        if progress:
-            from tqdm import tqdm
+        from pfmocap._progress import progress_bar
 
-            it = tqdm(order, desc=f"person {cam}", leave=False)
+        it = progress_bar(order, progress, desc=f"person {cam}", leave=False)
         n_lost = 0
         with PersonDetector(config) as det:
             for fi in it:

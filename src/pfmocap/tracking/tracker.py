@@ -134,7 +134,7 @@ class Tracker:
 
     # ----------------------------------------------------------------- main loop
     def run(self, progress: bool = True, restart: bool = False) -> TrackResult:
-        from tqdm import tqdm
+        from pfmocap._progress import progress_bar
 
         out = OutputFolder(self.out, self.config, {"session": str(Path(self.session.root).resolve()),
                                                    "frames": [int(self.frames[0]), int(self.frames[-1]) + 1]})
@@ -155,7 +155,7 @@ class Tracker:
             self.body = BodyModel.build(self.skeleton, start.size)
 
         times = []
-        bar = tqdm(todo, desc="track", unit="frame", disable=not progress, dynamic_ncols=True)
+        bar = progress_bar(todo, progress, desc="track", unit="frame")
         for frame in bar:
             t0 = time.perf_counter()
             score = self.score_fn(frame)
