@@ -8,7 +8,7 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "pfmocap"
 RANK = {"io": 0, "cameras": 0, "body": 1, "render": 2, "observe": 3, "sampling": 4, "tracking": 5,
         "synth": 6, "evaluate": 6, "export": 6, "viz": 6, "bench": 6, "batch": 6, "cli": 6}
-NEUTRAL = {"errors", "_config", "_threads", "_arrays", "_hierarchy"}
+NEUTRAL = {"errors", "_config", "_threads", "_arrays", "_hierarchy", "_progress", "_gates"}
 
 
 def _imports(path: Path):
