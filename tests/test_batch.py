@@ -192,7 +192,9 @@ def test_batch_on_two_workers_equals_serial_track(ray_local, batch_case):
     for k in range(N_SESSIONS):
         assert_same_outputs(root / "batch" / f"s{k}", serial / f"s{k}")
         assert (root / "batch" / f"s{k}" / "track.log").is_file()
-        pids.add(read_status(root / "batch", f"s{k}")["pid"])
+        rec = read_status(root / "batch", f"s{k}")
+        pids.add(rec["pid"])
+        assert rec["threads"] == 1  # numba threads in the worker = the task's one CPU
     assert os.getpid() not in pids  # tracked in Ray workers, not in the driver
     with open(root / "batch" / "summary.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -272,3 +274,29 @@ def test_rerun_skips_finished_resumes_unfinished_reports_failures(ray_local, bat
     assert finished_report(out, item, build_config(cfg), None) is not None
     assert finished_report(out, item, build_config(cfg, particles=41), None) is None
     assert np.isfinite(float(rows["s2"]["s_per_frame"]))
+
+
+def test_threads_per_task_are_its_cpu_request(ray_local, batch_case):
+    """PFMOCAP_THREADS=2 on 2 CPUs: one task at a time holding both CPUs, numba running 2 threads
+    in the worker (even though this Ray was started for 1-thread tasks), the same numbers."""
+    from pfmocap.batch import find_sessions, run_batch
+    from pfmocap.cli.track import build_config
+
+    root, sessions, cfg, serial = batch_case
+    out = root / "threads2"
+    free = []
+
+    def watch(p):
+        if p.running:
+            free.append(ray_local.available_resources().get("CPU", 0.0))
+
+    items = find_sessions([sessions / "s3"])
+    result = run_batch(items, out, build_config(cfg), frames=(0, 2), options=BatchOptions(threads=2, poll_s=0.05),
+                       on_progress=watch)
+    assert result.workers == 1 and result.threads == 2
+    assert result.reports[0].status == "done", result.reports[0].error
+    assert free and max(free) == 0.0  # the running task holds both CPUs
+    assert read_status(out, "s3")["threads"] == 2
+    with open(out / "s3" / "joints.csv") as a, open(serial / "s3" / "joints.csv") as b:
+        rows, ref = a.read().splitlines(), b.read().splitlines()
+    assert len(rows) == 3 and rows == ref[:3]  # header + the two frames, as the serial 1-thread run

@@ -205,8 +205,10 @@ def run_batch(items: list[BatchItem], out_root, config, frames=None, options: Ba
 
         run_id = uuid.uuid4().hex
         with ray_instance(options, threads, options.workers) as workers:
+            # the task's own env (merged over the job's): its thread count even on a Ray started elsewhere
             remote = ray.remote(track_session).options(num_cpus=threads, max_retries=options.max_retries,
-                                                       retry_exceptions=False)
+                                                       retry_exceptions=False,
+                                                       runtime_env={"env_vars": _worker_env(threads)})
             queue = list(todo)
             pending: dict = {}
             while queue or pending:

@@ -5,7 +5,7 @@ with the same configuration as ``pfmocap track`` (:func:`pfmocap.tracking.track`
 holds the same files with the same numbers. It never raises for a bad session: the error
 becomes the report's one-line ``error`` (its traceback goes to the session's ``track.log``).
 A record of each attempt lives in ``OUT_ROOT/.batch/<name>.json`` (status, attempts, worker
-pid and host, the final report): a retried task counts its attempts there, and a rerun of the
+pid and host, the numba threads in force, the final report): a retried task counts its attempts there, and a rerun of the
 batch skips a session whose record says it finished with the same configuration.
 """
 
@@ -158,7 +158,7 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
     out = out_root / item.name
     out.mkdir(parents=True, exist_ok=True)
     os.environ["PFMOCAP_THREADS"] = str(threads)
-    configure_threads(threads)
+    n_threads = configure_threads(threads)
     try:
         import cv2
 
@@ -171,7 +171,7 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
     run = config_record(config, frames)
     write_status(out_root, item.name, {"status": "running", "run_id": run_id, "attempts": attempts,
                                        "pid": os.getpid(), "host": host, "session": str(item.session),
-                                       "run": run, "started": time.time()})
+                                       "threads": n_threads, "run": run, "started": time.time()})
     handler = logging.FileHandler(out / LOG_NAME)
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     root = logging.getLogger("pfmocap")
@@ -183,7 +183,7 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
             "host": host}
     try:
         log.info("batch: session %s (attempt %d, pid %d on %s, %d thread(s))", item.session, attempts,
-                 os.getpid(), host, threads)
+                 os.getpid(), host, n_threads)
         from pfmocap.io.session import load_session
         from pfmocap.tracking import track
 
@@ -211,5 +211,5 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
         handler.close()
     write_status(out_root, item.name, {"status": report.status, "run_id": run_id, "attempts": attempts,
                                        "pid": os.getpid(), "host": host, "session": str(item.session),
-                                       "run": run, "report": report.to_json()})
+                                       "threads": n_threads, "run": run, "report": report.to_json()})
     return report

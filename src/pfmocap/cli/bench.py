@@ -9,6 +9,8 @@ from pfmocap.cli import LazyGroup
 BENCHMARKS = {
     "likelihood": ("pfmocap.bench.likelihood:command", "Silhouette likelihood: reference vs naive vs fast path."),
     "strategies": ("pfmocap.bench.strategies:command", "Sampling strategies at equal evaluation budgets (paper Fig. 3)."),
+    "batch": ("pfmocap.bench.batch:command", "pfmocap batch on W workers vs the same sessions tracked serially."),
+    "memory": ("pfmocap.bench.memory:command", "Resident memory of a long tracking run (CSV + plot, growth per frame)."),
 }
 
 
