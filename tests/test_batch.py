@@ -134,6 +134,30 @@ def test_batch_options_threads_from_the_environment(monkeypatch):
         BatchOptions(workers=0)
 
 
+def test_progress_bars_count_sessions_and_frames(monkeypatch, capsys):
+    from pfmocap.batch import BatchProgress
+    from pfmocap.cli.batch import _Bars
+
+    monkeypatch.setenv("PFMOCAP_PROGRESS", "1")
+    bars = _Bars(True)
+    p = BatchProgress(sessions_total=3, frames_total=30, sessions_done=1, frames_done=10,
+                      finished=[SessionReport("a", "/s/a", "/o/a", "skipped", frames=10)])
+    bars(p)
+    assert (bars.sessions.total, bars.sessions.n, bars.frames.total, bars.frames.n) == (3, 1, 30, 10)
+    p.finished, p.running = [], {"b": 4, "c": 7}  # frames written so far by the running sessions count
+    bars(p)
+    assert bars.frames.n == 21 and bars.sessions.n == 1
+    p.finished = [SessionReport("b", "/s/b", "/o/b", "failed", error="/s/b: no init_joints.csv")]
+    p.sessions_done, p.failed, p.frames_done, p.running = 2, 1, 10, {"c": 9}
+    bars(p)
+    assert bars.sessions.n == 2 and bars.frames.n == 19
+    bars.close()
+    err = capsys.readouterr().err
+    assert "a: skipped (finished earlier)" in err and "b: failed (/s/b: no init_joints.csv)" in err
+    monkeypatch.setenv("PFMOCAP_PROGRESS", "0")
+    assert not _Bars(True).tty
+
+
 # ----------------------------------------------------------------------------- on a local Ray
 @pytest.fixture(scope="module")
 def ray_local():

@@ -11,10 +11,14 @@ from pfmocap.cli.track import build_config, parse_frames
 
 
 class _Bars:
-    """Two progress bars (sessions, frames) on a terminal; one line per finished session otherwise."""
+    """Two progress bars (sessions; frames over every session, the running ones' frames so far
+    included) on a terminal (``PFMOCAP_PROGRESS`` as for every bar); one line per finished
+    session either way."""
 
     def __init__(self, enabled: bool):
-        self.tty = enabled and sys.stderr.isatty()
+        from pfmocap._progress import show_progress
+
+        self.tty = show_progress(enabled)
         self.sessions = self.frames = None
 
     def __call__(self, p) -> None:
