@@ -251,3 +251,85 @@ def test_detect_session_caches_landmarks_and_masks(tmp_path, monkeypatch):
     detect_session(s, PersonConfig(static_image_mode=True), cameras=["cam01"], frames=[0])
     assert len(calls) == 1
     assert not (base / "cam01" / "000001.npz").exists()  # the stale entry is gone
+
+
+def test_person_observer_caches_and_restarts_on_gaps(tiny_session, monkeypatch):
+    from pfmocap.io.session import load_session
+    from pfmocap.observe.person import PersonObserver
+
+    made = []
+
+    class FakeDetector:
+        """Finds a 'person' whose mask is the image's mean level; records the frames it saw."""
+
+        def __init__(self, config):
+            self.seen = []
+            made.append(self)
+
+        def detect(self, image):
+            self.seen.append(int(image.mean()))
+            m = np.full(image.shape[:2], image.mean() / 255.0, np.float32)
+            return PersonObservation(np.zeros((33, 2)), np.ones(33), m)
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(person, "PersonDetector", FakeDetector)
+    s = load_session(tiny_session)
+    with PersonObserver(s) as po:
+        a = po.mask("c1", 0)
+        po.mask("c1", 1)  # the next frame: the same detector (MediaPipe tracks)
+        assert len(made) == 1 and len(made[0].seen) == 2
+        po.mask("c2", 0)  # another camera: its own detector
+        assert len(made) == 2
+        po.observe("c1", 0, force=True)  # a jump back: a fresh detector
+        assert len(made) == 3
+        w, h = s.image_size("c1")
+        assert a.shape == (h, w) and np.allclose(a, s.read_frame("c1", 0).mean() / 255.0, atol=1 / 255)
+    # a new observer reads the cache: no detector
+    with PersonObserver(s) as po:
+        np.testing.assert_allclose(po.mask("c1", 1), s.read_frame("c1", 1).mean() / 255.0, atol=1 / 255)
+        assert po.cached("c2", 2) is None
+    assert len(made) == 3
+    # the cache is keyed by the camera's frame files: a frame written anew is detected anew
+    import os
+
+    from pfmocap.io.session import write_frame_png
+
+    write_frame_png(s.root, "c1", 1, np.full_like(s.read_frame("c1", 1), 9))
+    os.utime(s.frame_path("c1", 1), ns=(1, 1))  # a different fingerprint even within one mtime tick
+    with PersonObserver(s) as po:
+        assert po.cached("c1", 0) is None  # the whole camera's entries went stale
+        np.testing.assert_allclose(po.mask("c1", 1), 9 / 255.0, atol=1 / 255)
+        assert po.cached("c2", 0) is not None  # the other camera's cache is kept
+    assert len(made) == 4
+
+
+def test_segment_person_masks_on_the_real_recording(tmp_path):
+    """No plates: the automatic method is the person model; the subject's OpenPose keypoints
+    (Pose2Sim's 2D detections) lie in the mask, the background person's do not."""
+    import json
+
+    import cv2
+
+    from pfmocap.observe.segment import Segmenter
+
+    s = _session_from_demo(tmp_path, 2, cams=("cam01", "cam02"))
+    seg = Segmenter(s)
+    for cam in s.camera_names:
+        assert seg.method(cam) == "person"
+        for f in range(2):
+            m = seg.mask(cam, f)
+            people = json.loads((DEMO / "balancing" / "pose2d" / f"{cam}_json" / f"{cam}.{f:04d}.json")
+                                .read_text())["people"]
+            assert len(people) == 2, "the background person is in OpenPose's detections of this view"
+            kps = [np.array(p["pose_keypoints_2d"]).reshape(-1, 3) for p in people]
+            kps = [k[k[:, 2] > 0.3] for k in kps]
+            height = [np.ptp(k[:, 1]) for k in kps]
+            sub, oth = kps[int(np.argmax(height))], kps[int(np.argmin(height))]
+            # within 10 px of the mask (keypoints of feet and hands lie on its rim)
+            near = cv2.dilate(m.astype(np.uint8), np.ones((21, 21), np.uint8)) > 0
+            inside = [near[np.round(k[:, 1]).astype(int), np.round(k[:, 0]).astype(int)] for k in (sub, oth)]
+            assert inside[0].mean() >= 0.9, (cam, f, inside[0].mean())
+            assert inside[1].mean() == 0.0, (cam, f, inside[1].mean())
+    seg.close()

@@ -1,6 +1,7 @@
 """Foreground segmentation on small synthetic images: shadows rejected, IoU, median fallback."""
 
 import logging
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -111,11 +112,11 @@ def test_temporal_median_fallback(caplog):
     with tempfile.TemporaryDirectory() as tmp:
         s = FakeSession(Path(tmp))
         with caplog.at_level(logging.WARNING):
-            stats = segment_session(s)
+            stats = segment_session(s, SegmentConfig(method="background"))
         assert sum("temporal median" in r.message for r in caplog.records) == 1
         assert stats[0].iou > 0.9 and 0 < stats[0].foreground_fraction < 0.1
         assert (Path(tmp) / "c0" / "000003.png").is_file()
-        seg = Segmenter(s)
+        seg = Segmenter(s, SegmentConfig(method="background"))
         m = seg.mask("c0", 3)  # from the cache
         assert iou(m, persons[3]) > 0.9
         assert seg.frame_masks(3).shape == (1, H, W)
@@ -160,3 +161,131 @@ def test_cli_segment_session(tmp_path):
     assert CliRunner().invoke(main, ["segment", str(root), "--no-progress"]).exit_code != 0
     assert CliRunner().invoke(main, ["segment", str(root), "--no-progress", "--force"]).exit_code == 0
     assert png.stat().st_size > 0
+
+
+# ------------------------------------------------------------- the person model's masks
+def _two_people():
+    """A background-subtraction foreground with the subject and a second blob (another person),
+    and a person probability that covers the subject only (a bit smaller, softer at the rim)."""
+    yy, xx = np.mgrid[0:H, 0:W]
+    subject = ((xx - 40) / 12.0) ** 2 + ((yy - 48) / 30.0) ** 2 <= 1
+    other = ((xx - 105) / 8.0) ** 2 + ((yy - 40) / 20.0) ** 2 <= 1
+    r = np.sqrt(((xx - 40) / 12.0) ** 2 + ((yy - 48) / 30.0) ** 2)
+    prob = np.clip(1.6 - 1.0 * r, 0.0, 1.0).astype(np.float32)  # >= 0.5 up to r = 1.1, >= 0.9 to r = 0.7
+    return subject, other, prob
+
+
+def test_combine_person_keeps_the_subject_drops_other_people():
+    from pfmocap.observe.segment import combine_person
+
+    subject, other, prob = _two_people()
+    fg = subject | other
+    fg_holey = fg.copy()
+    fg_holey[40:50, 36:44] = False  # background subtraction misses a patch of the subject
+    out = combine_person(fg_holey, prob)
+    assert not out[other].any()
+    assert iou(out, subject) > 0.97
+    assert out[40:50, 36:44].all()  # the model is sure there (prob >= person_core)
+    # person_core > 1: only background-subtraction pixels near the person
+    core_off = combine_person(fg_holey, prob, SegmentConfig(person_core=1.5, max_hole_frac=0.0, close_radius=0))
+    assert not core_off[40:50, 36:44].any() and not core_off[other].any()
+    with pytest.raises(Exception, match="person"):
+        combine_person(fg, prob[:10])
+
+
+def test_person_foreground_thresholds_and_cleans():
+    from pfmocap.observe.segment import person_foreground
+
+    prob = _two_people()[2]
+    speck = prob.copy()
+    speck[5, 5] = 1.0  # one isolated pixel: below min_component_frac
+    m = person_foreground(speck)
+    assert not m[5, 5]
+    np.testing.assert_array_equal(m, clean_mask(prob >= 0.5))
+    assert person_foreground(prob, SegmentConfig(person_threshold=0.95)).sum() < m.sum()
+
+
+def test_method_config_validation():
+    with pytest.raises(ConfigError, match="method"):
+        SegmentConfig(method="magic")
+    with pytest.raises(ConfigError):
+        SegmentConfig(person_threshold=1.0)
+
+
+class _FakeObserver:
+    """Stands in for pfmocap.observe.person.PersonObserver: a fixed probability per camera."""
+
+    made: ClassVar[list] = []
+
+    def __init__(self, session, config):
+        self.calls = []
+        _FakeObserver.made.append(self)
+
+    def mask(self, cam, frame):
+        self.calls.append((cam, frame))
+        return _two_people()[2]
+
+    def observe(self, cam, frame):
+        from pfmocap.observe.person import PersonObservation
+
+        self.calls.append((cam, frame))
+        return PersonObservation(np.zeros((33, 2)), np.ones(33), _two_people()[2])
+
+    def close(self):
+        pass
+
+
+def _plate_session(tmp_path, plates_for=("c1",)):
+    from conftest import calibration_text
+
+    from pfmocap.io.session import (
+        load_session,
+        write_background_png,
+        write_frame_png,
+        write_session_toml,
+    )
+
+    rng = np.random.default_rng(5)
+    root = tmp_path / "s"
+    write_session_toml(root, fps=25.0, up="z", first=0, count=2)
+    (root / "calibration.toml").write_text(calibration_text(("c1", "c2"), (W, H)))
+    plates, _, _, _ = _scene(rng)
+    subject, other, _ = _two_people()
+    frame = plates[0].copy()
+    frame[subject | other] = (200, 40, 60)
+    for cam in ("c1", "c2"):
+        if cam in plates_for:
+            write_background_png(root, cam, plates[0])
+        for f in range(2):
+            write_frame_png(root, cam, f, frame)
+    return load_session(root)
+
+
+def test_segmenter_methods(tmp_path, monkeypatch):
+    from pfmocap.observe import person
+
+    monkeypatch.setattr(person, "PersonObserver", _FakeObserver)
+    _FakeObserver.made.clear()
+    s = _plate_session(tmp_path)
+    subject, other, prob = _two_people()
+    # auto: plates -> background subtraction only (the person model is never run)
+    seg = Segmenter(s)
+    assert seg.method("c1") == "background" and seg.method("c2") == "person"
+    m1 = seg.compute("c1", 0)
+    assert m1[other].all() and iou(m1, subject | other) > 0.95 and not _FakeObserver.made
+    # no plates -> the person model
+    m2 = seg.compute("c2", 0)
+    np.testing.assert_array_equal(m2, clean_mask(prob >= 0.5))
+    assert _FakeObserver.made[0].calls == [("c2", 0)]
+    # both: the plate's precise silhouette, without the other person
+    both = Segmenter(s, SegmentConfig(method="both"))
+    m3 = both.compute("c1", 1)
+    assert not m3[other].any() and iou(m3, subject) > 0.97
+    # an explicit method applies to every camera
+    assert Segmenter(s, SegmentConfig(method="background")).method("c2") == "background"
+    # segment_session reports the method and the time per computed mask, then reads the cache
+    stats = segment_session(s, SegmentConfig(method="both"), frames=[0])
+    assert [st.method for st in stats] == ["both", "both"]
+    assert all(st.seconds is not None and st.seconds > 0 for st in stats)
+    again = segment_session(s, SegmentConfig(method="both"), frames=[0])
+    assert all(st.seconds is None for st in again)

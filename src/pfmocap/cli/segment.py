@@ -56,9 +56,14 @@ def select_frames(indices, rng, option: str = "--frames") -> list[int]:
               help="Folder of the caches (default SESSION/cache): for a read-only session.")
 @click.option("--progress/--no-progress", default=True,
               help="Show a progress bar per camera (only on a terminal).")
-def segment(path: str, force: bool, config_path: str | None, frames, cache_dir, progress: bool) -> None:
+@click.option("--method", type=click.Choice(["auto", "background", "person", "both"]), default=None,
+              help="Mask source (SegmentConfig.method) [default: auto: background subtraction where a "
+                   "camera has plates, the person model where it has none].")
+def segment(path: str, force: bool, config_path: str | None, frames, cache_dir, progress: bool,
+            method: str | None) -> None:
     """Compute (or reuse cached) foreground masks of SESSION; print per-camera foreground
-    fractions and, when groundtruth/masks exist, the IoU per camera.
+    fractions, the method, the seconds per computed mask and, when groundtruth/masks exist,
+    the IoU per camera.
 
     Cached masks computed from other frames, plates or settings are recomputed (a warning
     says why): the cache folder's manifest.json records what they were computed from.
@@ -69,6 +74,10 @@ def segment(path: str, force: bool, config_path: str | None, frames, cache_dir, 
 
     try:
         config = load_config(SegmentConfig, config_path)
+        if method is not None:
+            from dataclasses import replace
+
+            config = replace(config, method=method)
         with load_session(path, cache_dir=cache_dir) as s:
             idx = select_frames(s.frame_indices, frames)
             stats = segment_session(s, config, force=force, frames=idx, progress=progress)
@@ -77,10 +86,11 @@ def segment(path: str, force: bool, config_path: str | None, frames, cache_dir, 
             click.echo(f"masks in {s.mask_cache_dir}")
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from None
-    click.echo(f"{'camera':<12} {'frames':>6} {'foreground':>10} {'IoU':>6}")
+    click.echo(f"{'camera':<12} {'frames':>6} {'foreground':>10} {'IoU':>6} {'method':>10} {'s/frame':>8}")
     for st in stats:
         iou = "-" if st.iou is None else f"{st.iou:.3f}"
-        click.echo(f"{st.camera:<12} {st.frames:>6} {st.foreground_fraction:>10.4f} {iou:>6}")
+        sec = "cached" if st.seconds is None else f"{st.seconds:.3f}"
+        click.echo(f"{st.camera:<12} {st.frames:>6} {st.foreground_fraction:>10.4f} {iou:>6} {st.method:>10} {sec:>8}")
     ious = [st.iou for st in stats if st.iou is not None]
     if ious:
         click.echo(f"mean IoU {sum(ious) / len(ious):.3f}")

@@ -20,7 +20,6 @@ MediaPipe's normalized x = 0 is the left image edge, so ``u = x * W - 0.5``).
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import warnings
@@ -277,12 +276,15 @@ def landmarks_to_joints(landmarks, visibility=None):
 def person_cache_dir(session) -> Path:
     """Root of the person-detector cache of a session: ``SESSION/cache/person``.
 
-    The one place that names it (a session-level cache redirection plugs in here): a session
-    with a ``person_cache_dir`` attribute (e.g. from ``--cache DIR``) uses that instead.
+    The one place that names it: a session with a ``person_cache_dir`` attribute uses that, one
+    with ``cache_path(kind)`` (the session's cache root, e.g. from ``--cache DIR``) uses
+    ``cache_path("person")``.
     """
     custom = getattr(session, "person_cache_dir", None)
     if custom is not None:
         return Path(custom)
+    if hasattr(session, "cache_path"):
+        return Path(session.cache_path("person"))
     return Path(session.root) / "cache" / "person"
 
 
@@ -290,30 +292,47 @@ def _frame_stem(frame: int) -> str:
     return f"{int(frame):06d}"
 
 
-def _config_key(config: PersonConfig) -> dict:
-    import mediapipe
+#: Version of what this module writes to the person cache (part of its key): bump it when the
+#: cached landmarks / masks change for the same inputs, config and mediapipe.
+PERSON_CACHE_VERSION = "person-1"
 
-    return {"detector": "mediapipe-pose", "mediapipe": mediapipe.__version__, **asdict(config)}
+
+def _mediapipe_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("mediapipe")
+    except PackageNotFoundError:  # pragma: no cover - a dependency
+        return "absent"
+
+
+def _camera_files(session, cam: str) -> list[Path]:
+    """The image inputs of one camera (its video, or its frame files)."""
+    if getattr(session, "source", None) == "videos":
+        return [Path(session.video_paths[cam])]
+    if hasattr(session, "frame_path"):
+        return [session.frame_path(cam, int(f)) for f in session.frame_indices]
+    return []
+
+
+def person_cache_key(session, cam: str, config: PersonConfig):
+    """The :class:`pfmocap.io.cache.CacheKey` of one camera's person cache: the camera's frame
+    files (or video), the detector settings, the mediapipe version and :data:`PERSON_CACHE_VERSION`."""
+    from pfmocap.io.cache import CacheKey
+
+    return CacheKey.build("person", f"{PERSON_CACHE_VERSION}+mediapipe-{_mediapipe_version()}",
+                          {"detector": "mediapipe-pose", **asdict(config)},
+                          {"frames": _camera_files(session, cam)}, root=getattr(session, "root", None))
 
 
 def _cam_cache(session, cam: str, config: PersonConfig) -> Path:
-    """The camera's cache folder; emptied when it was made with another configuration."""
+    """The camera's cache folder (its manifest.json says what it holds); stale entries (other
+    frames, settings or mediapipe) are deleted with one warning."""
+    from pfmocap.io.cache import open_cache
+
     d = person_cache_dir(session) / cam
-    meta = d / "config.json"
-    key = _config_key(config)
-    if d.is_dir():
-        try:
-            old = json.loads(meta.read_text())
-        except (OSError, ValueError):
-            old = None
-        if old != key:
-            stale = list(d.glob("*.npz")) + list(d.glob("*.png"))
-            if stale:
-                log.info("%s: person cache made with another configuration; recomputing", d)
-            for p in stale:
-                p.unlink()
-    d.mkdir(parents=True, exist_ok=True)
-    meta.write_text(json.dumps(key, indent=1))
+    open_cache(d, person_cache_key(session, cam, config), "rebuild", entries=("[0-9]*.npz", "[0-9]*.png"))
+    (d / "config.json").unlink(missing_ok=True)  # the manifest of earlier pfmocap versions
     return d
 
 
@@ -385,6 +404,68 @@ class SessionLandmarks:
         return landmarks_to_joints(self.landmarks, self.visibility)
 
 
+class PersonObserver:
+    """Cached person observations of a session, one live :class:`PersonDetector` per camera.
+
+    ``observe(cam, frame)`` reads the cache or runs the camera's detector; the detector is
+    restarted when a camera's frames do not come one after another (so a cached result only
+    depends on the contiguous run of frames before it). Use as a context manager.
+    """
+
+    def __init__(self, session, config: PersonConfig = PersonConfig()):
+        self.session = session
+        self.config = config
+        self._dirs: dict[str, Path] = {}
+        self._dets: dict[str, tuple[PersonDetector, int]] = {}
+
+    def cache_dir(self, cam: str) -> Path:
+        """The camera's cache folder (checked against the configuration once)."""
+        if cam not in self._dirs:
+            self._dirs[cam] = _cam_cache(self.session, cam, self.config)
+        return self._dirs[cam]
+
+    def cached(self, cam: str, frame: int, with_mask: bool = True) -> PersonObservation | None:
+        """The cached observation of one camera-frame, or None."""
+        return _read_cached(self.cache_dir(cam), int(frame), with_mask)
+
+    def observe(self, cam: str, frame: int, with_mask: bool = True, force: bool = False) -> PersonObservation:
+        """The observation of one camera-frame: cached, else detected (and cached)."""
+        frame = int(frame)
+        if not force:
+            obs = self.cached(cam, frame, with_mask)
+            if obs is not None:
+                return obs
+        det, last = self._dets.get(cam, (None, None))
+        if det is None or last != frame - 1:
+            if det is not None:
+                det.close()
+            det = PersonDetector(self.config)
+        obs = det.detect(self.session.read_frame(cam, frame))
+        self._dets[cam] = (det, frame)
+        _write_cached(self.cache_dir(cam), frame, obs)
+        return obs
+
+    def mask(self, cam: str, frame: int) -> np.ndarray:
+        """(H, W) float32 person probability (zeros when no person was found)."""
+        obs = self.observe(cam, frame)
+        if obs.mask is not None:
+            return obs.mask
+        w, h = self.session.image_size(cam)
+        return np.zeros((h, w), np.float32)
+
+    def close(self) -> None:
+        """Release the detectors."""
+        for det, _ in self._dets.values():
+            det.close()
+        self._dets.clear()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def detect_session(session, config: PersonConfig = PersonConfig(), cameras=None, frames=None,
                    force: bool = False, progress: bool = False) -> SessionLandmarks:
     """Run the detector over the frames of a session's cameras; read / write the cache.
@@ -405,31 +486,19 @@ def detect_session(session, config: PersonConfig = PersonConfig(), cameras=None,
     C, F = len(cams), len(idx)
     lms = np.full((C, F, N_LANDMARKS, 2), np.nan)
     vis = np.zeros((C, F, N_LANDMARKS), np.float32)
-    for ci, cam in enumerate(cams):
-        d = _cam_cache(session, cam, config)
-        todo = []
-        for fi, f in enumerate(idx):
-            obs = None if force else _read_cached(d, int(f), with_mask=False)
-            if obs is None:
-                todo.append(fi)
-            else:
-                lms[ci, fi], vis[ci, fi] = obs.landmarks, obs.visibility
-        if not todo:
-            continue
-        order = sorted(todo, key=lambda i: idx[i])
-        from pfmocap._progress import progress_bar
+    from pfmocap._progress import progress_bar
 
-        it = progress_bar(order, progress, desc=f"person {cam}", leave=False)
-        n_lost = 0
-        with PersonDetector(config) as det:
+    with PersonObserver(session, config) as obs_:
+        for ci, cam in enumerate(cams):
+            order = np.argsort(idx, kind="stable")
+            it = progress_bar(order, progress, desc=f"person {cam}", leave=False)
+            n_lost = 0
             for fi in it:
-                f = int(idx[fi])
-                obs = det.detect(session.read_frame(cam, f))
-                _write_cached(d, f, obs)
-                lms[ci, fi], vis[ci, fi] = obs.landmarks, obs.visibility
-                n_lost += not obs.found
-        if n_lost:
-            log.info("camera %s: no person found in %d of %d frames", cam, n_lost, len(order))
+                o = obs_.observe(cam, int(idx[fi]), with_mask=False, force=force)
+                lms[ci, fi], vis[ci, fi] = o.landmarks, o.visibility
+                n_lost += not o.found
+            if n_lost:
+                log.info("camera %s: no person found in %d of %d frames", cam, n_lost, F)
     return SessionLandmarks(cams, idx, lms, vis)
 
 
@@ -438,27 +507,19 @@ def read_person_observation(session, cam: str, frame: int, config: PersonConfig 
     """One camera-frame's observation with its mask: from the cache, else detected and cached.
 
     A frame detected here alone starts a fresh MediaPipe graph (no tracking from earlier
-    frames): call :func:`detect_session` first for a whole sequence.
+    frames): use :func:`detect_session` or a :class:`PersonObserver` for a sequence.
     """
-    d = _cam_cache(session, cam, config)
-    obs = _read_cached(d, int(frame), with_mask=True)
-    if obs is not None:
-        return obs
-    if not compute:
-        raise SessionError(f"camera {cam}, frame {frame}: no cached person observation", d)
-    with PersonDetector(config) as det:
-        obs = det.detect(session.read_frame(cam, int(frame)))
-    _write_cached(d, int(frame), obs)
-    return obs
+    with PersonObserver(session, config) as po:
+        obs = po.cached(cam, frame)
+        if obs is None and not compute:
+            raise SessionError(f"camera {cam}, frame {frame}: no cached person observation", po.cache_dir(cam))
+        return obs if obs is not None else po.observe(cam, frame)
 
 
 def read_person_mask(session, cam: str, frame: int, config: PersonConfig = PersonConfig()):
     """(H, W) float32 person probability of one camera-frame (zeros when no person was found)."""
-    obs = read_person_observation(session, cam, frame, config)
-    if obs.mask is not None:
-        return obs.mask
-    w, h = session.image_size(cam)
-    return np.zeros((h, w), np.float32)
+    with PersonObserver(session, config) as po:
+        return po.mask(cam, frame)
 
 
 __all__ = [
@@ -470,6 +531,7 @@ __all__ = [
     "PersonConfig",
     "PersonDetector",
     "PersonObservation",
+    "PersonObserver",
     "SessionLandmarks",
     "detect_session",
     "landmarks_to_joints",

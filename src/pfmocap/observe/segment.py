@@ -5,17 +5,33 @@ robust spread over several plates; one plate: a global noise estimate from the f
 residuals) -> shadow suppression (same chromaticity, darker by a bounded factor) ->
 morphological open/close -> small-component removal -> filling of small holes only.
 Without plates the background is the temporal median of sampled frames (logged once).
+
+``SegmentConfig.method`` picks the source of the masks (the tracker records it in run.toml):
+
+- ``"background"``: background subtraction only (plates, else the temporal median).
+- ``"person"``: the learned person segmentation (:mod:`pfmocap.observe.person`, MediaPipe,
+  offline) thresholded at ``person_threshold``: the tracked subject only, no plate needed.
+- ``"both"``: background subtraction kept only within ``person_margin`` (a fraction of the image
+  height) of the person mask, plus the pixels the model is sure of (``>= person_core``): the
+  precise plate silhouette of the subject, without other people or moving objects away from it.
+- ``"auto"`` (default): ``"background"`` for a camera with plates (precise, fast: the learned
+  model only costs time there and is not more accurate on a plate session, see
+  docs/architecture.md), ``"person"`` for one without (the temporal median of a real recording
+  contains the person wherever they stood still, and every other person and moving object).
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
 from pfmocap.errors import SessionError, ShapeError, check_array
+from pfmocap.observe.person import PersonConfig
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +48,13 @@ class SegmentConfig:
     min_component_frac : components smaller than this fraction of the image are dropped.
     max_hole_frac : holes up to this fraction of the image are filled (larger ones kept).
     median_frames : frames sampled for the temporal-median background when there are no plates.
+    method : "auto" | "background" | "person" | "both" (module doc).
+    person_threshold : person probability above which a pixel is the person ("person", "both").
+    person_margin : "both": background-subtraction pixels count up to this fraction of the image
+        height away from the person mask.
+    person_core : "both": person probability above which a pixel is foreground even where
+        background subtraction misses it (> 1: never).
+    person : the detector's settings (:class:`pfmocap.observe.person.PersonConfig`).
     """
 
     threshold: float = 2.5
@@ -44,9 +67,19 @@ class SegmentConfig:
     min_component_frac: float = 0.0005
     max_hole_frac: float = 0.002
     median_frames: int = 25
+    method: Literal["auto", "background", "person", "both"] = "auto"
+    person_threshold: float = 0.5
+    person_margin: float = 0.01
+    person_core: float = 0.9
+    person: PersonConfig = field(default_factory=PersonConfig)
 
     def __post_init__(self):
         from pfmocap.errors import ConfigError
+
+        if self.method not in ("auto", "background", "person", "both"):
+            raise ConfigError(f"segment: method must be auto, background, person or both, got {self.method!r}")
+        if not 0.0 < self.person_threshold < 1.0 or self.person_margin < 0 or self.person_core <= 0:
+            raise ConfigError("segment: need 0 < person_threshold < 1, person_margin >= 0, person_core > 0")
 
         if not self.threshold > 0 or not self.min_sigma > 0:
             raise ConfigError("segment: threshold and min_sigma must be > 0")
@@ -160,6 +193,36 @@ def segment_image(image, model: BackgroundModel, config: SegmentConfig = Segment
     return clean_mask(fg, config)
 
 
+def combine_person(fg, person, config: SegmentConfig = SegmentConfig()) -> np.ndarray:
+    """The ``"both"`` rule: background foreground near the person, plus the person's sure pixels.
+
+    Parameters
+    ----------
+    fg : (H, W) bool background-subtraction foreground (cleaned).
+    person : (H, W) float person probability in [0, 1].
+
+    Returns
+    -------
+    (H, W) bool, cleaned with :func:`clean_mask`.
+    """
+    import cv2
+
+    f = check_array("fg", fg, (None, None))
+    p = check_array("person", person, f.shape, "f")
+    body = (p >= config.person_threshold).astype(np.uint8)
+    r = round(config.person_margin * f.shape[0])
+    if r > 0:
+        body = cv2.dilate(body, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    out = (np.asarray(f, bool) & (body > 0)) | (p >= config.person_core)
+    return clean_mask(out, config)
+
+
+def person_foreground(person, config: SegmentConfig = SegmentConfig()) -> np.ndarray:
+    """The ``"person"`` rule: (H, W) float probability -> (H, W) bool, cleaned."""
+    p = check_array("person", person, (None, None), "f")
+    return clean_mask(p >= config.person_threshold, config)
+
+
 def iou(a, b) -> float:
     """Intersection over union of two (H, W) bool masks (1.0 when both are empty)."""
     a = np.asarray(a, bool)
@@ -175,12 +238,19 @@ MASKS_VERSION = "segment-1"
 
 def mask_cache_key(session, config: SegmentConfig):
     """The :class:`pfmocap.io.cache.CacheKey` of a session's masks: every frame file (or video)
-    and background plate (size + mtime), the resolved SegmentConfig and :data:`MASKS_VERSION`."""
+    and background plate (size + mtime), the resolved SegmentConfig (``method`` and the person
+    detector's settings included), :data:`MASKS_VERSION` and, unless ``method`` is
+    ``"background"``, the version of the person model (mediapipe)."""
     from pfmocap._config import to_dict
     from pfmocap.io.cache import CacheKey
 
+    version = MASKS_VERSION
+    if config.method != "background":
+        from pfmocap.observe.person import _mediapipe_version
+
+        version += f"+mediapipe-{_mediapipe_version()}"
     files = session.input_files() if hasattr(session, "input_files") else {}
-    return CacheKey.build("masks", MASKS_VERSION, to_dict(config), files, root=session.root)
+    return CacheKey.build("masks", version, to_dict(config), files, root=session.root)
 
 
 def mask_path(session, cam: str, frame: int) -> Path:
@@ -206,6 +276,8 @@ class Segmenter:
         self._models: dict[str, BackgroundModel] = {}
         self._median_logged = False
         self._cache_checked = False
+        self._person = None
+        self._methods: dict[str, str] = {}
 
     def check_cache(self) -> Path:
         """Validate (or rebuild) the mask cache against the current inputs once; its folder."""
@@ -233,6 +305,52 @@ class Segmenter:
             self._models[cam] = BackgroundModel.from_plates(plates, self.config.min_sigma)
         return self._models[cam]
 
+    def method(self, cam: str) -> str:
+        """The resolved method of camera ``cam``: ``"background"``, ``"person"`` or ``"both"``."""
+        if cam not in self._methods:
+            m = self.config.method
+            if m == "auto":
+                has = getattr(self.session, "has_background", None)
+                plates = has(cam) if has is not None else bool(self.session.read_backgrounds(cam))
+                m = "background" if plates else "person"
+            self._methods[cam] = m
+            if len(self._methods) == 1:
+                log.info("%s: masks by %s (method %r)", self.session.root,
+                         {"background": "background subtraction", "person": "the person model",
+                          "both": "background subtraction near the person model"}[m], self.config.method)
+        return self._methods[cam]
+
+    def person_mask(self, cam: str, frame: int) -> np.ndarray:
+        """(H, W) float32 person probability (:class:`pfmocap.observe.person.PersonObserver`, cached)."""
+        return self._observer().mask(cam, frame)
+
+    def _observer(self):
+        if self._person is None:
+            from pfmocap.observe.person import PersonObserver
+
+            self._person = PersonObserver(self.session, self.config.person)
+        return self._person
+
+    def compute(self, cam: str, frame: int) -> np.ndarray:
+        """(H, W) bool foreground of ``cam`` at ``frame`` by the camera's method (no mask cache)."""
+        m = self.method(cam)
+        if m == "person":
+            return person_foreground(self.person_mask(cam, frame), self.config)
+        fg = segment_image(self.session.read_frame(cam, frame), self.model(cam), self.config)
+        if m == "both":
+            obs = self._observer().observe(cam, frame)
+            if obs.mask is None:  # no person found: the background subtraction alone
+                log.info("camera %s, frame %d: no person found; background subtraction only", cam, frame)
+            else:
+                fg = combine_person(fg, obs.mask, self.config)
+        return fg
+
+    def close(self) -> None:
+        """Release the person detectors (if any ran)."""
+        if self._person is not None:
+            self._person.close()
+            self._person = None
+
     def mask(self, cam: str, frame: int, force: bool = False) -> np.ndarray:
         """(H, W) bool foreground of ``cam`` at ``frame``: read from the cache or computed + written."""
         import cv2
@@ -244,7 +362,7 @@ class Segmenter:
             if m is None:
                 raise SessionError(f"camera {cam}, frame {frame}: unreadable cached mask", p)
             return m > 127
-        m = segment_image(self.session.read_frame(cam, frame), self.model(cam), self.config)
+        m = self.compute(cam, frame)
         try:
             p.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -268,18 +386,22 @@ class Segmenter:
 
 @dataclass(frozen=True)
 class CameraSegmentStats:
-    """Per-camera summary: mean foreground fraction and mean IoU against ground truth (None if none)."""
+    """Per-camera summary: mean foreground fraction, mean IoU against ground truth (None if none),
+    the resolved method and the mean seconds per mask computed (None when all were cached)."""
 
     camera: str
     frames: int
     foreground_fraction: float
     iou: float | None
+    method: str = ""
+    seconds: float | None = None
 
 
 def segment_session(session, config: SegmentConfig = SegmentConfig(), force: bool = False,
                     frames=None, progress: bool = False, on_stale: str = "rebuild") -> list[CameraSegmentStats]:
     """Compute (or read cached) masks of every camera and frame; summarize per camera."""
     seg = Segmenter(session, config, on_stale)
+    seg.check_cache()  # stale masks are gone before the loop tells computed from cached ones
     idx = list(session.frame_indices if frames is None else frames)
     stats = []
     it_cams = list(session.camera_names)
@@ -287,12 +409,19 @@ def segment_session(session, config: SegmentConfig = SegmentConfig(), force: boo
         fr, ious = [], []
         from pfmocap._progress import progress_bar
 
+        secs = []
         for f in progress_bar(idx, progress, desc=f"segment {cam}", leave=False):
+            cached = mask_path(session, cam, int(f)).is_file() and not force
+            t0 = time.perf_counter()
             m = seg.mask(cam, int(f), force)
+            if not cached:
+                secs.append(time.perf_counter() - t0)
             fr.append(m.mean())
             gt = session.read_gt_mask(cam, int(f))
             if gt is not None:
                 ious.append(iou(m, gt))
         stats.append(CameraSegmentStats(cam, len(idx), float(np.mean(fr)) if fr else 0.0,
-                                        float(np.mean(ious)) if ious else None))
+                                        float(np.mean(ious)) if ious else None, seg.method(cam),
+                                        float(np.mean(secs)) if secs else None))
+    seg.close()
     return stats
