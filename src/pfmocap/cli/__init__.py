@@ -60,6 +60,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("pfmocap.cli.synth:synth", "Render a synthetic multi-camera session with ground truth."),
     "segment": ("pfmocap.cli.segment:segment", "Compute foreground masks of a session."),
     "track": ("pfmocap.cli.track:track", "Track the person of a session frame by frame."),
+    "viz": ("pfmocap.cli.viz:viz", "Pictures of a tracked output (overlay videos per camera)."),
     "eval": ("pfmocap.cli.evaluate:evaluate", "HumanEva error of tracked joints against ground truth."),
     "batch": ("pfmocap.cli.batch:batch", "Track many sessions, one Ray task each (local or a cluster)."),
     "bench": ("pfmocap.cli.bench:bench", "Benchmarks: likelihood engine, sampling strategies."),

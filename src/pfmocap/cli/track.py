@@ -89,8 +89,11 @@ def _print_config(ctx, _param, value):
 @click.option("--accept", "accept", multiple=True, type=click.Choice(GATES),
               help="Override one plausibility gate (repeatable): " + ", ".join(GATES) + ".")
 @click.option("--no-progress", is_flag=True, help="No progress bar (none is drawn when stderr is not a terminal).")
+@click.option("--overlay-video", is_flag=True,
+              help="Also write OUT/overlay_<cam>.mp4: the tracked model on every frame of every camera "
+                   "(or later: pfmocap viz video OUT).")
 def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, masks, config_file,
-          restart, cache_dir, accept, no_progress):
+          restart, cache_dir, accept, no_progress, overlay_video):
     """Track the person of SESSION_DIR and write OUT.
 
     Initializes body size and pose from init_joints.csv, then estimates every frame with the
@@ -115,10 +118,16 @@ def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, 
         logging.getLogger("pfmocap").setLevel(min(logging.getLogger("pfmocap").level or 20, 20))
         result = run_track(session, out_dir, cfg, frames=frames,
                            progress=not no_progress, restart=restart)
+        if overlay_video:
+            from pfmocap.tracking.overlays import write_overlay_videos
+
+            videos = write_overlay_videos(session, out_dir, progress=not no_progress)
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from exc
     click.echo(f"tracked {len(result.frames)} frames ({result.seconds_per_frame:.2f} s/frame median) "
                f"-> {out_dir}")
+    if overlay_video:
+        click.echo(f"overlay videos: {', '.join(str(p) for p in videos)}")
     if session.groundtruth is not None:
         from pfmocap.evaluate import humaneva_error
 
