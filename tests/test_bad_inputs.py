@@ -237,7 +237,8 @@ SESSION_CASES = [
     ("frames-colour-plates-gray", _plates_gray, "frames are colour but the background plates are grayscale"),
     ("foreground-empty", _first_frame_is_plate, "no person is seen"),
     ("foreground-everything", _first_frame_inverted, "most of the image differs from the background"),
-    ("foreground-static-no-plates", _static_person_no_plates, "no background plates: a near-static person"),
+    # no plates: the person model masks the static person (here too small in some views to be found)
+    ("foreground-static-no-plates", _static_person_no_plates, "no person is seen"),
     ("images-too-small", _tiny_images, "too small to track"),
 ]
 
@@ -538,3 +539,15 @@ def test_qualisys_numeric_serials_are_named_by_position(tmp_path):
     xml = ('<?xml version="1.0"?><calibration><cameras>' + cam.format(s="20785", z="-3000")
            + cam.format(s="20791", z="-3100") + "</cameras></calibration>")
     assert read_qualisys(_cfg(tmp_path, xml, "Calib.qca.txt")).names == ("cam_01", "cam_02")
+
+
+def test_static_person_without_plates_by_background_subtraction(sess, tmp_path):
+    """[segment] method = "background" without plates: the temporal median holds the static
+    person; the refusal says so and names the person model."""
+    _static_person_no_plates(sess)
+    cfg = tmp_path / "bg.toml"
+    cfg.write_text('[segment]\nmethod = "background"\n')
+    for args in (("session", "check", sess, "--config", cfg),
+                 ("track", sess, "-o", tmp_path / "o", "--config", cfg, "--particles", 20, "--layers", 2,
+                  "--no-progress")):
+        expect(run(*args), 1, "no background plates: a near-static person", 'method = "person"')

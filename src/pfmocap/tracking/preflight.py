@@ -171,13 +171,19 @@ def preflight(session, config, frames=None, accept=(), foreground: bool = True) 
 
     # ---- foreground of the first frame --------------------------------------------------------
     if foreground and config.masks == "segment" and not problems:
-        for cam, frac in first_frame_foreground(session, config.segment, first).items():
-            report.notes.append(f"camera {cam}: foreground {100 * frac:.2f} % of frame {first}")
+        methods = {}
+        for cam, frac in first_frame_foreground(session, config.segment, first, methods).items():
+            report.notes.append(f"camera {cam}: foreground {100 * frac:.2f} % of frame {first} "
+                                f"(masks by {methods[cam]})")
             lo, hi = FOREGROUND_RANGE
             if not lo <= frac <= hi:
                 why = ("no person is seen" if frac < lo else "most of the image differs from the background")
-                plates = "" if session.has_background(cam) else " (no background plates: a near-static person " \
-                                                               "is part of the temporal median)"
+                plates = ""
+                if methods[cam] == "background" and not session.has_background(cam):
+                    plates = (" (no background plates: a near-static person is part of the temporal median; "
+                              "[segment] method = \"person\" uses the person model)")
+                elif methods[cam] == "person" and frac < lo:
+                    plates = " (the person model found nobody: is the person small or cut off in this view?)"
                 gate("foreground", f"camera {cam}: the foreground is {100 * frac:.2f} % of frame {first}, "
                                    f"outside {100 * lo:g}..{100 * hi:g} %: {why}{plates}")
 
@@ -202,15 +208,20 @@ def init_residual(session, config, row: np.ndarray) -> float:
     return float(np.nanmedian(fit.residual_m))
 
 
-def first_frame_foreground(session, segment_config, frame: int) -> dict[str, float]:
-    """Foreground fraction per camera at ``frame`` (computed, never written to the cache)."""
-    from pfmocap.observe.segment import Segmenter, segment_image
+def first_frame_foreground(session, segment_config, frame: int, methods: dict | None = None) -> dict[str, float]:
+    """Foreground fraction per camera at ``frame`` by the camera's mask method (computed, never
+    written to the mask cache); ``methods``, when given, receives each camera's resolved method."""
+    from pfmocap.observe.segment import Segmenter
 
     seg = Segmenter(session, segment_config)
     out = {}
-    for cam in session.camera_names:
-        m = segment_image(session.read_frame(cam, frame), seg.model(cam), segment_config)
-        out[cam] = float(m.mean())
+    try:
+        for cam in session.camera_names:
+            out[cam] = float(seg.compute(cam, frame).mean())
+            if methods is not None:
+                methods[cam] = seg.method(cam)
+    finally:
+        seg.close()
     return out
 
 
