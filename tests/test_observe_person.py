@@ -333,3 +333,19 @@ def test_segment_person_masks_on_the_real_recording(tmp_path):
             assert inside[0].mean() >= 0.9, (cam, f, inside[0].mean())
             assert inside[1].mean() == 0.0, (cam, f, inside[1].mean())
     seg.close()
+
+
+def test_detector_start_up_lines_are_silenced(capfd, monkeypatch):
+    """MediaPipe's native start-up lines (TFLite / absl on fd 2) do not reach the user; stderr
+    works as before afterwards."""
+    import sys
+
+    monkeypatch.delenv("PFMOCAP_DEBUG", raising=False)
+    blank = np.full((240, 160, 3), 127, np.uint8)
+    with PersonDetector() as det:
+        det.detect(blank)
+        det.detect(blank)
+    err = capfd.readouterr().err
+    assert "Feedback manager" not in err and "XNNPACK" not in err, err
+    print("still here", file=sys.stderr)
+    assert "still here" in capfd.readouterr().err

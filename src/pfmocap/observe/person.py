@@ -20,8 +20,10 @@ MediaPipe's normalized x = 0 is the left image edge, so ``u = x * W - 0.5``).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import sys
 import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -162,6 +164,30 @@ def _check_models() -> None:
             "models: reinstall mediapipe==0.10.14 (make install)")
 
 
+@contextlib.contextmanager
+def _quiet_native_stderr():
+    """Silence file descriptor 2 for a moment: MediaPipe's C++ side (TFLite, absl) prints
+    informational lines there on the first call of every graph, which a user need not read.
+    ``PFMOCAP_DEBUG=1`` keeps them."""
+    if os.environ.get("PFMOCAP_DEBUG"):
+        yield
+        return
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):  # no real stderr (embedded, closed)
+        yield
+        return
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def _import_mediapipe():
     # MediaPipe's C++ side logs to stderr through glog/absl; keep it to errors
     os.environ.setdefault("GLOG_minloglevel", "2")
@@ -193,6 +219,7 @@ class PersonDetector:
             min_detection_confidence=config.min_detection_confidence,
             min_tracking_confidence=config.min_tracking_confidence,
         )
+        self._first = True  # the graph's first call prints TFLite's start-up lines (silenced)
 
     def __enter__(self) -> Self:
         return self
@@ -226,9 +253,11 @@ class PersonDetector:
             raise PfmocapError("PersonDetector is closed")
         H, W = img.shape[:2]
         rgb = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2RGB)
-        with warnings.catch_warnings():  # protobuf's deprecation notice on every call
+        quiet = _quiet_native_stderr() if self._first else contextlib.nullcontext()
+        with warnings.catch_warnings(), quiet:  # protobuf's deprecation notice on every call
             warnings.filterwarnings("ignore", message=r"SymbolDatabase\.GetPrototype", category=UserWarning)
             res = self._pose.process(rgb)
+        self._first = False
         if res.pose_landmarks is None:
             return PersonObservation.empty()
         lm = res.pose_landmarks.landmark
