@@ -124,6 +124,28 @@ def test_a_bad_session_is_a_report_not_an_exception(tmp_path):
     assert track_session(item, tmp_path / "out", TrackConfig(particles=8, layers=1), run_id="r2").attempts == 1
 
 
+def test_a_session_track_refuses_fails_with_the_same_message(tmp_path):
+    """The preflight of `pfmocap track` runs first: joints in the wrong order fail the init-residual
+    gate with the message `pfmocap track` prints, nothing is tracked; --accept passes through."""
+    from pfmocap.io.joints import read_joints_csv, write_joints_csv
+    from pfmocap.synth import generate, preset
+
+    sess = tmp_path / "s"
+    generate(sess, preset("test", frames=2, backgrounds=1))
+    init = read_joints_csv(sess / "init_joints.csv")
+    write_joints_csv(sess / "init_joints.csv", init.frames, init.positions[:, ::-1])  # head first: wrong order
+    res = CliRunner().invoke(main, ["track", str(sess), "-o", str(tmp_path / "track"), "--no-progress"])
+    assert res.exit_code == 1 and "--accept init-residual" in res.output, res.output
+    item = BatchItem("s", sess.resolve())
+    rep = track_session(item, tmp_path / "out", TrackConfig(), run_id="r")
+    assert rep.status == "failed" and "--accept init-residual" in rep.error
+    assert " ".join(res.output.split()).endswith(rep.error.split(": ", 1)[1]), (res.output, rep.error)
+    assert not (tmp_path / "out" / "s" / "joints.csv").exists()
+    ok = track_session(item, tmp_path / "out2", TrackConfig(particles=40, layers=2, masks="groundtruth"),
+                       frames=(0, 1), run_id="r", accept=("init-residual",))
+    assert ok.status == "done" and ok.frames == 1, ok.error
+
+
 def test_batch_options_threads_from_the_environment(monkeypatch):
     monkeypatch.setenv("PFMOCAP_THREADS", "3")
     assert BatchOptions().resolved_threads() == 3

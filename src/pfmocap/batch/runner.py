@@ -166,7 +166,7 @@ def _failed_report(out_root: Path, item: BatchItem, exc: BaseException) -> Sessi
 
 
 def run_batch(items: list[BatchItem], out_root, config, frames=None, options: BatchOptions | None = None,
-              on_progress: Callable[[BatchProgress], None] | None = None) -> BatchResult:
+              on_progress: Callable[[BatchProgress], None] | None = None, accept=()) -> BatchResult:
     """Track every item into ``out_root/<name>/`` (one Ray task each); write the summary.
 
     Parameters
@@ -177,6 +177,7 @@ def run_batch(items: list[BatchItem], out_root, config, frames=None, options: Ba
     frames : (start, stop) or None, as ``pfmocap track --frames``
     options : BatchOptions
     on_progress : called with a :class:`BatchProgress` at every poll and at the end
+    accept : plausibility gates every session may fail, as ``pfmocap track --accept``
 
     Returns
     -------
@@ -214,7 +215,7 @@ def run_batch(items: list[BatchItem], out_root, config, frames=None, options: Ba
             while queue or pending:
                 while queue and len(pending) < workers:
                     it = queue.pop(0)
-                    pending[remote.remote(it, out_root, config, frames, threads, run_id)] = it
+                    pending[remote.remote(it, out_root, config, frames, threads, run_id, tuple(accept))] = it
                 ready, _ = ray.wait(list(pending), num_returns=1, timeout=options.poll_s)
                 for ref in ready:
                     it = pending.pop(ref)

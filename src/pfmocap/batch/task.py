@@ -1,8 +1,9 @@
 """One session of a batch: what a Ray task (or a plain call) runs.
 
-:func:`track_session` tracks one session into ``OUT_ROOT/<name>/`` through the same API and
-with the same configuration as ``pfmocap track`` (:func:`pfmocap.tracking.track`), so the folder
-holds the same files with the same numbers. It never raises for a bad session: the error
+:func:`track_session` checks and tracks one session into ``OUT_ROOT/<name>/`` through the
+same API and with the same configuration as ``pfmocap track`` (the same preflight with the same
+``--accept`` overrides, then :func:`pfmocap.tracking.track`), so the folder holds the same files
+with the same numbers, and a session ``pfmocap track`` refuses fails with the same message. It never raises for a bad session: the error
 becomes the report's one-line ``error`` (its traceback goes to the session's ``track.log``).
 A record of each attempt lives in ``OUT_ROOT/.batch/<name>.json`` (status, attempts, worker
 pid and host, the numba threads in force, the final report): a retried task counts its attempts there, and a rerun of the
@@ -140,7 +141,7 @@ def _evaluate(session, result) -> dict:
 
 
 def track_session(item: BatchItem, out_root, config, frames=None, threads: int = 1,
-                  run_id: str = "") -> SessionReport:
+                  run_id: str = "", accept=()) -> SessionReport:
     """Track ``item`` into ``out_root/<name>/`` (resuming what is there) and report.
 
     Parameters
@@ -151,6 +152,8 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
     frames : (start, stop) or None, as ``pfmocap track --frames``
     threads : numba / OpenCV threads of this task (its CPU request)
     run_id : identifies one batch invocation (attempts of the same run are counted)
+    accept : plausibility gates to override, as ``pfmocap track --accept`` (the session is
+        checked by the same :func:`~pfmocap.tracking.preflight.preflight` first)
     """
     from pfmocap._threads import configure_threads
 
@@ -186,8 +189,10 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
                  os.getpid(), host, n_threads)
         from pfmocap.io.session import load_session
         from pfmocap.tracking import track
+        from pfmocap.tracking.preflight import preflight
 
         session = load_session(item.session)
+        preflight(session, config, frames=frames, accept=accept)  # what `pfmocap track` refuses
         result = track(session, out, config, frames=frames, progress=False)
         spf = result.seconds_per_frame
         if math.isnan(spf):  # nothing left to track (an earlier run had written every frame)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from pfmocap._gates import GATES
 from pfmocap.cli.track import build_config, parse_frames
 
 
@@ -72,11 +73,13 @@ class _Bars:
               help="Foreground masks: background subtraction, or ground truth (ablation).")
 @click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help="TOML file overriding the defaults (as for `pfmocap track`).")
+@click.option("--accept", "accept", multiple=True, type=click.Choice(GATES),
+              help="Override one plausibility gate for every session (repeatable), as `pfmocap track --accept`.")
 @click.option("--max-retries", type=click.IntRange(min=0), default=None,
               help="Retries of a session whose worker died [default: 3].")
 @click.option("--no-progress", is_flag=True, help="No progress bars (one line per finished session).")
 def batch(sessions, out_root, address, workers, strategy, particles, layers, dof, frames, seed, masks,
-          config_file, max_retries, no_progress):
+          config_file, accept, max_retries, no_progress):
     """Track many sessions (folders, folders of sessions) into OUT_ROOT, one Ray task each.
 
     Each SESSION is a session folder or a folder whose subfolders are sessions. Every session is
@@ -97,7 +100,8 @@ def batch(sessions, out_root, address, workers, strategy, particles, layers, dof
         opts = {"workers": workers, "address": address}
         if max_retries is not None:
             opts["max_retries"] = max_retries
-        result = run_batch(items, out_root, cfg, frames=frames, options=BatchOptions(**opts), on_progress=bars)
+        result = run_batch(items, out_root, cfg, frames=frames, options=BatchOptions(**opts), on_progress=bars,
+                           accept=accept)
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from exc
     finally:
