@@ -6,6 +6,7 @@ from __future__ import annotations
 import gc
 import weakref
 
+import click
 import numpy as np
 import pytest
 
@@ -27,14 +28,17 @@ def test_pingpong_plays_forward_then_back():
 
 def test_growth_is_measured_over_the_frame_loop(tmp_path):
     """Start-up below frame 100 and the output writing after the last frame are not growth."""
-    frames = np.r_[0, 0, np.arange(50, 2501, 50), 2500, 2500]
-    rss = np.r_[10.0, 300.0, np.full(50, 400.0) + 0.004 * np.arange(50, 2501, 50), 460.0, 420.0]
+    frames = np.r_[0, 0, np.arange(50, 2500, 50), 2499, 2500, 2500]
+    rss = np.r_[10.0, 300.0, 400.0 + 0.004 * np.arange(50, 2500, 50), 409.996, 460.0, 420.0]
     samples = np.c_[np.arange(len(frames), dtype=float), frames, rss]
     g = growth(samples, 100)
-    assert g["frames_from"] == 100 and g["frames_last"] == 2500
-    assert g["growth_mb"] == pytest.approx(0.004 * 2400)
+    assert g["frames_from"] == 100 and g["frames_last"] == 2499  # the last frame's row ends the loop
+    assert g["growth_mb"] == pytest.approx(0.004 * 2399)
     assert g["slope_mb_per_1000"] == pytest.approx(4.0)
-    assert g["loop_peak_mb"] == pytest.approx(410.0) and g["peak_mb"] == 460.0 and g["end_mb"] == 420.0
+    assert g["loop_peak_mb"] == pytest.approx(409.996) and g["peak_mb"] == 460.0 and g["end_mb"] == 420.0
+    short = samples[:3]  # a run that never got past frame 50 once the end began
+    with pytest.raises(click.ClickException, match="never reached frame 100"):
+        growth(short, 100)
     back = read_samples(write_samples(tmp_path / "memory.csv", samples))
     np.testing.assert_allclose(back, samples, atol=0.005)
 

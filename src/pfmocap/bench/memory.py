@@ -87,7 +87,8 @@ def sample_process(proc: subprocess.Popen, out_dir: Path, every: float) -> np.nd
 
 def growth(samples: np.ndarray, from_frame: int) -> dict:
     """RSS growth over the frame loop: from the first sample at >= ``from_frame`` frames to the
-    first sample at the last frame (the loop's end; what follows is writing motion.bvh etc.).
+    last sample before the last frame's row (once it is written the loop is over and the end,
+    writing motion.bvh, joints.trc and the overlays, begins: its peak is reported apart).
 
     Returns frames_from, rss_from, frames_last, rss_last, growth_mb, slope_mb_per_1000 (a
     least-squares line over the loop's samples from ``from_frame`` on), loop_peak_mb (the
@@ -99,7 +100,8 @@ def growth(samples: np.ndarray, from_frame: int) -> dict:
     if not sel.any():
         raise click.ClickException(f"the run never reached frame {from_frame}")
     i0 = int(np.flatnonzero(sel)[0])
-    i1 = int(np.flatnonzero(frames == frames.max())[0])
+    before = np.flatnonzero(frames < frames.max())
+    i1 = int(before[-1]) if len(before) and before[-1] >= i0 else int(np.flatnonzero(frames == frames.max())[0])
     fsel, rsel = frames[i0:i1 + 1], rss[i0:i1 + 1]
     slope = float(np.polyfit(fsel, rsel, 1)[0] * 1000) if np.ptp(fsel) > 0 else float("nan")
     return {"frames_from": int(frames[i0]), "rss_from": float(rss[i0]), "frames_last": int(frames[i1]),
@@ -149,7 +151,7 @@ def report(samples: np.ndarray, from_frame: int) -> tuple[dict, list[str]]:
     """The growth (:func:`growth`) and the lines printed: RSS at milestones, growth, slope, peaks."""
     g = growth(samples, from_frame)
     lines = ["| frames | seconds | RSS MB |", "|---|---|---|"]
-    loop = samples[:np.flatnonzero(samples[:, 1] == samples[:, 1].max())[0] + 1]
+    loop = samples[:int(np.flatnonzero(samples[:, 1] == g["frames_last"])[-1]) + 1]
     for m in sorted({from_frame, *range(0, int(loop[-1, 1]) + 1, 500), int(loop[-1, 1])}):
         k = int(np.searchsorted(loop[:, 1], m))
         if k < len(loop):
