@@ -92,7 +92,8 @@ def test_frame_count_follows_the_range(tmp_path):
 
 
 def test_summary_files_hold_every_report(tmp_path):
-    reps = [SessionReport("a", "/s/a", "/o/a", "done", frames=10, tracked=10, seconds_per_frame=0.25,
+    reps = [SessionReport("a", "/s/a", "/o/a", "done", frames=10, tracked=10, seconds=3.0, cpu_seconds=2.5,
+                          seconds_per_frame=0.25,
                           humaneva_mm=41.5, offset_corrected_mm=30.0, lost_frames=0),
             SessionReport("b", "/s/b", "/o/b", "failed", error="/s/b: no init_joints.csv"),
             SessionReport("c", "/s/c", "/o/c", "skipped", frames=7, seconds_per_frame=math.nan)]
@@ -100,6 +101,7 @@ def test_summary_files_hold_every_report(tmp_path):
     with open(csv_path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert [r["session"] for r in rows] == ["a", "b", "c"]
+    assert rows[0]["seconds"] == "3" and rows[0]["cpu_seconds"] == "2.5"
     assert rows[0]["s_per_frame"] == "0.25" and rows[0]["humaneva_mm"] == "41.5" and rows[0]["lost_frames"] == "0"
     assert rows[1]["status"] == "failed" and rows[1]["error"] == "/s/b: no init_joints.csv"
     assert rows[2]["s_per_frame"] == "" and rows[2]["humaneva_mm"] == ""
@@ -246,6 +248,8 @@ def test_batch_on_two_workers_equals_serial_track(ray_local, batch_case):
         rows = list(csv.DictReader(fh))
     assert [r["status"] for r in rows] == ["done"] * N_SESSIONS
     assert all(int(r["frames"]) == N_FRAMES and float(r["humaneva_mm"]) > 0 for r in rows)
+    # CPU time of each worker over its session: positive, at most about its wall time x 1 thread
+    assert all(0 < float(r["cpu_seconds"]) <= 1.5 * float(r["seconds"]) + 1 for r in rows), rows
 
 
 def _ray_worker(pid) -> bool:
@@ -333,7 +337,7 @@ def test_threads_per_task_are_its_cpu_request(ray_local, batch_case):
     free = []
 
     def watch(p):
-        if p.running:
+        if p.pids.get("s3"):  # the task is in its worker (submitted, not only queued)
             free.append(ray_local.available_resources().get("CPU", 0.0))
 
     items = find_sessions([sessions / "s3"])
@@ -341,7 +345,7 @@ def test_threads_per_task_are_its_cpu_request(ray_local, batch_case):
                        on_progress=watch)
     assert result.workers == 1 and result.threads == 2
     assert result.reports[0].status == "done", result.reports[0].error
-    assert free and max(free) == 0.0  # the running task holds both CPUs
+    assert 0.0 in free and 1.0 not in free, free  # the running task holds both CPUs (never one)
     assert read_status(out, "s3")["threads"] == 2
     with open(out / "s3" / "joints.csv") as a, open(serial / "s3" / "joints.csv") as b:
         rows, ref = a.read().splitlines(), b.read().splitlines()

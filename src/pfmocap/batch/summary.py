@@ -7,8 +7,8 @@ import math
 import os
 from pathlib import Path
 
-COLUMNS = ("session", "status", "frames", "tracked", "seconds", "s_per_frame", "resumed_from", "attempts",
-           "humaneva_mm", "offset_corrected_mm", "lost_frames", "error", "out")
+COLUMNS = ("session", "status", "frames", "tracked", "seconds", "cpu_seconds", "s_per_frame", "resumed_from",
+           "attempts", "humaneva_mm", "offset_corrected_mm", "lost_frames", "error", "out")
 
 
 def _cell(v) -> str:
@@ -24,8 +24,8 @@ def rows(reports) -> list[dict]:
     out = []
     for r in reports:
         out.append({"session": r.name, "status": r.status, "frames": r.frames, "tracked": r.tracked,
-                    "seconds": r.seconds, "s_per_frame": r.seconds_per_frame, "resumed_from": r.resumed_from,
-                    "attempts": r.attempts, "humaneva_mm": r.humaneva_mm,
+                    "seconds": r.seconds, "cpu_seconds": r.cpu_seconds, "s_per_frame": r.seconds_per_frame,
+                    "resumed_from": r.resumed_from, "attempts": r.attempts, "humaneva_mm": r.humaneva_mm,
                     "offset_corrected_mm": r.offset_corrected_mm, "lost_frames": r.lost_frames,
                     "error": r.error, "out": r.out})
     return [{k: _cell(v) for k, v in row.items()} for row in out]

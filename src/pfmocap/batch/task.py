@@ -36,6 +36,8 @@ class SessionReport:
     status : "done" (tracked now), "skipped" (finished by an earlier batch) or "failed".
     frames : frames in the output folder; tracked : frames tracked by this attempt.
     seconds_per_frame : median over the frames tracked (of the run that tracked them).
+    cpu_seconds : CPU time of the worker process over this attempt (every thread); well below
+        ``seconds`` x threads means the task waited for cores (oversubscribed or shared).
     resumed_from : first frame of this run when it resumed an interrupted one (else None).
     attempts : tries this batch run took (> 1: a worker died and Ray retried the task).
     humaneva_mm, offset_corrected_mm, lost_frames : against ground truth when the session has
@@ -50,6 +52,7 @@ class SessionReport:
     frames: int = 0
     tracked: int = 0
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
     seconds_per_frame: float = math.nan
     resumed_from: int | None = None
     attempts: int = 1
@@ -172,9 +175,11 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
     prev = read_status(out_root, item.name) or {}
     attempts = prev.get("attempts", 0) + 1 if prev.get("run_id") == run_id and run_id else 1
     run = config_record(config, frames)
+    c0 = time.process_time()  # the worker's CPU so far: its start-up (imports) and earlier tasks
     write_status(out_root, item.name, {"status": "running", "run_id": run_id, "attempts": attempts,
                                        "pid": os.getpid(), "host": host, "session": str(item.session),
-                                       "threads": n_threads, "run": run, "started": time.time()})
+                                       "threads": n_threads, "worker_cpu_before": round(c0, 3), "run": run,
+                                       "started": time.time()})
     handler = logging.FileHandler(out / LOG_NAME)
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     root = logging.getLogger("pfmocap")
@@ -203,12 +208,14 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
             n_new = int((result.frames >= result.resumed_from).sum())
         report = SessionReport(**base, status="done", frames=len(result.frames), tracked=n_new,
                                seconds=round(time.perf_counter() - t0, 3),
-                               seconds_per_frame=spf, resumed_from=result.resumed_from,
+                               cpu_seconds=round(time.process_time() - c0, 3), seconds_per_frame=spf,
+                               resumed_from=result.resumed_from,
                                **_evaluate(session, result))
         log.info("batch: %s done, %d frames (%d tracked now)", item.name, report.frames, n_new)
     except Exception as exc:  # one failing session must not stop the batch
         log.exception("batch: %s failed", item.name)
         report = SessionReport(**base, status="failed", seconds=round(time.perf_counter() - t0, 3),
+                               cpu_seconds=round(time.process_time() - c0, 3),
                                error=one_line(exc))
     finally:
         root.removeHandler(handler)
@@ -216,5 +223,6 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
         handler.close()
     write_status(out_root, item.name, {"status": report.status, "run_id": run_id, "attempts": attempts,
                                        "pid": os.getpid(), "host": host, "session": str(item.session),
-                                       "threads": n_threads, "run": run, "report": report.to_json()})
+                                       "threads": n_threads, "worker_cpu_before": round(c0, 3), "run": run,
+                                       "report": report.to_json()})
     return report

@@ -7,8 +7,9 @@ as a user runs them: fresh processes, wall-clock time, Ray's start included. Bot
 without cached masks, after one warm-up run (numba's compiled kernels cached on disk). Each
 repeat runs both, alternating which goes first; the median of the ratios batch / serial is
 reported (target of issue 13: <= 0.6 for 2 sessions on 2 cores), with the load average during
-each run: on a machine other processes share, the wall-clock ratio says little. The outputs of
-the two runs are checked to be identical (joints.csv, pose.csv, motion.bvh).
+each run: on a machine other processes share, the wall-clock ratio says little; a CPU-time model
+of the same runs on free cores is printed next to it. The outputs of the two runs are checked
+to be identical (joints.csv, pose.csv, motion.bvh).
 """
 
 from __future__ import annotations
@@ -39,9 +40,18 @@ def _clear_masks(sessions: list[Path]) -> None:
         shutil.rmtree(s / "cache" / "masks", ignore_errors=True)
 
 
-def _timed(cmds: list[list[str]], env: dict, log: Path) -> tuple[float, float]:
-    """(wall seconds, mean 1-minute load average while it ran) of running ``cmds`` one after the other."""
+def _children_cpu() -> float:
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _timed(cmds: list[list[str]], env: dict, log: Path) -> tuple[float, float, float]:
+    """(wall seconds, mean 1-minute load average while it ran, CPU seconds of the processes and
+    the descendants they waited for) of running ``cmds`` one after the other."""
     loads = [os.getloadavg()[0]]
+    c0 = _children_cpu()
     t0 = time.perf_counter()
     with open(log, "a") as fh:
         for cmd in cmds:
@@ -53,7 +63,7 @@ def _timed(cmds: list[list[str]], env: dict, log: Path) -> tuple[float, float]:
                 loads.append(os.getloadavg()[0])
             if proc.returncode != 0:
                 raise click.ClickException(f"exit {proc.returncode}: pfmocap {' '.join(cmd[len(_CLI):])}; see {log}")
-    return time.perf_counter() - t0, statistics.fmean(loads)
+    return time.perf_counter() - t0, statistics.fmean(loads), _children_cpu() - c0
 
 
 def _same(a: Path, b: Path) -> bool:
@@ -106,20 +116,39 @@ def command(out_dir, n_sessions, frames, scale, workers, particles, layers, mask
             times[name] = _timed(serial if name == "serial" else batch, env, log)
             click.echo(f"repeat {r}: {name}: {times[name][0]:.1f} s (load average {times[name][1]:.1f})")
         same = all(_same(serial_out / s.name, batch_out / s.name) for s in sessions)
+        # CPU-time model of a machine with W free cores (each process single-threaded: wall = CPU):
+        # serial = every track process's CPU one after the other; batch = the CPU of `pfmocap batch`
+        # and the Ray processes it waited for (not the workers: Ray does not reap them into it), one
+        # after the other, + the longest worker (its start-up and its task, from the batch record)
+        task_cpu = []
+        for s in sessions:
+            rec = json.loads((batch_out / ".batch" / f"{s.name}.json").read_text())
+            task_cpu.append(rec.get("worker_cpu_before", 0.0) + rec["report"]["cpu_seconds"])
+        batch_cpu = times["batch"][2]
+        outside = batch_cpu
         rows.append({"serial_s": times["serial"][0], "batch_s": times["batch"][0],
                      "ratio": times["batch"][0] / times["serial"][0], "serial_load": times["serial"][1],
-                     "batch_load": times["batch"][1], "identical": same})
+                     "batch_load": times["batch"][1], "identical": same, "serial_cpu_s": times["serial"][2],
+                     "batch_cpu_s": batch_cpu, "task_cpu_s": task_cpu,
+                     "model_ratio": (outside + max(task_cpu)) / times["serial"][2]})
     ratio = statistics.median(r["ratio"] for r in rows)
     cores = os.cpu_count() or 1
     lines = [(f"{n_sessions} sessions x {frames} frames ({particles} particles x {layers} layers, masks {masks}), "
              f"batch on {workers} worker(s) x 1 thread, machine with {cores} cores"), "",
-             "| repeat | serial s | batch s | batch / serial | load avg serial | load avg batch | identical |",
-             "|---|---|---|---|---|---|---|"]
+             ("| repeat | serial s | batch s | batch / serial | load avg serial | load avg batch | serial CPU s | "
+             "batch CPU s (workers) | CPU model ratio | identical |"),
+             "|---|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {i} | {r['serial_s']:.1f} | {r['batch_s']:.1f} | {r['ratio']:.2f} | {r['serial_load']:.1f} | "
-              f"{r['batch_load']:.1f} | {'yes' if r['identical'] else 'NO'} |" for i, r in enumerate(rows)]
+              f"{r['batch_load']:.1f} | {r['serial_cpu_s']:.1f} | {r['batch_cpu_s']:.1f} "
+              f"({' + '.join(f'{c:.1f}' for c in r['task_cpu_s'])}) | {r['model_ratio']:.2f} | "
+              f"{'yes' if r['identical'] else 'NO'} |" for i, r in enumerate(rows)]
     lines += ["", (f"median batch / serial: {ratio:.2f} (target <= {TARGET_RATIO}: "
               f"{'met' if ratio <= TARGET_RATIO else 'NOT met'}); a load average above {cores} means other "
-              "processes shared the cores and the ratio is not the batch's own")]
+              "processes shared the cores and the ratio is not the batch's own"),
+              ("CPU model ratio: (batch CPU + the longest worker's CPU) / serial CPU, about what the ratio "
+               "would be on free cores with single-threaded processes; batch CPU: `pfmocap batch` and the Ray "
+               "processes it waited for (the workers are not among them: their CPU, start-up and task, is "
+               "from the batch records)")]
     (out_dir / "results.md").write_text("\n".join(lines) + "\n")
     (out_dir / "results.json").write_text(json.dumps({"rows": rows, "median_ratio": ratio}, indent=1))
     click.echo("\n" + "\n".join(lines))
