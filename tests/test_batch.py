@@ -148,6 +148,21 @@ def test_a_session_track_refuses_fails_with_the_same_message(tmp_path):
     assert ok.status == "done" and ok.frames == 1, ok.error
 
 
+def test_caches_go_under_the_cache_root_not_into_the_session(tmp_path):
+    """--cache DIR: each session's mask cache in DIR/<name>/masks, the session folder untouched."""
+    from pfmocap.synth import generate, preset
+
+    sess = tmp_path / "sessions" / "s"
+    generate(sess, preset("test", frames=2, backgrounds=1))
+    shutil.rmtree(sess / "cache", ignore_errors=True)
+    before = sorted(p.relative_to(sess) for p in sess.rglob("*"))
+    rep = track_session(BatchItem("s", sess.resolve()), tmp_path / "out", TrackConfig(particles=40, layers=2),
+                        frames=(0, 1), run_id="r", cache_root=tmp_path / "cache")
+    assert rep.status == "done" and rep.frames == 1, rep.error
+    assert sorted(p.relative_to(sess) for p in sess.rglob("*")) == before
+    assert any((tmp_path / "cache" / "s" / "masks").rglob("*.png"))
+
+
 def test_batch_options_threads_from_the_environment(monkeypatch):
     monkeypatch.setenv("PFMOCAP_THREADS", "3")
     assert BatchOptions().resolved_threads() == 3

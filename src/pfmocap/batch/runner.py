@@ -166,7 +166,8 @@ def _failed_report(out_root: Path, item: BatchItem, exc: BaseException) -> Sessi
 
 
 def run_batch(items: list[BatchItem], out_root, config, frames=None, options: BatchOptions | None = None,
-              on_progress: Callable[[BatchProgress], None] | None = None, accept=()) -> BatchResult:
+              on_progress: Callable[[BatchProgress], None] | None = None, accept=(),
+              cache_root=None) -> BatchResult:
     """Track every item into ``out_root/<name>/`` (one Ray task each); write the summary.
 
     Parameters
@@ -178,6 +179,8 @@ def run_batch(items: list[BatchItem], out_root, config, frames=None, options: Ba
     options : BatchOptions
     on_progress : called with a :class:`BatchProgress` at every poll and at the end
     accept : plausibility gates every session may fail, as ``pfmocap track --accept``
+    cache_root : each session's caches in ``cache_root/<name>/`` (read-only sessions; None: in
+        the session folders)
 
     Returns
     -------
@@ -186,6 +189,7 @@ def run_batch(items: list[BatchItem], out_root, config, frames=None, options: Ba
     options = options or BatchOptions()
     threads = options.resolved_threads()
     out_root = Path(out_root).resolve()  # workers (other processes, other nodes) see absolute paths
+    cache_root = None if cache_root is None else Path(cache_root).resolve()
     out_root.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     totals = {it.name: frame_count(it.session, frames) for it in items}
@@ -215,7 +219,8 @@ def run_batch(items: list[BatchItem], out_root, config, frames=None, options: Ba
             while queue or pending:
                 while queue and len(pending) < workers:
                     it = queue.pop(0)
-                    pending[remote.remote(it, out_root, config, frames, threads, run_id, tuple(accept))] = it
+                    pending[remote.remote(it, out_root, config, frames, threads, run_id, tuple(accept),
+                                         cache_root)] = it
                 ready, _ = ray.wait(list(pending), num_returns=1, timeout=options.poll_s)
                 for ref in ready:
                     it = pending.pop(ref)

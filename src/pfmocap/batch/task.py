@@ -144,7 +144,7 @@ def _evaluate(session, result) -> dict:
 
 
 def track_session(item: BatchItem, out_root, config, frames=None, threads: int = 1,
-                  run_id: str = "", accept=()) -> SessionReport:
+                  run_id: str = "", accept=(), cache_root=None) -> SessionReport:
     """Track ``item`` into ``out_root/<name>/`` (resuming what is there) and report.
 
     Parameters
@@ -157,6 +157,8 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
     run_id : identifies one batch invocation (attempts of the same run are counted)
     accept : plausibility gates to override, as ``pfmocap track --accept`` (the session is
         checked by the same :func:`~pfmocap.tracking.preflight.preflight` first)
+    cache_root : caches of this session in ``cache_root/<name>/`` (``pfmocap track --cache``;
+        None: in the session folder)
     """
     from pfmocap._threads import configure_threads
 
@@ -196,7 +198,7 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
         from pfmocap.tracking import track
         from pfmocap.tracking.preflight import preflight
 
-        session = load_session(item.session)
+        session = load_session(item.session, cache_dir=None if cache_root is None else Path(cache_root) / item.name)
         preflight(session, config, frames=frames, accept=accept)  # what `pfmocap track` refuses
         result = track(session, out, config, frames=frames, progress=False)
         spf = result.seconds_per_frame

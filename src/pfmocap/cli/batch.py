@@ -75,11 +75,14 @@ class _Bars:
               default=None, help="TOML file overriding the defaults (as for `pfmocap track`).")
 @click.option("--accept", "accept", multiple=True, type=click.Choice(GATES),
               help="Override one plausibility gate for every session (repeatable), as `pfmocap track --accept`.")
+@click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Caches of every session in DIR/<session>/ (as `pfmocap track --cache`), for "
+                   "read-only sessions [default: in each session folder].")
 @click.option("--max-retries", type=click.IntRange(min=0), default=None,
               help="Retries of a session whose worker died [default: 3].")
 @click.option("--no-progress", is_flag=True, help="No progress bars (one line per finished session).")
 def batch(sessions, out_root, address, workers, strategy, particles, layers, dof, frames, seed, masks,
-          config_file, accept, max_retries, no_progress):
+          config_file, accept, cache_dir, max_retries, no_progress):
     """Track many sessions (folders, folders of sessions) into OUT_ROOT, one Ray task each.
 
     Each SESSION is a session folder or a folder whose subfolders are sessions. Every session is
@@ -101,7 +104,7 @@ def batch(sessions, out_root, address, workers, strategy, particles, layers, dof
         if max_retries is not None:
             opts["max_retries"] = max_retries
         result = run_batch(items, out_root, cfg, frames=frames, options=BatchOptions(**opts), on_progress=bars,
-                           accept=accept)
+                           accept=accept, cache_root=cache_dir)
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from exc
     finally:
