@@ -376,3 +376,172 @@ def breakdown_kernel(stage, wv, part_ranges, tri, part_tris, edges, et0, et1, ef
                 pb, pfb = _count_bits(rmin, rmax, bits[c], rowbits, wlo, whi)
                 out[p, c, 0] = pb
                 out[p, c, 1] = pfb
+
+
+# --- incremental rendering: static parts once per group, moving parts per pose ---------------
+#
+# In a partitioned layer only the parts below the sampled partition move. Poses that share the
+# values of every other DOF (one "group") share the world vertices of the static parts, hence
+# their spans and bit rows. Per (group, camera) the static parts are rendered once into bit
+# rows and counted; per pose only the moving parts are rendered, and only the bits they add
+# (moving & ~static) are counted. The union and the counts are those of the full render.
+
+
+@njit(cache=True, error_model="numpy")
+def _render_parts_into(xyz, parts, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                       K, dist, R, t, W, H, near, uvz, sign, prod, ext, rowbits, wlo, whi):
+    """OR the spans of the parts ``parts (M,)`` of one pose (xyz (3, V) world SoA) in one camera into
+    rowbits (H, NW) uint64 (touched words wlo..whi per row); only those parts' vertices are
+    projected. Returns the touched row range (rmin, rmax) (rmin > rmax: nothing drawn)."""
+    rmin = H
+    rmax = -1
+    ux = uvz[0]
+    uy = uvz[1]
+    z = uvz[2]
+    for i in range(parts.shape[0]):
+        q = parts[i]
+        s = part_ranges[q, 0]
+        e = part_ranges[q, 1]
+        if e <= s:
+            continue
+        project_into(xyz[0, s:e], xyz[1, s:e], xyz[2, s:e], K, dist, R, t, ux[s:e], uy[s:e], z[s:e])
+        ok = True
+        ymin = np.inf
+        ymax = -np.inf
+        for v in range(s, e):
+            if not (z[v] > near):
+                ok = False
+                break
+            yv = uy[v]
+            ymin = min(ymin, yv)
+            ymax = max(ymax, yv)
+        if not ok:
+            continue
+        r0, r1 = fold_edge_extents(ux, uy, tri, part_tris[q, 0], part_tris[q, 1], edges, et0, et1, eflip, edir,
+                                   part_edges[q, 0], part_edges[q, 1], ymin, ymax, H, sign, prod, ext)
+        if r0 <= r1:
+            _or_extents(r0, r1, ext, W, rowbits, wlo, whi)
+            rmin = min(rmin, r0)
+            rmax = max(rmax, r1)
+    return rmin, rmax
+
+
+@njit(cache=True, error_model="numpy")
+def _count_bits_keep(rmin, rmax, bits, rowbits, wlo, whi):
+    """(|S&B|, |S&F&B|) of the bit rows rmin..rmax (as :func:`_count_bits`, without clearing)."""
+    pb = 0
+    pfb = 0
+    for r in range(rmin, rmax + 1):
+        for w in range(wlo[r], whi[r] + 1):
+            m = rowbits[r, w]
+            pb += popcount(m & bits[r, w, 0])
+            pfb += popcount(m & bits[r, w, 1])
+    return pb, pfb
+
+
+@njit(cache=True, error_model="numpy")
+def _count_added_bits(rmin, rmax, bits, rowbits, wlo, whi, base):
+    """(|M&~S&B|, |M&~S&F&B|) of the moving bit rows rowbits over the static rows base (H, NW):
+    the pixels the moving parts add; clears rowbits rmin..rmax."""
+    pb = 0
+    pfb = 0
+    NW = rowbits.shape[1]
+    for r in range(rmin, rmax + 1):
+        for w in range(wlo[r], whi[r] + 1):
+            m = rowbits[r, w] & ~base[r, w]
+            pb += popcount(m & bits[r, w, 0])
+            pfb += popcount(m & bits[r, w, 1])
+            rowbits[r, w] = 0
+        wlo[r] = NW
+        whi[r] = -1
+    return pb, pfb
+
+
+@njit(cache=True, error_model="numpy")
+def _clear_bits(rmin, rmax, rowbits, wlo, whi):
+    NW = rowbits.shape[1]
+    for r in range(rmin, rmax + 1):
+        for w in range(wlo[r], whi[r] + 1):
+            rowbits[r, w] = 0
+        wlo[r] = NW
+        whi[r] = -1
+
+
+@njit(cache=True, error_model="numpy")
+def _split_parts(wv, parts, part_ranges, xyz):
+    """Copy the vertex rows of ``parts`` of wv (V, 3) into the SoA scratch xyz (3, V)."""
+    for i in range(parts.shape[0]):
+        q = parts[i]
+        for v in range(part_ranges[q, 0], part_ranges[q, 1]):
+            xyz[0, v] = wv[v, 0]
+            xyz[1, v] = wv[v, 1]
+            xyz[2, v] = wv[v, 2]
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def silhouette_incremental_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                                  K, dist, R, t, size, near, bits, count_fb, static_parts, moving_parts,
+                                  order, work, n_chunks, out):
+    """out (P, C) int64 errors as :func:`silhouette_edges_kernel`, rendering the static parts once
+    per work item.
+
+    static_parts (S,), moving_parts (M,) int64 part indices (together every part once);
+    order (P,) int64 pose indices sorted by group; work (N, 2) int64 [start, stop) rows of
+    ``order`` of one group each (the first pose of a work item stands for the group's static
+    parts: every pose of a group must have the same static-part vertices). Work items are
+    split over n_chunks parallel chunks, each with its own scratch: static bit rows per
+    camera (C, Hm, NW) and the moving parts' bit rows (Hm, NW).
+    """
+    P = wv.shape[0]
+    V = wv.shape[1]
+    C = K.shape[0]
+    T = tri.shape[0]
+    Hm = bits.shape[1]
+    NW = bits.shape[2]
+    E = edges.shape[0]
+    N = work.shape[0]
+    xyz = np.empty((n_chunks, 3, V))
+    uvz = np.empty((n_chunks, 3, V))
+    sign = np.zeros((n_chunks, T + 1))
+    prod = np.empty((n_chunks, max(E, 1)))
+    ext = np.empty((n_chunks, 2, Hm))
+    sbits = np.zeros((n_chunks, C, Hm, NW), np.uint64)
+    swlo = np.full((n_chunks, C, Hm), NW, np.int64)
+    swhi = np.full((n_chunks, C, Hm), -1, np.int64)
+    srange = np.empty((n_chunks, C, 2), np.int64)
+    scount = np.empty((n_chunks, C, 2), np.int64)
+    mbits = np.zeros((n_chunks, Hm, NW), np.uint64)
+    mwlo = np.full((n_chunks, Hm), NW, np.int64)
+    mwhi = np.full((n_chunks, Hm), -1, np.int64)
+    for k in prange(n_chunks):
+        lo = (k * N) // n_chunks
+        hi = ((k + 1) * N) // n_chunks
+        for j in range(lo, hi):
+            a = work[j, 0]
+            b = work[j, 1]
+            if b <= a:
+                continue
+            rep = order[a]
+            _split_parts(wv[rep], static_parts, part_ranges, xyz[k])
+            for c in range(C):
+                r0, r1 = _render_parts_into(xyz[k], static_parts, part_ranges, tri, part_tris, edges, et0, et1,
+                                            eflip, edir, part_edges, K[c], dist[c], R[c], t[c], size[c, 0],
+                                            size[c, 1], near, uvz[k], sign[k], prod[k], ext[k], sbits[k, c],
+                                            swlo[k, c], swhi[k, c])
+                srange[k, c, 0] = r0
+                srange[k, c, 1] = r1
+                pb, pfb = _count_bits_keep(r0, r1, bits[c], sbits[k, c], swlo[k, c], swhi[k, c])
+                scount[k, c, 0] = pb
+                scount[k, c, 1] = pfb
+            for i in range(a, b):
+                p = order[i]
+                _split_parts(wv[p], moving_parts, part_ranges, xyz[k])
+                for c in range(C):
+                    r0, r1 = _render_parts_into(xyz[k], moving_parts, part_ranges, tri, part_tris, edges, et0,
+                                                et1, eflip, edir, part_edges, K[c], dist[c], R[c], t[c],
+                                                size[c, 0], size[c, 1], near, uvz[k], sign[k], prod[k], ext[k],
+                                                mbits[k], mwlo[k], mwhi[k])
+                    pb, pfb = _count_added_bits(r0, r1, bits[c], mbits[k], mwlo[k], mwhi[k], sbits[k, c])
+                    out[p, c] = (scount[k, c, 0] + pb) + count_fb[c] - 2 * (scount[k, c, 1] + pfb)
+            for c in range(C):
+                _clear_bits(srange[k, c, 0], srange[k, c, 1], sbits[k, c], swlo[k, c], swhi[k, c])

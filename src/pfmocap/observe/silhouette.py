@@ -199,6 +199,90 @@ def silhouette_errors(world_vertices, part_ranges, cams, obs: ObservationFrame,
     return out
 
 
+def work_items(groups, n_chunks: int) -> tuple[np.ndarray, np.ndarray]:
+    """Poses sorted by group and the work items of :func:`silhouette_errors_incremental`.
+
+    Parameters
+    ----------
+    groups : (P,) int group label of every pose.
+    n_chunks : parallel chunks; a group larger than ``ceil(P / n_chunks)`` poses is split into
+        several work items (each renders the group's static parts once) so chunks stay balanced.
+
+    Returns
+    -------
+    order : (P,) int64 pose indices, grouped (stable). work : (N, 2) int64 [start, stop) rows
+    of ``order``, one group each.
+    """
+    g = np.asarray(groups)
+    P = g.shape[0]
+    order = np.argsort(g, kind="stable").astype(np.int64)
+    if P == 0:
+        return order, np.zeros((0, 2), np.int64)
+    gs = g[order]
+    starts = np.flatnonzero(np.r_[True, gs[1:] != gs[:-1]])
+    stops = np.r_[starts[1:], P]
+    piece = max(1, -(-P // max(1, int(n_chunks))))
+    items = [(a, min(a + piece, b)) for s, b in zip(starts, stops) for a in range(s, b, piece)]
+    return order, np.asarray(items, np.int64).reshape(-1, 2)
+
+
+def silhouette_errors_incremental(world_vertices, part_ranges, cams, obs: ObservationFrame, moving_parts,
+                                  groups, near: float = DEFAULT_NEAR, *, topology: PartTopology | None = None,
+                                  triangles=None, check: bool = False) -> np.ndarray:
+    """:func:`silhouette_errors` of poses that differ only in a few parts within each group.
+
+    The parts not in ``moving_parts`` are rendered once per group (from the group's first
+    pose) and camera into bit rows, the moving parts once per pose; the errors equal those
+    of the full render exactly (the same spans, ORed and counted once).
+
+    Parameters
+    ----------
+    world_vertices : (P, V, 3) float posed vertices, metres.
+    part_ranges : (Q, 2) int [start, stop) vertex rows of each convex part.
+    cams : CameraArrays or CameraRig, C cameras at full resolution (scaled to ``obs.scale``).
+    obs : ObservationFrame of the current frame.
+    moving_parts : (M,) int part indices rendered per pose (any subset of 0..Q-1).
+    groups : (P,) int group labels: the CALLER guarantees that poses with the same label have
+        identical vertices in every part not in ``moving_parts`` (``check=True`` verifies it).
+    topology, triangles : as :func:`silhouette_errors` (one of them is required).
+
+    Returns
+    -------
+    (P, C) int64 errors.
+    """
+    from pfmocap.observe import _kernels
+
+    cs = _check_obs(as_camera_arrays(cams), obs)
+    wv = np.ascontiguousarray(check_array("world_vertices", world_vertices, (None, None, 3), "fiu"),
+                              dtype=np.float64)
+    pr = check_part_ranges(part_ranges, wv.shape[1])
+    P, Q = wv.shape[0], pr.shape[0]
+    topo = resolve_topology(topology, triangles, pr, wv.shape[1])
+    if topo is None:
+        raise ShapeError("silhouette_errors_incremental: needs topology= or triangles=")
+    mv = np.asarray(moving_parts)
+    mv = np.unique(check_array("moving_parts", mv if mv.size else mv.astype(np.int64), (None,), "iu")
+                   .astype(np.int64))
+    if mv.size and (mv[0] < 0 or mv[-1] >= Q):
+        raise ShapeError(f"moving_parts: part indices must lie in [0, {Q})")
+    g = check_array("groups", groups, (P,), "iu")
+    st = np.setdiff1d(np.arange(Q, dtype=np.int64), mv)
+    out = np.zeros((P, cs.n), np.int64)
+    if P == 0:
+        return out
+    order, work = work_items(g, _n_chunks(P))
+    if check:
+        rows = np.concatenate([np.arange(*pr[q]) for q in st]) if st.size else np.zeros(0, np.int64)
+        _, inv, = np.unique(g, return_inverse=True)
+        first = order[np.searchsorted(inv[order], inv)]  # the first pose of each pose's group
+        if not np.array_equal(wv[:, rows], wv[first][:, rows]):
+            raise ShapeError("groups: poses of one group differ in a static part's vertices")
+    _kernels.silhouette_incremental_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size,
+                                           float(near), obs.bits, obs.count_fb, st, mv, order, work,
+                                           min(_n_chunks(P), max(1, len(work))), out)
+    return out
+
+
 def dense_errors(masks, obs: ObservationFrame) -> np.ndarray:
     """COUNT((M XOR F) AND B) of dense silhouettes ``masks (P, C, H, W)`` -> (P, C) int64."""
     m = check_array("masks", masks, (None, obs.n_cameras, None, None), "b")
