@@ -26,7 +26,13 @@ from pfmocap.errors import ConfigError, PfmocapError, ShapeError, check_array
 
 ScoreFn = Callable[[np.ndarray], np.ndarray]
 """``score_fn(poses (P, D)) -> errors (P,)`` (or terms (P, K) with ``score_fn.term_weights``):
->= 0, lower is better, deterministic."""
+>= 0, lower is better, deterministic.
+
+The ``moving`` protocol (optional): a score function with the attribute ``accepts_moving =
+True`` is also called as ``score_fn(poses, moving=dofs)`` where ``dofs (k,) int`` are the only
+DOFs in which each pose of the batch differs from the resampled ancestor it was diffused
+from (a partitioned layer: the partition's DOFs). It is a hint for speed (e.g. rendering the
+unmoved body parts once per ancestor); the errors must not depend on it."""
 
 
 def primary_errors(errors: np.ndarray) -> np.ndarray:
@@ -309,12 +315,17 @@ class CountingScore:
     def remaining(self) -> int | float:
         return float("inf") if self.budget is None else self.budget - self.used
 
-    def __call__(self, poses: np.ndarray) -> np.ndarray:
+    def __call__(self, poses: np.ndarray, moving: np.ndarray | None = None) -> np.ndarray:
+        """``moving``: the DOFs this batch changed from its resampled ancestors (see
+        :data:`ScoreFn`); passed on only to a score function with ``accepts_moving = True``."""
         poses = check_array("poses", poses, (None, self.dim), "f")
         n = poses.shape[0]
         if self.budget is not None and self.used + n > self.budget:
             raise BudgetError(f"score budget exceeded: {self.used} used + {n} requested > {self.budget}")
-        e = np.asarray(self.score_fn(poses), dtype=float)
+        if moving is not None and getattr(self.score_fn, "accepts_moving", False):
+            e = np.asarray(self.score_fn(poses, moving=moving), dtype=float)
+        else:
+            e = np.asarray(self.score_fn(poses), dtype=float)
         want = (n,) if self.term_weights is None else (n, len(self.term_weights))
         if e.shape != want:
             raise ScoreError(f"score_fn returned shape {e.shape} for {n} poses; expected {want}")

@@ -221,7 +221,8 @@ class _Run:
         self.free = space.free_dofs()
 
     def evaluate(self, poses, stage, partition, dofs):
-        e = self.score(poses)
+        # every pose differs from its resampled ancestor in ``dofs`` only (the moving hint)
+        e = self.score(poses, moving=None if len(dofs) == len(self.free) else dofs)
         lw = weigh(e, self.cfg.beta, self.cfg.target_ess, self.score.term_weights)
         sig = self.space.sigma[dofs]
         ok = sig > 0
