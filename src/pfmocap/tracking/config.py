@@ -71,6 +71,33 @@ class OutputConfig:
             raise ConfigError("output.overlay_every must be >= 0")
 
 
+@dataclass(frozen=True)
+class EngineConfig:
+    """How the likelihood is computed (speed; ``device`` and ``incremental`` never change a result).
+
+    ``device``: ``cpu`` (numba kernels) or ``cuda`` (numba-cuda kernels, the same integer
+    errors; needs a CUDA GPU). ``incremental``: in layers that move only some body parts (the
+    sampler's ``moving`` hint), render the other parts once per group of poses that share
+    them, exactly (used when the groups number at most ``max_group_fraction`` of the poses).
+    ``torso_scale``: layers that move only torso DOFs (the hierarchical torso stage, ``ps``'s
+    torso partitions) are scored on masks downsampled by 1, 2 or 4 (coarse-to-fine; limbs and
+    all-DOF layers stay at ``likelihood.scale``).
+    """
+
+    device: Literal["cpu", "cuda"] = "cpu"
+    incremental: bool = True
+    max_group_fraction: float = 0.5
+    torso_scale: int = 1
+
+    def __post_init__(self):
+        if self.device not in ("cpu", "cuda"):
+            raise ConfigError(f"engine.device: must be 'cpu' or 'cuda', got {self.device!r}")
+        if not 0.0 < self.max_group_fraction <= 1.0:
+            raise ConfigError(f"engine.max_group_fraction: must be in (0, 1], got {self.max_group_fraction}")
+        if self.torso_scale not in (1, 2, 4):
+            raise ConfigError(f"engine.torso_scale: must be 1, 2 or 4, got {self.torso_scale}")
+
+
 #: The hierarchical strategy as tuned on silhouettes (synthetic humaneva-walk, 40 frames; the
 #: library defaults were tuned on a toy problem): a short covariance-scaled torso stage (the
 #: paper's choice) leaves more particles for the limb pipelines. Measured: torso_layers 6 /
@@ -104,6 +131,7 @@ class TrackConfig:
     apf: ApfConfig = field(default_factory=ApfConfig)
     ps: PsConfig = field(default_factory=PsConfig)
     hierarchical: HierarchicalConfig = field(default_factory=lambda: TRACKER_HIERARCHICAL)
+    engine: EngineConfig = field(default_factory=EngineConfig)
 
     def __post_init__(self):
         if self.particles < 1 or self.layers < 1 or self.chunk < 1:

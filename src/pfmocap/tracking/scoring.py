@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -23,7 +24,7 @@ from pfmocap.body.skeleton import Skeleton
 from pfmocap.body.surface import BodyMesh, build_mesh, posed_vertices
 from pfmocap.cameras.arrays import CameraArrays
 from pfmocap.errors import check_array
-from pfmocap.observe.silhouette import ObservationFrame, silhouette_errors
+from pfmocap.observe.silhouette import ObservationFrame, silhouette_errors, silhouette_errors_incremental
 from pfmocap.render.spans import PartTopology, render_masks
 
 if TYPE_CHECKING:
@@ -59,6 +60,23 @@ class BodyModel:
         """(P, D) poses -> (P, 15, 3) evaluation joints (model frame)."""
         return joint_positions(self.skeleton, self.size, self.transforms(poses))
 
+    @cached_property
+    def dof_parts(self) -> np.ndarray:
+        """(D, Q) bool: the convex parts whose world vertices depend on each active DOF (the parts
+        of the DOF's bone and of every bone below it)."""
+        sk = self.skeleton
+        B = sk.n_bones
+        below = np.eye(B, dtype=bool)  # below[a, b]: bone b is a or a descendant of a
+        for b in range(B):
+            a = int(sk.parents[b])
+            while a >= 0:
+                below[a, b] = True
+                a = int(sk.parents[a])
+        bone = np.asarray(sk.full_dof_bone)[np.asarray(sk.active)]
+        out = below[bone][:, np.asarray(self.mesh.part_bone)]
+        out.setflags(write=False)
+        return out
+
     def masks(self, pose: np.ndarray, cams: CameraArrays) -> np.ndarray:
         """(D,) pose -> (C, H, W) bool silhouettes (the fast path's coverage rule)."""
         return render_masks(self.vertices(np.asarray(pose)[None]), self.mesh.part_ranges, cams,
@@ -77,34 +95,125 @@ class SilhouetteScore:
         The frame's prepared foreground / blocking masks.
     chunk : int
         Poses per kernel call (bounds the (chunk, V, 3) vertex buffer).
+    engine : EngineConfig
+        Device, incremental rendering, coarse torso layers (default: ``EngineConfig()``).
+    coarse_obs : ObservationFrame, optional
+        The same frame at ``engine.torso_scale`` (built from ``obs`` 's masks when needed:
+        pass the full-resolution one to avoid a second downsampling of coarse masks).
+
+    Accepts the sampler's ``moving`` hint (:data:`pfmocap.sampling.state.ScoreFn`): when the
+    moving DOFs leave some body parts in place, the poses are grouped by the values of the
+    DOFs those parts depend on and the static parts are rendered once per group
+    (:func:`pfmocap.observe.silhouette.silhouette_errors_incremental`, exactly the full
+    render's errors); layers that move only torso DOFs are scored at ``engine.torso_scale``.
     """
 
+    accepts_moving = True
+
     def __init__(self, body: BodyModel, cams: CameraArrays, obs: ObservationFrame,
-                 chunk: int = 4096, near: float | None = None):
+                 chunk: int = 4096, near: float | None = None, engine=None,
+                 coarse_obs: ObservationFrame | None = None, torso_dofs=None):
+        from pfmocap.tracking.config import EngineConfig
+
         self.body = body
         self.cams = cams
         self.obs = obs
         self.chunk = int(chunk)
         self.near = near
+        self.engine = EngineConfig() if engine is None else engine
+        self.coarse_obs = coarse_obs
+        self.torso_dofs = None if torso_dofs is None else np.asarray(torso_dofs, np.int64)
         self.calls = 0
         self.evaluations = 0
+        self.incremental_calls = 0
+        self.seconds = {"fk": 0.0, "render": 0.0}
+        self._gpu = None
 
-    def per_camera(self, poses: np.ndarray) -> np.ndarray:
-        """(P, D) poses -> (P, C) int64 errors."""
+    def observation_for(self, moving) -> ObservationFrame:
+        """The observation a batch with this ``moving`` hint is scored on (coarse for torso layers)."""
+        s = self.engine.torso_scale
+        if (s == self.obs.scale or moving is None or self.torso_dofs is None
+                or not np.all(np.isin(moving, self.torso_dofs))):
+            return self.obs
+        if s < self.obs.scale:
+            return self.obs
+        if self.coarse_obs is None or self.coarse_obs.scale != s:
+            import dataclasses
+
+            # from the masks at hand (the tracker passes one built from the full-resolution masks)
+            built = ObservationFrame.build(self.obs.fg, self.obs.block, scale=s // self.obs.scale)
+            self.coarse_obs = dataclasses.replace(built, scale=s)
+        return self.coarse_obs
+
+    def _groups(self, poses: np.ndarray, moving) -> tuple[np.ndarray, np.ndarray] | None:
+        """(moving parts, group labels) for the incremental path, or None (render everything)."""
+        if moving is None or not self.engine.incremental:
+            return None
+        dp = self.body.dof_parts
+        mv = np.zeros(dp.shape[0], bool)
+        mv[np.asarray(moving, np.int64)] = True
+        mparts = np.any(dp[mv], axis=0)
+        if mparts.all():
+            return None
+        # the poses' static parts are equal where the DOFs they depend on are equal (bitwise)
+        key = np.flatnonzero(~mv & np.any(dp[:, ~mparts], axis=1))
+        rows = np.ascontiguousarray(poses[:, key]).view(np.dtype((np.void, 8 * max(len(key), 1))))
+        if len(key) == 0:
+            labels = np.zeros(len(poses), np.int64)
+        else:
+            _, labels = np.unique(rows.ravel(), return_inverse=True)
+        if labels.max(initial=0) + 1 > self.engine.max_group_fraction * len(poses):
+            return None
+        return np.flatnonzero(mparts), labels.astype(np.int64)
+
+    def per_camera(self, poses: np.ndarray, moving=None) -> np.ndarray:
+        """(P, D) poses -> (P, C) int64 errors (``moving``: see the class docstring)."""
+        import time
+
         poses = check_array("poses", poses, (None, self.body.skeleton.n_dofs), "f")
+        obs = self.observation_for(moving)
         out = np.empty((poses.shape[0], self.cams.n), np.int64)
         kw = {} if self.near is None else {"near": self.near}
-        for s in range(0, poses.shape[0], self.chunk):
-            wv = self.body.vertices(poses[s:s + self.chunk])
-            out[s:s + self.chunk] = silhouette_errors(wv, self.body.mesh.part_ranges, self.cams,
-                                                      self.obs, topology=self.body.topology, **kw)
+        if self.engine.device == "cuda":
+            out[:] = self._gpu_errors(poses, obs)
+        else:
+            for s in range(0, poses.shape[0], self.chunk):
+                p = poses[s:s + self.chunk]
+                t0 = time.perf_counter()
+                wv = self.body.vertices(p)
+                t1 = time.perf_counter()
+                grp = self._groups(p, moving)
+                if grp is None:
+                    out[s:s + self.chunk] = silhouette_errors(wv, self.body.mesh.part_ranges, self.cams, obs,
+                                                              topology=self.body.topology, **kw)
+                else:
+                    self.incremental_calls += 1
+                    out[s:s + self.chunk] = silhouette_errors_incremental(
+                        wv, self.body.mesh.part_ranges, self.cams, obs, grp[0], grp[1],
+                        topology=self.body.topology, **kw)
+                self.seconds["fk"] += t1 - t0
+                self.seconds["render"] += time.perf_counter() - t1
         self.calls += 1
         self.evaluations += poses.shape[0]
         return out
 
-    def __call__(self, poses: np.ndarray) -> np.ndarray:
+    def _gpu_errors(self, poses: np.ndarray, obs: ObservationFrame) -> np.ndarray:
+        from pfmocap.observe.silhouette import DEFAULT_NEAR
+        from pfmocap.tracking.gpu import CudaLikelihood
+
+        key = obs.scale
+        if self._gpu is None:
+            self._gpu = {}
+        g = self._gpu.get(key)
+        if g is None:
+            g = self._gpu[key] = CudaLikelihood(self.body, self.cams.scaled(obs.scale),
+                                                DEFAULT_NEAR if self.near is None else self.near)
+        g.set_observation(obs)
+        return g.errors(poses)
+
+    def __call__(self, poses: np.ndarray, moving=None) -> np.ndarray:
         """(P, D) poses -> (P,) float errors (pixels, summed over cameras)."""
-        return self.per_camera(poses).sum(axis=1).astype(np.float64)
+        return self.per_camera(poses, moving).sum(axis=1).astype(np.float64)
 
 
 class PostureAnchor:
@@ -143,9 +252,12 @@ class PostureAnchor:
         d = np.linalg.norm(J[:, self.known] - J[:, :1] - self.rel, axis=2)
         return self.px_per_m * np.maximum(d - self.free_m, 0.0).sum(axis=1)
 
-    def __call__(self, poses: np.ndarray) -> np.ndarray:
-        """(P, D) poses -> (P,) float errors (pixels)."""
-        return self.score(poses) + self.penalty(poses)
+    accepts_moving = True
+
+    def __call__(self, poses: np.ndarray, moving=None) -> np.ndarray:
+        """(P, D) poses -> (P,) float errors (pixels; the prior scaled to the observation used)."""
+        s = self.score.observation_for(moving).scale / self.score.obs.scale
+        return self.score(poses, moving) + self.penalty(poses) / (s * s)
 
 
 def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,

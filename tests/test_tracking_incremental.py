@@ -1,0 +1,138 @@
+"""The score's ``moving`` hint: incremental rendering in partitioned layers gives exactly the
+full render's errors; the sampler passes the hint; coarse torso layers."""
+
+import numpy as np
+import pytest
+
+from pfmocap.body import BodySize, make_skeleton
+from pfmocap.errors import ConfigError
+from pfmocap.observe import ObservationFrame
+from pfmocap.render.synthetic import ring_rig
+from pfmocap.sampling.state import CountingScore
+from pfmocap.tracking.config import EngineConfig
+from pfmocap.tracking.scoring import BodyModel, PostureAnchor, SilhouetteScore
+
+
+@pytest.fixture(scope="module")
+def world():
+    sk = make_skeleton("reduced")
+    body = BodyModel.build(sk, BodySize.from_height(1.72))
+    cams = ring_rig(3, size=(120, 90), focal=140.0, rng=np.random.default_rng(2))
+    rng = np.random.default_rng(5)
+    std = np.asarray(sk.std_per_frame(25.0))
+    base = np.clip(np.array(sk.default, float) + rng.normal(0, 3 * std), sk.lower, sk.upper)
+    fg = body.masks(base, cams)
+    fg[:, 10:30, 10:40] ^= True
+    return sk, body, cams, ObservationFrame.build(fg), base, std
+
+
+def _layer(rng, sk, base, std, dofs, n_ancestors=4, n=24):
+    """A partitioned layer: n poses resampled from n_ancestors, diffused on ``dofs`` only."""
+    anc = np.clip(base + rng.normal(0, 3 * std, (n_ancestors, len(base))), sk.lower, sk.upper)
+    poses = anc[rng.integers(0, n_ancestors, n)]
+    poses[:, dofs] += rng.normal(0, 3 * std[dofs], (n, len(dofs)))
+    return np.clip(poses, sk.lower, sk.upper)
+
+
+def test_dof_parts_follow_the_tree(world):
+    sk, body, *_ = world
+    dp = body.dof_parts
+    names = body.mesh.part_names
+    assert dp.shape == (sk.n_dofs, len(names))
+    assert dp[sk.dof_index("root_tx")].all()  # the root moves everything
+    knee = next(d for d in range(sk.n_dofs) if sk.dof_names[d].startswith("l_shank") or "l_knee" in sk.dof_names[d])
+    moved = {names[q] for q in np.flatnonzero(dp[knee])}
+    assert moved and all(n.startswith("l_") for n in moved)
+    assert not any("thigh" in n for n in moved)
+
+
+@pytest.mark.parametrize("partition", ["l_thigh", "r_upper_arm", "l_forearm", "head", "root"])
+def test_moving_hint_gives_the_full_errors(world, partition):
+    sk, body, cams, obs, base, std = world
+    dofs = dict(sk.partitions)[partition]
+    rng = np.random.default_rng(len(partition))
+    poses = _layer(rng, sk, base, std, dofs)
+    score = SilhouetteScore(body, cams, obs, engine=EngineConfig(max_group_fraction=1.0))
+    full = score.per_camera(poses)
+    inc = score.per_camera(poses, moving=dofs)
+    np.testing.assert_array_equal(inc, full)
+    if partition != "root":
+        assert score.incremental_calls == 1  # the incremental path actually ran
+    # a false hint (moving DOFs that did not move) is still exact: grouping is by value
+    np.testing.assert_array_equal(score.per_camera(poses, moving=dict(sk.partitions)["r_foot"]), full)
+    off = SilhouetteScore(body, cams, obs, engine=EngineConfig(incremental=False))
+    np.testing.assert_array_equal(off.per_camera(poses, moving=dofs), full)
+    assert off.incremental_calls == 0
+
+
+def test_counting_score_passes_the_hint_only_when_accepted(world):
+    sk, body, cams, obs, base, std = world
+    seen = []
+
+    def plain(p):
+        return np.zeros(len(p))
+
+    class Hinted:
+        accepts_moving = True
+
+        def __call__(self, p, moving=None):
+            seen.append(moving)
+            return np.zeros(len(p))
+
+    d = np.array([3, 4])
+    CountingScore(plain, sk.n_dofs)(base[None], moving=d)  # no TypeError
+    CountingScore(Hinted(), sk.n_dofs)(base[None], moving=d)
+    CountingScore(Hinted(), sk.n_dofs)(base[None])
+    assert seen[0] is d and seen[1] is None
+
+
+def test_strategies_pass_partition_dofs(world):
+    from pfmocap.sampling.state import ParticleSet
+    from pfmocap.sampling.strategies import make_strategy
+    from pfmocap.tracking.tracker import search_space
+
+    sk, body, cams, obs, base, std = world
+    space = search_space(sk, 25.0)
+    seen = []
+
+    class Spy:
+        accepts_moving = True
+
+        def __call__(self, p, moving=None):
+            seen.append(None if moving is None else tuple(np.asarray(moving).tolist()))
+            return np.abs(p - base).sum(axis=1)
+
+    state = ParticleSet.uniform(np.repeat(base[None], 40, axis=0))
+    make_strategy("hierarchical", budget=1200).step(np.random.default_rng(0), state, Spy(), space)
+    parts = {tuple(idx.tolist()) for _, idx in sk.partitions}
+    hinted = [m for m in seen if m is not None]
+    assert hinted and any(m in parts for m in hinted)
+    make_strategy("apf", budget=400, layers=4).step(np.random.default_rng(0), state, Spy(), space)
+    assert seen[-4:] == [None] * 4  # all-DOF layers: no hint
+
+
+def test_coarse_torso_layers(world):
+    sk, body, cams, obs, base, std = world
+    h = sk.hierarchy
+    torso = np.concatenate([dict(sk.partitions)[p] for p in h.torso_partitions])
+    score = SilhouetteScore(body, cams, obs, engine=EngineConfig(torso_scale=2), torso_dofs=torso)
+    assert score.observation_for(dict(sk.partitions)["root"]).scale == 2
+    assert score.observation_for(dict(sk.partitions)["l_thigh"]).scale == 1
+    assert score.observation_for(None).scale == 1
+    rng = np.random.default_rng(0)
+    poses = _layer(rng, sk, base, std, dict(sk.partitions)["root"])
+    coarse = score.per_camera(poses, moving=dict(sk.partitions)["root"])
+    want = SilhouetteScore(body, cams, ObservationFrame.build(obs.fg, scale=2)).per_camera(poses)
+    np.testing.assert_array_equal(coarse, want)
+    anchor = PostureAnchor(score, body.joints(base[None])[0], 1.0, 0.05)
+    e_c = anchor(poses, moving=dict(sk.partitions)["root"])
+    assert np.allclose(e_c, coarse.sum(axis=1) + anchor.penalty(poses) / 4)
+
+
+def test_engine_config_validation():
+    with pytest.raises(ConfigError):
+        EngineConfig(device="tpu")
+    with pytest.raises(ConfigError):
+        EngineConfig(torso_scale=3)
+    with pytest.raises(ConfigError):
+        EngineConfig(max_group_fraction=0)
