@@ -10,7 +10,7 @@ from pfmocap.observe import ObservationFrame
 from pfmocap.render.synthetic import ring_rig
 from pfmocap.sampling.state import CountingScore
 from pfmocap.tracking.config import EngineConfig
-from pfmocap.tracking.scoring import BodyModel, PostureAnchor, SilhouetteScore
+from pfmocap.tracking.scoring import BodyModel, PostureAnchor, SilhouetteScore, torso_dofs
 
 
 @pytest.fixture(scope="module")
@@ -113,16 +113,18 @@ def test_strategies_pass_partition_dofs(world):
 
 def test_coarse_torso_layers(world):
     sk, body, cams, obs, base, std = world
-    h = sk.hierarchy
-    torso = np.concatenate([dict(sk.partitions)[p] for p in h.torso_partitions])
-    score = SilhouetteScore(body, cams, obs, engine=EngineConfig(torso_scale=2), torso_dofs=torso)
+    torso = torso_dofs(sk)
+    assert set(dict(sk.partitions)["root"]) <= set(torso.tolist())
+    assert not set(dict(sk.partitions)["l_thigh"]) & set(torso.tolist())
+    coarse_obs = ObservationFrame.build(obs.fg, scale=2)
+    score = SilhouetteScore(body, cams, obs, coarse_obs=coarse_obs, torso_dofs=torso)
     assert score.observation_for(dict(sk.partitions)["root"]).scale == 2
     assert score.observation_for(dict(sk.partitions)["l_thigh"]).scale == 1
     assert score.observation_for(None).scale == 1
     rng = np.random.default_rng(0)
     poses = _layer(rng, sk, base, std, dict(sk.partitions)["root"])
     coarse = score.per_camera(poses, moving=dict(sk.partitions)["root"])
-    want = SilhouetteScore(body, cams, ObservationFrame.build(obs.fg, scale=2)).per_camera(poses)
+    want = SilhouetteScore(body, cams, coarse_obs).per_camera(poses)
     np.testing.assert_array_equal(coarse, want)
     anchor = PostureAnchor(score, body.joints(base[None])[0], 1.0, 0.05)
     e_c = anchor(poses, moving=dict(sk.partitions)["root"])

@@ -52,6 +52,95 @@ def _body(rng: np.random.Generator, n_particles: int):
     return wv, wt, np.asarray(mesh.part_ranges), np.asarray(mesh.triangles), label
 
 
+def limb_layer(rng: np.random.Generator, cams, particles: int, ancestors: int, partition: str = "l_thigh"):
+    """A partitioned layer of the tracker: ``particles`` poses resampled from ``ancestors`` poses
+    and diffused on one limb partition's DOFs; with the body, the observation's masks and the DOFs.
+
+    Returns (body (BodyModel), poses (P, D), truth pose (D,), moving dofs (k,)).
+    """
+    from pfmocap.body import BodySize, make_skeleton
+    from pfmocap.tracking.scoring import BodyModel
+
+    sk = make_skeleton("reduced")
+    body = BodyModel.build(sk, BodySize.from_height(1.75))
+    base = np.array(sk.default, dtype=float)
+    z0 = body.vertices(base[None])[0, :, 2].min()
+    base[list(sk.dof_names).index("root_tz")] -= z0
+    std = np.asarray(sk.std_per_frame(25.0))
+    truth = np.clip(base + rng.normal(0, 3 * std), sk.lower, sk.upper)
+    anc = np.clip(truth + rng.normal(0, 2 * std, (ancestors, len(base))), sk.lower, sk.upper)
+    poses = anc[rng.integers(0, ancestors, particles)]
+    dofs = dict(sk.partitions)[partition]
+    poses[:, dofs] += rng.normal(0, 2 * std[dofs], (particles, len(dofs)))
+    return body, np.clip(poses, sk.lower, sk.upper), truth, dofs
+
+
+def run_layers(particles: int = 800, layers: int = 10, repeats: int = 3, size=(656, 490), threads=(1, 2),
+               seed: int = 0, ancestor_fraction: float = 0.25, partition: str = "l_thigh") -> dict:
+    """The tracker's score on one moving-limb layer: full render vs incremental (static parts once per
+    ancestor) vs coarse masks (1/2, 1/4); FK + posing timed apart. Microseconds per render."""
+    import numba
+
+    from pfmocap.observe.silhouette import ObservationFrame
+    from pfmocap.render.synthetic import ring_rig
+    from pfmocap.tracking.config import EngineConfig
+    from pfmocap.tracking.scoring import SilhouetteScore
+
+    rng = np.random.default_rng(seed)
+    cams = ring_rig(4, radius=3.7, height=1.6, size=size, focal=760.0 * size[0] / 656, rng=rng)
+    n_anc = max(1, round(ancestor_fraction * particles))
+    body, poses, truth, dofs = limb_layer(rng, cams, particles, n_anc, partition)
+    fg = body.masks(truth, cams)
+    obs = {s: ObservationFrame.build(fg, scale=s) for s in (1, 2, 4)}
+    full_eng = EngineConfig(incremental=False)
+    inc_eng = EngineConfig(incremental=True, max_group_fraction=1.0)
+    score = {"full": SilhouetteScore(body, cams, obs[1], engine=full_eng),
+             "incremental": SilhouetteScore(body, cams, obs[1], engine=inc_eng),
+             "coarse 1/2": SilhouetteScore(body, cams, obs[2], engine=full_eng),
+             "coarse 1/4": SilhouetteScore(body, cams, obs[4], engine=full_eng),
+             "incremental 1/2": SilhouetteScore(body, cams, obs[2], engine=inc_eng)}
+    wv = body.vertices(poses)
+    t0 = time.perf_counter()
+    for sc in score.values():
+        sc.per_camera(poses[:4], moving=dofs)  # compile / cache load
+    compile_s = time.perf_counter() - t0
+    C = cams.n
+    renders = particles * layers * C
+    out: dict = {"particles": particles, "layers": layers, "cameras": C, "size": list(size), "renders": renders,
+                 "partition": partition, "moving_parts": int(body.dof_parts[dofs].any(axis=0).sum()),
+                 "parts": int(body.dof_parts.shape[1]), "ancestors": n_anc, "compile_or_cache_load_s": compile_s}
+    full = score["full"].per_camera(poses, moving=dofs)
+    inc = score["incremental"].per_camera(poses, moving=dofs)
+    out["incremental_equals_full"] = bool(np.array_equal(full, inc))
+    out["incremental_2_equals_full_2"] = bool(np.array_equal(score["incremental 1/2"].per_camera(poses, moving=dofs),
+                                                             score["coarse 1/2"].per_camera(poses, moving=dofs)))
+    # FK + posed vertices per pose (the FK stage: not part of the per-render numbers below)
+    out["fk_us_per_pose"] = _median_time(lambda: body.vertices(poses), repeats) / particles * 1e6
+    max_threads = numba.config.NUMBA_NUM_THREADS
+    from pfmocap.observe.silhouette import silhouette_errors, silhouette_errors_incremental
+
+    pr = body.mesh.part_ranges
+    res = {}
+    for n in sorted({min(t, max_threads) for t in threads}):
+        numba.set_num_threads(n)
+        row = {}
+        for name, sc in score.items():
+            if name.startswith("incremental"):
+                def fn(sc=sc):  # grouping (np.unique) included, FK excluded
+                    grp = sc._groups(poses, dofs)
+                    return silhouette_errors_incremental(wv, pr, cams, sc.obs, grp[0], grp[1],
+                                                         topology=body.topology)
+            else:
+                def fn(sc=sc):
+                    return silhouette_errors(wv, pr, cams, sc.obs, topology=body.topology)
+            fn()
+            row[name] = _median_time(lambda fn=fn: [fn() for _ in range(layers)], repeats) / renders * 1e6
+        res[str(n)] = row
+    numba.set_num_threads(max_threads)
+    out["us_per_render"] = res
+    return out
+
+
 def _median_time(fn, repeats: int) -> float:
     ts = []
     for _ in range(repeats):
@@ -162,8 +251,11 @@ def run(particles: int = 800, layers: int = 10, repeats: int = 3, naive_poses: i
 @click.option("--reference-poses", default=1, show_default=True, help="Poses of the reference subset.")
 @click.option("--size", default="656x490", show_default=True, help="Image WIDTHxHEIGHT.")
 @click.option("--breakdown-poses", default=200, show_default=True, help="Poses of the serial breakdown.")
+@click.option("--ancestors", default=0.25, show_default=True,
+              help="Moving-limb layer: distinct ancestors as a fraction of the particles.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def command(particles, layers, repeats, naive_poses, reference_poses, size, breakdown_poses, as_json) -> None:
+def command(particles, layers, repeats, naive_poses, reference_poses, size, breakdown_poses, ancestors,
+            as_json) -> None:
     """Time the silhouette error: reference (dense per-triangle), naive (cv2.fillConvexPoly per
     triangle + XOR), fast (numba, fold edges + bit rows) and the older hull path, 1 vs 2 threads."""
     try:
@@ -171,6 +263,7 @@ def command(particles, layers, repeats, naive_poses, reference_poses, size, brea
     except ValueError:
         raise click.BadParameter(f"expected WIDTHxHEIGHT, got {size!r}", param_hint="--size") from None
     r = run(particles, layers, repeats, naive_poses, reference_poses, (w, h), breakdown_poses=breakdown_poses)
+    r["limb_layer"] = run_layers(particles, layers, repeats, (w, h), ancestor_fraction=ancestors)
     if as_json:
         click.echo(json.dumps(r))
         return
@@ -199,6 +292,18 @@ def command(particles, layers, repeats, naive_poses, reference_poses, size, brea
                f"hull == reference: {'yes' if r['hull_equals_reference_on_subset'] else 'NO'}; "
                f"hull != fast in {r['hull_differs_from_fast_renders']} of {r['renders'] // r['layers']} renders")
     click.echo(f"speedup vs hull path: {r['speedup_vs_hull']:.2f}x; speedup vs naive: {r['speedup_vs_naive']:.0f}x")
+    L = r["limb_layer"]
+    click.echo(f"\nmoving-limb layer (the tracker's score, partition {L['partition']}: {L['moving_parts']} of "
+               f"{L['parts']} parts move; {L['particles']} poses from {L['ancestors']} ancestors; FK excluded, "
+               f"FK + posing {L['fk_us_per_pose']:.1f} us/pose):")
+    names = list(next(iter(L["us_per_render"].values())))
+    click.echo(f"  {'threads':<8}" + "".join(f"{n:>17}" for n in names))
+    for n, row in L["us_per_render"].items():
+        click.echo(f"  {n:<8}" + "".join(f"{row[k]:>14.2f} us" for k in names)
+                   + f"   ({row['full'] / row['incremental']:.2f}x incremental vs full)")
+    click.echo(f"  incremental == full render: {'yes' if L['incremental_equals_full'] else 'NO'} "
+               f"(1/2 scale: {'yes' if L['incremental_2_equals_full_2'] else 'NO'}); naive cv2 per render "
+               f"{r['naive_us_per_render']:.0f} us")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -11,6 +11,7 @@ built once per frame and shared by every score of that frame (:class:`FrameCache
 from __future__ import annotations
 
 import logging
+import time
 
 import numpy as np
 
@@ -106,14 +107,19 @@ class FrameObservation:
         self.frame = int(frame)
         self.scale = int(scale)
         self._fg = None
-        self._silhouette = None
+        self._silhouettes: dict[int, ObservationFrame] = {}
         self._images = None
+        #: seconds spent building this observation: ``io`` (masks read / segmented, images
+        #: read), ``prepare`` (bit rows, prefix sums, downsampled masks)
+        self.seconds = {"io": 0.0, "prepare": 0.0}
 
     @property
     def foreground(self) -> np.ndarray:
         """(C, H, W) bool foreground masks at full resolution."""
         if self._fg is None:
+            t0 = time.perf_counter()
             self._fg = self.source.foreground(self.frame)
+            self.seconds["io"] += time.perf_counter() - t0
         return self._fg
 
     @property
@@ -124,16 +130,29 @@ class FrameObservation:
     @property
     def silhouette(self) -> ObservationFrame:
         """The prepared silhouette observation (downsampled by ``scale``)."""
-        if self._silhouette is None:
-            self._silhouette = ObservationFrame.build(self.foreground, self.blocking, scale=self.scale)
-        return self._silhouette
+        return self.silhouette_at(self.scale)
+
+    def silhouette_at(self, scale: int) -> ObservationFrame:
+        """The prepared silhouette observation downsampled by ``scale`` (coarse-to-fine layers),
+        built from the full-resolution masks on first use and kept (bit rows included)."""
+        scale = int(scale)
+        obs = self._silhouettes.get(scale)
+        if obs is None:
+            fg = self.foreground
+            t0 = time.perf_counter()
+            obs = self._silhouettes[scale] = ObservationFrame.build(fg, self.blocking, scale=scale)
+            obs.bits  # noqa: B018  (the bit rows, once per frame and scale)
+            self.seconds["prepare"] += time.perf_counter() - t0
+        return obs
 
     @property
     def images(self) -> list:
         """The frame's camera images, (H, W, 3) uint8 BGR per camera (read on first use)."""
         if self._images is None:
+            t0 = time.perf_counter()
             s = self.source.session
             self._images = [s.read_frame(cam, self.frame) for cam in s.camera_names]
+            self.seconds["io"] += time.perf_counter() - t0
         return self._images
 
 

@@ -98,14 +98,16 @@ class SilhouetteScore:
     engine : EngineConfig
         Device, incremental rendering, coarse torso layers (default: ``EngineConfig()``).
     coarse_obs : ObservationFrame, optional
-        The same frame at ``engine.torso_scale`` (built from ``obs`` 's masks when needed:
-        pass the full-resolution one to avoid a second downsampling of coarse masks).
+        The same frame downsampled further (coarse-to-fine): layers whose moving DOFs are all
+        ``torso_dofs`` are scored on it. None: every layer on ``obs``.
+    torso_dofs : (k,) int, optional
+        The DOFs of the torso stage (:func:`torso_dofs`).
 
     Accepts the sampler's ``moving`` hint (:data:`pfmocap.sampling.state.ScoreFn`): when the
     moving DOFs leave some body parts in place, the poses are grouped by the values of the
     DOFs those parts depend on and the static parts are rendered once per group
     (:func:`pfmocap.observe.silhouette.silhouette_errors_incremental`, exactly the full
-    render's errors); layers that move only torso DOFs are scored at ``engine.torso_scale``.
+    render's errors); layers that move only torso DOFs are scored on ``coarse_obs``.
     """
 
     accepts_moving = True
@@ -121,28 +123,22 @@ class SilhouetteScore:
         self.chunk = int(chunk)
         self.near = near
         self.engine = EngineConfig() if engine is None else engine
+        if coarse_obs is not None and coarse_obs.scale <= obs.scale:
+            coarse_obs = None
         self.coarse_obs = coarse_obs
         self.torso_dofs = None if torso_dofs is None else np.asarray(torso_dofs, np.int64)
         self.calls = 0
         self.evaluations = 0
         self.incremental_calls = 0
+        #: seconds in this score: ``fk`` (FK + posed vertices), ``render`` (projection, spans, counts)
         self.seconds = {"fk": 0.0, "render": 0.0}
         self._gpu = None
 
     def observation_for(self, moving) -> ObservationFrame:
         """The observation a batch with this ``moving`` hint is scored on (coarse for torso layers)."""
-        s = self.engine.torso_scale
-        if (s == self.obs.scale or moving is None or self.torso_dofs is None
+        if (self.coarse_obs is None or moving is None or self.torso_dofs is None
                 or not np.all(np.isin(moving, self.torso_dofs))):
             return self.obs
-        if s < self.obs.scale:
-            return self.obs
-        if self.coarse_obs is None or self.coarse_obs.scale != s:
-            import dataclasses
-
-            # from the masks at hand (the tracker passes one built from the full-resolution masks)
-            built = ObservationFrame.build(self.obs.fg, self.obs.block, scale=s // self.obs.scale)
-            self.coarse_obs = dataclasses.replace(built, scale=s)
         return self.coarse_obs
 
     def _groups(self, poses: np.ndarray, moving) -> tuple[np.ndarray, np.ndarray] | None:
@@ -260,6 +256,17 @@ class PostureAnchor:
         return self.score(poses, moving) + self.penalty(poses) / (s * s)
 
 
+def torso_dofs(skeleton: Skeleton) -> np.ndarray:
+    """(k,) int: the DOFs the hierarchical torso stage moves (the hierarchy's torso partitions
+    and any DOF no partition covers), sorted."""
+    parts = dict(skeleton.partitions)
+    covered = np.zeros(skeleton.n_dofs, bool)
+    for idx in parts.values():
+        covered[idx] = True
+    torso = [np.asarray(parts[p], np.int64) for p in skeleton.hierarchy.torso if p in parts]
+    return np.union1d(np.concatenate(torso) if torso else np.zeros(0, np.int64), np.flatnonzero(~covered))
+
+
 def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
                config: TrackConfig) -> SilhouetteScore:
     """The score of one frame: ``score_fn(poses (P, D)) -> errors (P,)`` (the tracker's likelihood).
@@ -269,9 +276,13 @@ def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
     body : BodyModel
     cams : CameraArrays, full resolution, model frame
     obs : FrameObservation, the frame's observation (built once per frame)
-    config : TrackConfig (``chunk``, ``likelihood``)
+    config : TrackConfig (``chunk``, ``likelihood``, ``engine``: incremental rendering, the
+        coarse torso layers at ``engine.torso_scale``, the device)
     """
-    return SilhouetteScore(body, cams, obs.silhouette, config.chunk, near=config.likelihood.near)
+    eng = config.engine
+    coarse = obs.silhouette_at(eng.torso_scale) if eng.torso_scale > config.likelihood.scale else None
+    return SilhouetteScore(body, cams, obs.silhouette, config.chunk, near=config.likelihood.near,
+                           engine=eng, coarse_obs=coarse, torso_dofs=torso_dofs(body.skeleton))
 
 
 #: ``factory(body, cams, obs, config) -> score_fn``: what ``Tracker(score_factory=...)`` accepts.

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +52,10 @@ class TrackResult:
     poses : (F, D) float64, model frame
     seconds_per_frame : float, median over the frames tracked in this call (NaN if none)
     resumed_from : int or None, first frame tracked in this call when the run resumed
+    stage_seconds : dict, seconds per stage summed over the frames tracked in this call: ``io``
+        (masks read / segmented), ``prepare`` (bit rows, prefix sums, coarse masks), ``fk``
+        (FK + posed vertices), ``render`` (projection, spans, XOR counts), ``sampling`` (the
+        rest of a frame: resampling, diffusion, weights, the estimate)
     """
 
     out_dir: Path
@@ -60,6 +64,10 @@ class TrackResult:
     poses: np.ndarray
     seconds_per_frame: float
     resumed_from: int | None
+    stage_seconds: dict = field(default_factory=dict)
+
+
+STAGES = ("io", "prepare", "fk", "render", "sampling")
 
 
 def search_space(skeleton, fps: float) -> SearchSpace:
@@ -155,6 +163,7 @@ class Tracker:
             self.body = BodyModel.build(self.skeleton, start.size)
 
         times = []
+        stages = dict.fromkeys(STAGES, 0.0)
         bar = progress_bar(todo, progress, desc="track", unit="frame")
         for frame in bar:
             t0 = time.perf_counter()
@@ -167,6 +176,7 @@ class Tracker:
             score_est = float(score(est[None])[0])
             dt = time.perf_counter() - t0
             times.append(dt)
+            self._account(stages, dt, self.observation(frame), score)
             joints_w = self.body.joints(est[None])[0] @ self.A  # A is orthonormal: X_w = A^T X_m
             out.append(frame, joints_w, est, self.skeleton.dof_names,
                        {"seconds": f"{dt:.4f}", "evaluations": info.evaluations,
@@ -185,7 +195,22 @@ class Tracker:
                 i = int(np.flatnonzero(table.frames == f)[0])
                 write_overlays(self, int(f), table.poses[i], joints.positions[i])
         spf = float(np.median(times)) if times else float("nan")
-        return TrackResult(self.out, table.frames, joints.positions, table.poses, spf, resumed_from)
+        if times:
+            log.info("seconds per stage over %d frames: %s", len(times),
+                     ", ".join(f"{k} {v:.2f}" for k, v in stages.items()))
+        return TrackResult(self.out, table.frames, joints.positions, table.poses, spf, resumed_from, stages)
+
+    @staticmethod
+    def _account(stages: dict, dt: float, obs, score) -> None:
+        """Add one frame's stage seconds: the observation's ``io`` / ``prepare``, the score's
+        ``fk`` / ``render`` (a score without ``seconds`` counts as sampling); the rest is sampling."""
+        spent = 0.0
+        for src in (getattr(obs, "seconds", {}), getattr(score, "seconds", {})):
+            for k in ("io", "prepare", "fk", "render"):
+                if k in src:
+                    stages[k] += src[k]
+                    spent += src[k]
+        stages["sampling"] += max(0.0, dt - spent)
 
 
 def track(session, out_dir, config: TrackConfig | None = None, frames=None, progress: bool = True,
