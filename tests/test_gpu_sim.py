@@ -25,7 +25,8 @@ def _numba_cuda_importable() -> bool:
 def test_cuda_backend_on_simulator_equals_cpu():
     env = dict(os.environ, NUMBA_ENABLE_CUDASIM="1", PFMOCAP_THREADS="1", NUMBA_NUM_THREADS="1")
     script = Path(__file__).with_name("_gpu_sim_check.py")
-    r = subprocess.run([sys.executable, str(script), "3"], env=env, capture_output=True, text=True, timeout=600)
+    r = subprocess.run([sys.executable, str(script), "3"], env=env, capture_output=True, text=True,
+                       timeout=600, check=False)
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads(r.stdout.strip().splitlines()[-1])
     assert rep["fk_bitwise"] and rep["vertices_bitwise"]

@@ -88,7 +88,7 @@ def test_incremental_ties_integer_lattice():
         pts = np.concatenate(pts)
         try:
             solids.append(convex_solid(pts))
-        except Exception:  # noqa: BLE001  (degenerate draw: flat point set)
+        except Exception:  # noqa: BLE001, S112  (degenerate draw: flat point set)
             continue
     v, pr, tri = assemble(solids)
     Q = len(pr)
@@ -127,7 +127,7 @@ def test_work_items_cover_every_pose_once():
 
 
 def test_incremental_checks(setup):
-    v, pr, tri, cams, fg, topo = setup
+    v, pr, _tri, cams, fg, topo = setup
     rng = np.random.default_rng(1)
     wv, groups = _grouped(rng, v, pr, 2, 2, [3])
     obs = ObservationFrame.build(fg)

@@ -66,7 +66,7 @@ def test_moving_hint_gives_the_full_errors(world, partition):
 
 
 def test_counting_score_passes_the_hint_only_when_accepted(world):
-    sk, body, cams, obs, base, std = world
+    sk, _body, _cams, _obs, base, _std = world
     seen = []
 
     def plain(p):
@@ -91,7 +91,7 @@ def test_strategies_pass_partition_dofs(world):
     from pfmocap.sampling.strategies import make_strategy
     from pfmocap.tracking.tracker import search_space
 
-    sk, body, cams, obs, base, std = world
+    sk, _body, _cams, _obs, base, _std = world
     space = search_space(sk, 25.0)
     seen = []
 

@@ -492,7 +492,6 @@ def silhouette_incremental_kernel(wv, part_ranges, tri, part_tris, edges, et0, e
     split over n_chunks parallel chunks, each with its own scratch: static bit rows per
     camera (C, Hm, NW) and the moving parts' bit rows (Hm, NW).
     """
-    P = wv.shape[0]
     V = wv.shape[1]
     C = K.shape[0]
     T = tri.shape[0]

@@ -24,7 +24,11 @@ from pfmocap.body.skeleton import Skeleton
 from pfmocap.body.surface import BodyMesh, build_mesh, posed_vertices
 from pfmocap.cameras.arrays import CameraArrays
 from pfmocap.errors import check_array
-from pfmocap.observe.silhouette import ObservationFrame, silhouette_errors, silhouette_errors_incremental
+from pfmocap.observe.silhouette import (
+    ObservationFrame,
+    silhouette_errors,
+    silhouette_errors_incremental,
+)
 from pfmocap.render.spans import PartTopology, render_masks
 
 if TYPE_CHECKING:
