@@ -7,7 +7,11 @@ import pytest
 from pfmocap.errors import ShapeError
 from pfmocap.observe import ObservationFrame, silhouette_errors, silhouette_errors_reference
 from pfmocap.observe.blocking import BlockingLayer
-from pfmocap.observe.silhouette import silhouette_errors_incremental, work_items
+from pfmocap.observe.silhouette import (
+    group_representatives,
+    silhouette_errors_incremental,
+    work_items,
+)
 from pfmocap.render import CameraArrays, reference_masks
 from pfmocap.render.spans import PartTopology
 from pfmocap.render.synthetic import assemble, convex_solid, random_poses, ring_rig, standin_body
@@ -119,11 +123,31 @@ def test_work_items_cover_every_pose_once():
     g = rng.integers(0, 7, 53)
     order, work = work_items(g, 4)
     assert sorted(order.tolist()) == list(range(53))
-    covered = np.concatenate([order[a:b] for a, b in work])
+    covered = np.concatenate([order[a:b] for a, b, _ in work])
     assert sorted(covered.tolist()) == list(range(53))
-    for a, b in work:
+    reps = group_representatives(g)
+    assert reps.tolist() == sorted(int(np.flatnonzero(g == k)[0]) for k in np.unique(g))
+    for a, b, rep in work:
         assert len(set(g[order[a:b]].tolist())) == 1 and b - a <= -(-53 // 4)
-    assert work_items(np.zeros(0, int), 4)[1].shape == (0, 2)
+        assert rep == np.flatnonzero(g == g[order[a]])[0] and rep in reps  # the group's first pose
+    assert work_items(np.zeros(0, int), 4)[1].shape == (0, 3)
+
+
+def test_only_the_representatives_static_rows_are_read(setup):
+    """Static rows of the other poses of a group may hold anything (the score poses only the
+    moving parts of those): NaN there leaves the errors unchanged."""
+    v, pr, _tri, cams, fg, topo = setup
+    rng = np.random.default_rng(4)
+    wv, groups = _grouped(rng, v, pr, 3, 5, [3])
+    obs = ObservationFrame.build(fg)
+    want = silhouette_errors(wv, pr, cams, obs, topology=topo)
+    static = np.concatenate([np.arange(*pr[q]) for q in range(len(pr)) if q != 3])
+    others = np.setdiff1d(np.arange(len(wv)), group_representatives(groups))
+    assert others.size
+    holes = wv.copy()
+    holes[np.ix_(others, static)] = np.nan
+    got = silhouette_errors_incremental(holes, pr, cams, obs, [3], groups, topology=topo)
+    np.testing.assert_array_equal(got, want)
 
 
 def test_incremental_checks(setup):

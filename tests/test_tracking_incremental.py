@@ -138,3 +138,31 @@ def test_engine_config_validation():
         EngineConfig(torso_scale=3)
     with pytest.raises(ConfigError):
         EngineConfig(max_group_fraction=0)
+
+
+def test_posed_vertices_rows_and_the_incremental_vertices(world):
+    """posed_vertices(rows=) equals the full posing on those rows; the score's incremental
+    vertices pose exactly what the incremental path reads (moving parts, group representatives)."""
+    from pfmocap.body.surface import posed_vertices
+    from pfmocap.errors import ShapeError
+    from pfmocap.observe.silhouette import group_representatives
+
+    sk, body, cams, obs, base, std = world
+    rng = np.random.default_rng(11)
+    dofs = dict(sk.partitions)["r_upper_arm"]
+    poses = _layer(rng, sk, base, std, dofs, n_ancestors=3, n=20)
+    T = body.transforms(poses)
+    full = posed_vertices(body.mesh, T)
+    rows = np.array([5, 0, body.mesh.n_vertices - 1, 17])
+    np.testing.assert_array_equal(posed_vertices(body.mesh, T, rows), full[:, rows])
+    with pytest.raises(ShapeError):
+        posed_vertices(body.mesh, T, [body.mesh.n_vertices])
+    score = SilhouetteScore(body, cams, obs, engine=EngineConfig(max_group_fraction=1.0))
+    mparts, labels = score._groups(poses, dofs)
+    wv = score._incremental_vertices(poses, mparts, labels)
+    pr = body.mesh.part_ranges
+    mrows = np.concatenate([np.arange(*pr[q]) for q in mparts])
+    np.testing.assert_array_equal(wv[:, mrows], full[:, mrows])
+    reps = group_representatives(labels)
+    np.testing.assert_array_equal(wv[reps], full[reps])
+    assert len(reps) < len(poses)

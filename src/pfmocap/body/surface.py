@@ -19,7 +19,7 @@ from scipy.spatial import ConvexHull
 from pfmocap._arrays import readonly
 from pfmocap.body.shape import BodySize
 from pfmocap.body.skeleton import Skeleton
-from pfmocap.errors import check_array
+from pfmocap.errors import ShapeError, check_array
 
 __all__ = ["BodyMesh", "build_mesh", "posed_vertices", "posed_vertices_numpy"]
 
@@ -209,7 +209,7 @@ def build_mesh(skeleton: Skeleton, size: BodySize) -> BodyMesh:
     )
 
 
-def posed_vertices(mesh: BodyMesh, transforms: np.ndarray) -> np.ndarray:
+def posed_vertices(mesh: BodyMesh, transforms: np.ndarray, rows=None) -> np.ndarray:
     """World positions of every mesh vertex for a batch of bone transforms (numba, parallel over P).
 
     Parameters
@@ -217,18 +217,26 @@ def posed_vertices(mesh: BodyMesh, transforms: np.ndarray) -> np.ndarray:
     mesh : BodyMesh
     transforms : (P, B, 4, 4) float
         Bone-to-world transforms from :func:`pfmocap.body.kinematics.forward_kinematics`.
+    rows : (R,) int, optional
+        Only these vertices (e.g. the moving parts' rows), in this order.
 
     Returns
     -------
-    (P, V, 3) float64
+    (P, V, 3) float64, or (P, R, 3) with ``rows``
     """
     from pfmocap.body._kernels import posed_kernel, posed_kernel_serial
 
     T = _check_transforms(mesh, transforms)
     T = np.ascontiguousarray(T, dtype=np.float64)
-    out = np.empty((T.shape[0], mesh.n_vertices, 3))
+    verts, bone = mesh.vertices, mesh.vertex_bone
+    if rows is not None:
+        r = check_array("rows", rows, (None,), "iu").astype(np.int64)
+        if r.size and (r.min() < 0 or r.max() >= mesh.n_vertices):
+            raise ShapeError(f"rows: vertex indices must lie in [0, {mesh.n_vertices})")
+        verts, bone = verts[r], bone[r]
+    out = np.empty((T.shape[0], len(verts), 3))
     kern = posed_kernel if T.shape[0] >= 16 else posed_kernel_serial
-    kern(T, np.ascontiguousarray(mesh.vertices), np.ascontiguousarray(mesh.vertex_bone), out)
+    kern(T, np.ascontiguousarray(verts), np.ascontiguousarray(bone), out)
     return out
 
 

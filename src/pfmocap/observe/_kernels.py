@@ -486,9 +486,9 @@ def silhouette_incremental_kernel(wv, part_ranges, tri, part_tris, edges, et0, e
     per work item.
 
     static_parts (S,), moving_parts (M,) int64 part indices (together every part once);
-    order (P,) int64 pose indices sorted by group; work (N, 2) int64 [start, stop) rows of
-    ``order`` of one group each (the first pose of a work item stands for the group's static
-    parts: every pose of a group must have the same static-part vertices). Work items are
+    order (P,) int64 pose indices sorted by group; work (N, 3) int64 [start, stop) rows of
+    ``order`` of one group each and the pose standing for the group's static parts (every pose
+    of a group must have the same static-part vertices; only that pose's are read). Work items are
     split over n_chunks parallel chunks, each with its own scratch: static bit rows per
     camera (C, Hm, NW) and the moving parts' bit rows (Hm, NW).
     """
@@ -520,7 +520,7 @@ def silhouette_incremental_kernel(wv, part_ranges, tri, part_tris, edges, et0, e
             b = work[j, 1]
             if b <= a:
                 continue
-            rep = order[a]
+            rep = work[j, 2]
             _split_parts(wv[rep], static_parts, part_ranges, xyz[k])
             for c in range(C):
                 r0, r1 = _render_parts_into(xyz[k], static_parts, part_ranges, tri, part_tris, edges, et0, et1,

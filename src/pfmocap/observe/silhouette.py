@@ -210,20 +210,28 @@ def work_items(groups, n_chunks: int) -> tuple[np.ndarray, np.ndarray]:
 
     Returns
     -------
-    order : (P,) int64 pose indices, grouped (stable). work : (N, 2) int64 [start, stop) rows
-    of ``order``, one group each.
+    order : (P,) int64 pose indices, grouped (stable). work : (N, 3) int64 [start, stop) rows
+    of ``order``, one group each, and the group's representative: its first pose (the lowest
+    index), whose static parts are rendered for every work item of the group.
     """
     g = np.asarray(groups)
     P = g.shape[0]
     order = np.argsort(g, kind="stable").astype(np.int64)
     if P == 0:
-        return order, np.zeros((0, 2), np.int64)
+        return order, np.zeros((0, 3), np.int64)
     gs = g[order]
     starts = np.flatnonzero(np.r_[True, gs[1:] != gs[:-1]])
     stops = np.r_[starts[1:], P]
     piece = max(1, -(-P // max(1, int(n_chunks))))
-    items = [(a, min(a + piece, b)) for s, b in zip(starts, stops) for a in range(s, b, piece)]
-    return order, np.asarray(items, np.int64).reshape(-1, 2)
+    items = [(a, min(a + piece, b), order[s]) for s, b in zip(starts, stops) for a in range(s, b, piece)]
+    return order, np.asarray(items, np.int64).reshape(-1, 3)
+
+
+def group_representatives(groups) -> np.ndarray:
+    """(G,) int64: the first pose (lowest index) of every group, sorted. The only poses whose
+    static-part vertices :func:`silhouette_errors_incremental` reads."""
+    g = np.asarray(groups)
+    return np.sort(np.unique(g, return_index=True)[1]).astype(np.int64)
 
 
 def silhouette_errors_incremental(world_vertices, part_ranges, cams, obs: ObservationFrame, moving_parts,
@@ -233,7 +241,10 @@ def silhouette_errors_incremental(world_vertices, part_ranges, cams, obs: Observ
 
     The parts not in ``moving_parts`` are rendered once per group (from the group's first
     pose) and camera into bit rows, the moving parts once per pose; the errors equal those
-    of the full render exactly (the same spans, ORed and counted once).
+    of the full render exactly (the same spans, ORed and counted once). Only the
+    representatives' (:func:`group_representatives`) static-part vertices are read: the
+    other poses' static rows of ``world_vertices`` may hold anything (a caller may pose only
+    the moving parts of those poses).
 
     Parameters
     ----------
@@ -275,7 +286,7 @@ def silhouette_errors_incremental(world_vertices, part_ranges, cams, obs: Observ
         rows = np.concatenate([np.arange(*pr[q]) for q in st]) if st.size else np.zeros(0, np.int64)
         _, inv, = np.unique(g, return_inverse=True)
         first = order[np.searchsorted(inv[order], inv)]  # the first pose of each pose's group
-        if not np.array_equal(wv[:, rows], wv[first][:, rows]):
+        if not np.array_equal(wv[:, rows], wv[first][:, rows], equal_nan=True):
             raise ShapeError("groups: poses of one group differ in a static part's vertices")
     _kernels.silhouette_incremental_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size,
                                            float(near), obs.bits, obs.count_fb, st, mv, order, work,

@@ -26,6 +26,7 @@ from pfmocap.cameras.arrays import CameraArrays
 from pfmocap.errors import check_array
 from pfmocap.observe.silhouette import (
     ObservationFrame,
+    group_representatives,
     silhouette_errors,
     silhouette_errors_incremental,
 )
@@ -179,10 +180,10 @@ class SilhouetteScore:
         else:
             for s in range(0, poses.shape[0], self.chunk):
                 p = poses[s:s + self.chunk]
-                t0 = time.perf_counter()
-                wv = self.body.vertices(p)
-                t1 = time.perf_counter()
                 grp = self._groups(p, moving)
+                t0 = time.perf_counter()
+                wv = self.body.vertices(p) if grp is None else self._incremental_vertices(p, *grp)
+                t1 = time.perf_counter()
                 if grp is None:
                     out[s:s + self.chunk] = silhouette_errors(wv, self.body.mesh.part_ranges, self.cams, obs,
                                                               topology=self.body.topology, **kw)
@@ -196,6 +197,19 @@ class SilhouetteScore:
         self.calls += 1
         self.evaluations += poses.shape[0]
         return out
+
+    def _incremental_vertices(self, poses: np.ndarray, moving_parts: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """(P, V, 3) posed vertices holding what the incremental path reads: the moving parts of
+        every pose and every part of each group's first pose (the other rows are not posed)."""
+        body = self.body
+        T = body.transforms(poses)
+        pr = body.mesh.part_ranges
+        rows = np.concatenate([np.arange(pr[q, 0], pr[q, 1]) for q in moving_parts])
+        reps = group_representatives(labels)
+        wv = np.empty((len(poses), body.mesh.n_vertices, 3))
+        wv[:, rows] = posed_vertices(body.mesh, T, rows)
+        wv[reps] = posed_vertices(body.mesh, T[reps])
+        return wv
 
     def _gpu_errors(self, poses: np.ndarray, obs: ObservationFrame) -> np.ndarray:
         from pfmocap.observe.silhouette import DEFAULT_NEAR
