@@ -41,3 +41,16 @@ def test_demo_runs_the_whole_job(tmp_path):
                  "overlay_000002.png"):
         assert (out / "track" / name).is_file(), name
     assert "HumanEva error" in res.output and str(out / "track") in res.output
+
+
+def test_track_device_cuda_without_a_gpu_is_one_line_before_any_work(tmp_path):
+    import pytest
+
+    from pfmocap.tracking.gpu import cuda_available
+
+    if cuda_available():
+        pytest.skip("a CUDA GPU (or the simulator) is usable here: --device cuda would run")
+    res = CliRunner().invoke(main, ["track", str(tmp_path), "-o", str(tmp_path / "o"), "--device", "cuda"])
+    assert res.exit_code != 0
+    assert "engine.device = 'cuda'" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "o").exists()

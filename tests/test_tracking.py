@@ -148,3 +148,29 @@ def test_one_observation_and_one_score_per_frame(session, tmp_path):
     assert built == reads == [0, 1, 2, 3]
     plain = track(session, tmp_path / "p", TrackConfig(**SMALL), frames=(0, 4), progress=False)
     np.testing.assert_array_equal(res.poses, plain.poses)
+
+
+def test_engine_speed_settings_keep_the_result_and_stages_add_up(session, tmp_path):
+    """Incremental rendering changes no pose (the same errors as the full render); coarse torso
+    layers read the masks once per frame too; per-stage seconds cover the frames' time."""
+    from pfmocap.tracking.config import EngineConfig
+    from pfmocap.tracking.tracker import STAGES, Tracker
+
+    full = track(session, tmp_path / "f", TrackConfig(**SMALL, engine=EngineConfig(incremental=False)),
+                 frames=(0, 3), progress=False)
+    inc = track(session, tmp_path / "i", TrackConfig(**SMALL), frames=(0, 3), progress=False)
+    np.testing.assert_array_equal(inc.poses, full.poses)
+    assert set(inc.stage_seconds) == set(STAGES) and min(inc.stage_seconds.values()) >= 0
+    assert inc.stage_seconds["render"] > 0 and inc.stage_seconds["fk"] > 0
+    import csv
+
+    with open(tmp_path / "i" / "diagnostics.csv") as fh:
+        total = sum(float(r["seconds"]) for r in csv.DictReader(fh))
+    assert sum(inc.stage_seconds.values()) == pytest.approx(total, rel=0.05, abs=0.05)
+    tr = Tracker(session, tmp_path / "c", TrackConfig(**SMALL, engine=EngineConfig(torso_scale=2)), frames=(0, 3))
+    reads = []
+    fg = tr.source.foreground
+    tr.source.foreground = lambda f: (reads.append(f), fg(f))[1]
+    coarse = tr.run(progress=False)
+    assert reads == [0, 1, 2] and np.isfinite(coarse.poses).all()
+    assert tr.observation(2).silhouette_at(2).scale == 2 and reads == [0, 1, 2]

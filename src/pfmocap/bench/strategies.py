@@ -8,10 +8,17 @@ evaluations):
 * reduced DOF: ``sir``, ``apf`` (constant / variance / covariance diffusion), ``ps``, ``hierarchical``
 * full DOF: ``apf`` (covariance), ``ps``, ``hierarchical``
 * reduced DOF: ``hierarchical`` at a quarter of the budget
+* reduced DOF: ``hierarchical`` with the likelihood engine varied (results must equal the
+  default's where only speed changes): every layer rendered in full (``engine.incremental =
+  false``, today's naive-by-parts baseline), the torso stage on 1/2 and 1/4 masks
+  (``engine.torso_scale``)
 
 and the HumanEva error (mean over joints per frame; mean, median, offset-corrected, lost
 fraction over frames) is reported as mean +- std over seeds, with the median seconds per
-frame. Writes ``results.md`` (table), ``results.json`` and ``error_per_frame.png``.
+frame, the same in renders of the naive cv2 path (one camera, one pose: timed in the main
+process of the same run, on the session's first frame) and the seconds per frame of each
+stage (io, prepare, fk, render, sampling; :attr:`pfmocap.tracking.tracker.TrackResult.stage_seconds`).
+Writes ``results.md`` (table), ``results.json`` and ``error_per_frame.png``.
 Runs go in parallel worker processes with ``--jobs``, each with ``PFMOCAP_THREADS`` numba
 threads (``pfmocap --threads N``; default one).
 """
@@ -41,6 +48,7 @@ class BenchRun:
     dof: str
     budget_factor: float = 1.0
     overrides: tuple = ()
+    engine: tuple = ()  # (key, value) pairs of tracking.config.EngineConfig
 
 
 def default_runs() -> list[BenchRun]:
@@ -56,6 +64,9 @@ def default_runs() -> list[BenchRun]:
         BenchRun("ps full", "ps", "full"),
         BenchRun("apf-covariance full", "apf", "full", overrides=(("variant", "covariance"),)),
         BenchRun("hierarchical 1/4 budget", "hierarchical", "reduced", budget_factor=0.25),
+        BenchRun("hierarchical full render", "hierarchical", "reduced", engine=(("incremental", False),)),
+        BenchRun("hierarchical torso 1/2", "hierarchical", "reduced", engine=(("torso_scale", 2),)),
+        BenchRun("hierarchical torso 1/4", "hierarchical", "reduced", engine=(("torso_scale", 4),)),
     ]
 
 
@@ -73,6 +84,8 @@ def run_config(run: BenchRun, seed: int, particles: int, layers: int):
                       output=OutputConfig(overlays=False))
     if run.overrides:
         cfg = override(cfg, {run.strategy: dict(run.overrides)}, where=run.name)
+    if run.engine:
+        cfg = override(cfg, {"engine": dict(run.engine)}, where=run.name)
     return cfg
 
 
@@ -97,13 +110,44 @@ def _worker(args):
             "per_frame_mm": np.asarray(ev.per_frame).tolist(), "mean_mm": ev.mean,
             "median_mm": ev.median, "offset_corrected_mm": ev.offset_corrected,
             "lost_fraction": ev.lost_fraction, "seconds_per_frame": res.seconds_per_frame,
-            "wall_s": wall, "budget": cfg.budget, "dof": run.dof, "strategy": run.strategy}
+            "wall_s": wall, "budget": cfg.budget, "dof": run.dof, "strategy": run.strategy,
+            "stage_s_per_frame": {k: v / max(1, len(res.frames)) for k, v in res.stage_seconds.items()}}
 
 
-def summarize(results: list[dict], runs: list[BenchRun]) -> tuple[str, dict]:
-    """Markdown table (mean +- std over seeds) and a JSON-friendly summary."""
+def naive_render_seconds(session, poses: int = 4, repeats: int = 3) -> float:
+    """Seconds per render (one pose, one camera) of the naive cv2 path (a filled polygon per
+    triangle + XOR) on the session's first frame, with the default body: the unit in which
+    the tracker's seconds per frame are also quoted (robust to a shared, loaded machine)."""
+    from pfmocap.body import BodySize, make_skeleton
+    from pfmocap.observe.silhouette import ObservationFrame, silhouette_errors_naive
+    from pfmocap.tracking.frames import ObservationSource, model_cameras, world_to_model
+    from pfmocap.tracking.scoring import BodyModel
+
+    sk = make_skeleton("reduced")
+    body = BodyModel.build(sk, BodySize.from_height(1.75))
+    cams = model_cameras(session.rig, world_to_model(session.up))
+    src = ObservationSource(session, "segment")
+    obs = ObservationFrame.build(src.foreground(int(session.frame_indices[0])), src.blocking.mask)
+    rng = np.random.default_rng(0)
+    q = np.clip(np.array(sk.default, float) + rng.normal(0, 0.05, (poses, sk.n_dofs)), sk.lower, sk.upper)
+    wv = body.vertices(q)
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        silhouette_errors_naive(wv, body.mesh.triangles, cams, obs)
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts)) / (poses * cams.n)
+
+
+STAGES = ("io", "prepare", "fk", "render", "sampling")
+
+
+def summarize(results: list[dict], runs: list[BenchRun], naive_s: float | None = None) -> tuple[str, dict]:
+    """Markdown table (mean +- std over seeds) and a JSON-friendly summary; ``naive_s``: seconds
+    per naive render (:func:`naive_render_seconds`) to quote s/frame in naive renders."""
     lines = [("| configuration | DOF | budget | mean [mm] | median [mm] | offset-corr. [mm] | lost [%] "
-              "| s/frame | seeds |"), "|---|---|---|---|---|---|---|---|---|"]
+              "| s/frame | naive renders/frame | s/frame io / prepare / fk / render / sampling | seeds |"),
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     summary = {}
     for run in runs:
         rs = [r for r in results if r["name"] == run.name]
@@ -117,6 +161,9 @@ def summarize(results: list[dict], runs: list[BenchRun]) -> tuple[str, dict]:
         s = {k: ms(k) for k in ("mean_mm", "median_mm", "offset_corrected_mm")}
         s["lost_pct"] = ms("lost_fraction", 100.0)
         s["seconds_per_frame"] = float(np.median([r["seconds_per_frame"] for r in rs]))
+        s["naive_renders_per_frame"] = s["seconds_per_frame"] / naive_s if naive_s else float("nan")
+        s["stage_s_per_frame"] = {k: float(np.median([r.get("stage_s_per_frame", {}).get(k, np.nan) for r in rs]))
+                                  for k in STAGES}
         s["budget"] = rs[0]["budget"]
         s["dof"] = rs[0]["dof"]
         s["seeds"] = len(rs)
@@ -125,7 +172,9 @@ def summarize(results: list[dict], runs: list[BenchRun]) -> tuple[str, dict]:
             f"| {run.name} | {s['dof']} | {s['budget']} | {s['mean_mm'][0]:.1f} ± {s['mean_mm'][1]:.1f} "
             f"| {s['median_mm'][0]:.1f} ± {s['median_mm'][1]:.1f} "
             f"| {s['offset_corrected_mm'][0]:.1f} ± {s['offset_corrected_mm'][1]:.1f} "
-            f"| {s['lost_pct'][0]:.1f} ± {s['lost_pct'][1]:.1f} | {s['seconds_per_frame']:.2f} | {s['seeds']} |")
+            f"| {s['lost_pct'][0]:.1f} ± {s['lost_pct'][1]:.1f} | {s['seconds_per_frame']:.2f} "
+            f"| {s['naive_renders_per_frame']:.0f} "
+            f"| {' / '.join(format(s['stage_s_per_frame'][k], '.3f') for k in STAGES)} | {s['seeds']} |")
     return "\n".join(lines), summary
 
 
@@ -177,6 +226,7 @@ def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
     if session.groundtruth is None:
         raise click.ClickException(f"{session_dir}: needs groundtruth/joints.csv")
     segment_session(session, progress=True)  # masks cached once, shared by every worker
+    naive_s = naive_render_seconds(session)
     runs = [r for r in default_runs() if not only or r.name in only]
     # seed-major order: every configuration has one seed before any has two
     threads = int(os.environ.get("PFMOCAP_THREADS") or 1)  # per worker (`pfmocap --threads N`)
@@ -186,14 +236,16 @@ def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
     t0 = time.perf_counter()
 
     def write(final: bool) -> str:
-        table, summary = summarize(results, runs)
+        table, summary = summarize(results, runs, naive_s)
         header = (f"# Sampling strategies at equal budgets\n\nsession: {session_dir} "
                   f"({len(session.frame_indices)} frames, {len(session.camera_names)} cameras, "
                   f"{session.fps:g} fps); budget {particles} x {layers} evaluations per frame; "
-                  f"{seeds} seeds; wall {time.perf_counter() - t0:.0f} s; {jobs} worker(s) x {threads} thread(s)"
+                  f"{seeds} seeds; wall {time.perf_counter() - t0:.0f} s; {jobs} worker(s) x {threads} thread(s); "
+                  f"naive cv2 render {naive_s * 1e3:.2f} ms (main process, same run)"
                   f"{'' if final else f'; PARTIAL: {len(results)} of {len(tasks)} runs'}\n\n")
         (out_dir / "results.md").write_text(header + table + "\n")
-        (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
+        (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results,
+                                                          "naive_s_per_render": naive_s}, indent=1))
         plot(results, runs, out_dir / "error_per_frame.png")
         return header + table
 

@@ -92,8 +92,11 @@ def _print_config(ctx, _param, value):
 @click.option("--overlay-video", is_flag=True,
               help="Also write OUT/overlay_<cam>.mp4: the tracked model on every frame of every camera "
                    "(or later: pfmocap viz video OUT).")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default=None,
+              help="Likelihood engine: numba on the CPU, or CUDA kernels on a GPU (the same errors) "
+                   "[default: cpu; engine.device].")
 def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, masks, config_file,
-          restart, cache_dir, accept, no_progress, overlay_video):
+          restart, cache_dir, accept, no_progress, overlay_video, device):
     """Track the person of SESSION_DIR and write OUT.
 
     Initializes body size and pose from init_joints.csv, then estimates every frame with the
@@ -108,7 +111,11 @@ def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, 
 
     try:
         cfg = build_config(config_file, strategy=strategy, particles=particles, layers=layers, dof=dof,
-                           seed=seed, masks=masks)
+                           seed=seed, masks=masks, engine=None if device is None else {"device": device})
+        if cfg.engine.device == "cuda":
+            from pfmocap.tracking.gpu import require_cuda
+
+            require_cuda()
         session = load_session(session_dir, cache_dir=cache_dir)
         preflight(session, cfg, frames=frames, accept=accept)
         prepare_out(out_dir)
@@ -126,6 +133,9 @@ def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, 
         raise click.ClickException(str(exc)) from exc
     click.echo(f"tracked {len(result.frames)} frames ({result.seconds_per_frame:.2f} s/frame median) "
                f"-> {out_dir}")
+    if result.stage_seconds and len(result.frames):
+        click.echo("seconds per stage (all frames of this call): "
+                   + ", ".join(f"{k} {v:.2f}" for k, v in result.stage_seconds.items()))
     if overlay_video:
         click.echo(f"overlay videos: {', '.join(str(p) for p in videos)}")
     if session.groundtruth is not None:

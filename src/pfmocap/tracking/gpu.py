@@ -31,6 +31,14 @@ def cuda_available() -> bool:
         return False
 
 
+def require_cuda() -> None:
+    """Raise :class:`ConfigError` (one line) unless a CUDA GPU is usable (checked up front by
+    ``pfmocap track --device cuda``, before the initialization's minutes)."""
+    if not cuda_available():
+        raise ConfigError("engine.device = 'cuda': numba-cuda finds no CUDA GPU (install numba-cuda "
+                          "and a driver, or use device = 'cpu')")
+
+
 def _blocks(n: int) -> int:
     return max(1, -(-n // THREADS))
 
@@ -46,9 +54,7 @@ class CudaLikelihood:
     """
 
     def __init__(self, body, cams, near: float):
-        if not cuda_available():
-            raise ConfigError("engine.device = 'cuda': numba-cuda finds no CUDA GPU (install numba-cuda "
-                              "and a driver, or use device = 'cpu')")
+        require_cuda()
         from numba import cuda
 
         from pfmocap.body.kinematics import _kernel_tables, _per_variant
