@@ -37,3 +37,10 @@ def test_summary_quotes_naive_renders_and_stages():
     assert "naive renders/frame" in table.splitlines()[0]
     _, no_naive = summarize(results, runs)
     assert np.isnan(no_naive["hierarchical"]["naive_renders_per_frame"])
+    # a run's own naive timing (its worker, the same load) wins over the main process's
+    own = [dict(r, naive_s_per_render=0.001 * (1 + r["seed"])) for r in results]
+    _, s_own = summarize(own, runs, naive_s=0.002)
+    for run in runs:
+        rs = [r for r in own if r["name"] == run.name]
+        want = np.median([r["seconds_per_frame"] / r["naive_s_per_render"] for r in rs])
+        assert np.isclose(s_own[run.name]["naive_renders_per_frame"], want)

@@ -15,8 +15,8 @@ evaluations):
 
 and the HumanEva error (mean over joints per frame; mean, median, offset-corrected, lost
 fraction over frames) is reported as mean +- std over seeds, with the median seconds per
-frame, the same in renders of the naive cv2 path (one camera, one pose: timed in the main
-process of the same run, on the session's first frame) and the seconds per frame of each
+frame, the same in renders of the naive cv2 path (one camera, one pose, on the session's first
+frame: timed in each worker right after its run, under the same load) and the seconds per frame of each
 stage (io, prepare, fk, render, sampling; :attr:`pfmocap.tracking.tracker.TrackResult.stage_seconds`).
 Writes ``results.md`` (table), ``results.json`` and ``error_per_frame.png``.
 Runs go in parallel worker processes with ``--jobs``, each with ``PFMOCAP_THREADS`` numba
@@ -104,6 +104,7 @@ def _worker(args):
     t0 = time.perf_counter()
     res = track(session, out_dir, cfg, progress=False, restart=True)
     wall = time.perf_counter() - t0
+    naive_s = naive_render_seconds(session)  # in this worker, right after its run: the same load
     gt = session.groundtruth
     ev = humaneva_error(res.joints, gt.positions, pred_frames=res.frames, gt_frames=gt.frames)
     return {"name": run.name, "seed": seed, "frames": res.frames.tolist(),
@@ -111,6 +112,7 @@ def _worker(args):
             "median_mm": ev.median, "offset_corrected_mm": ev.offset_corrected,
             "lost_fraction": ev.lost_fraction, "seconds_per_frame": res.seconds_per_frame,
             "wall_s": wall, "budget": cfg.budget, "dof": run.dof, "strategy": run.strategy,
+            "naive_s_per_render": naive_s,
             "stage_s_per_frame": {k: v / max(1, len(res.frames)) for k, v in res.stage_seconds.items()}}
 
 
@@ -143,8 +145,9 @@ STAGES = ("io", "prepare", "fk", "render", "sampling")
 
 
 def summarize(results: list[dict], runs: list[BenchRun], naive_s: float | None = None) -> tuple[str, dict]:
-    """Markdown table (mean +- std over seeds) and a JSON-friendly summary; ``naive_s``: seconds
-    per naive render (:func:`naive_render_seconds`) to quote s/frame in naive renders."""
+    """Markdown table (mean +- std over seeds) and a JSON-friendly summary. s/frame in naive
+    renders: each run's own ``naive_s_per_render`` (timed in its worker right after it, under
+    the same load), else ``naive_s`` (seconds per naive render, :func:`naive_render_seconds`)."""
     lines = [("| configuration | DOF | budget | mean [mm] | median [mm] | offset-corr. [mm] | lost [%] "
               "| s/frame | naive renders/frame | s/frame io / prepare / fk / render / sampling | seeds |"),
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -161,7 +164,9 @@ def summarize(results: list[dict], runs: list[BenchRun], naive_s: float | None =
         s = {k: ms(k) for k in ("mean_mm", "median_mm", "offset_corrected_mm")}
         s["lost_pct"] = ms("lost_fraction", 100.0)
         s["seconds_per_frame"] = float(np.median([r["seconds_per_frame"] for r in rs]))
-        s["naive_renders_per_frame"] = s["seconds_per_frame"] / naive_s if naive_s else float("nan")
+        own = [r["seconds_per_frame"] / r["naive_s_per_render"] for r in rs if r.get("naive_s_per_render")]
+        s["naive_renders_per_frame"] = (float(np.median(own)) if own else
+                                        s["seconds_per_frame"] / naive_s if naive_s else float("nan"))
         s["stage_s_per_frame"] = {k: float(np.median([r.get("stage_s_per_frame", {}).get(k, np.nan) for r in rs]))
                                   for k in STAGES}
         s["budget"] = rs[0]["budget"]
@@ -241,7 +246,8 @@ def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
                   f"({len(session.frame_indices)} frames, {len(session.camera_names)} cameras, "
                   f"{session.fps:g} fps); budget {particles} x {layers} evaluations per frame; "
                   f"{seeds} seeds; wall {time.perf_counter() - t0:.0f} s; {jobs} worker(s) x {threads} thread(s); "
-                  f"naive cv2 render {naive_s * 1e3:.2f} ms (main process, same run)"
+                  f"naive cv2 render {naive_s * 1e3:.2f} ms in the main process before the runs (naive "
+                  f"renders/frame: each run's own, timed in its worker after it)"
                   f"{'' if final else f'; PARTIAL: {len(results)} of {len(tasks)} runs'}\n\n")
         (out_dir / "results.md").write_text(header + table + "\n")
         (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results,
