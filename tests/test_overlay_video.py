@@ -103,6 +103,13 @@ def test_viz_video_rewrites_from_out(tracked, tmp_path):
     assert len(videos) == len(res.output.split()) >= 2
     frames, fps = _read_video(videos[0])
     assert len(frames) == N_FRAMES and fps == pytest.approx(5.0)
+    # an interrupted run: joints.csv one row short of pose.csv -> the frames in both
+    jc = out / "joints.csv"
+    lines = jc.read_text().splitlines(keepends=True)
+    jc.write_text("".join(lines[:-1]))
+    res = CliRunner().invoke(main, ["viz", "video", str(out), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert len(_read_video(videos[0])[0]) == N_FRAMES - 1
     # not a track output: one line, no traceback
     (tmp_path / "empty").mkdir()
     res = CliRunner().invoke(main, ["viz", "video", str(tmp_path / "empty"), "--session", str(session)])

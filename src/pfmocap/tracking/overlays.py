@@ -117,8 +117,11 @@ def write_overlay_videos(session, out_dir, progress: bool = True, fps: float | N
     folder = OutputFolder(out, cfg, {})
     size = folder.read_state().size()
     table, joints = folder.read_rows()
-    if not len(table.frames):
-        raise SessionError("no tracked frames in pose.csv", out / "pose.csv")
+    # an interrupted run may hold a row in one file and not yet in the other: frames in both
+    jrow = {int(f): i for i, f in enumerate(joints.frames)}
+    rows = [(i, jrow[int(f)]) for i, f in enumerate(table.frames) if int(f) in jrow]
+    if not rows:
+        raise SessionError("no tracked frames in pose.csv and joints.csv", out)
     missing = sorted(set(table.frames.tolist()) - set(np.asarray(session.frame_indices).tolist()))
     if missing:
         raise SessionError(f"frame {missing[0]} of pose.csv is not in session {session.root}", out / "pose.csv")
@@ -128,11 +131,11 @@ def write_overlay_videos(session, out_dir, progress: bool = True, fps: float | N
     paths = [overlay_video_path(out, cam) for cam in session.camera_names]
     writers = [VideoWriter(p, fps or session.fps) for p in paths]
     try:
-        bar = progress_bar(range(len(table.frames)), progress, desc="overlay video", unit="frame")
-        for i in bar:
+        bar = progress_bar(rows, progress, desc="overlay video", unit="frame")
+        for i, j in bar:
             f = int(table.frames[i])
             images = draw_overlays(session, f, body.masks(table.poses[i], cams), source.foreground(f),
-                                   source.blocking.mask, joints.positions[i], label=True)
+                                   source.blocking.mask, joints.positions[j], label=True)
             for vw, im in zip(writers, images):
                 vw.write(im)
         bar.close()
@@ -142,5 +145,5 @@ def write_overlay_videos(session, out_dir, progress: bool = True, fps: float | N
         raise
     for vw in writers:
         vw.close()
-    log.info("%d overlay videos of %d frames in %s", len(paths), len(table.frames), out)
+    log.info("%d overlay videos of %d frames in %s", len(paths), len(rows), out)
     return paths
