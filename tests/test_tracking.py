@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pfmocap._config import load_toml
-from pfmocap.errors import ConfigError
+from pfmocap.errors import OutputError
 from pfmocap.export.pose_csv import read_pose_csv
 from pfmocap.io.joints import read_joints_csv
 from pfmocap.io.session import load_session
@@ -76,7 +76,7 @@ def test_resume_equals_uninterrupted_run(session, tmp_path):
 
 def test_resume_refuses_another_configuration(session, tmp_path):
     track(session, tmp_path / "o", TrackConfig(**SMALL), frames=(0, 2), progress=False)
-    with pytest.raises(ConfigError, match="different configuration"):
+    with pytest.raises(OutputError, match="different configuration.*--restart"):
         track(session, tmp_path / "o", TrackConfig(**{**SMALL, "particles": 64}), progress=False)
     res = track(session, tmp_path / "o", TrackConfig(**{**SMALL, "particles": 64}), frames=(0, 2),
                 progress=False, restart=True)

@@ -131,8 +131,15 @@ def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, 
             videos = write_overlay_videos(session, out_dir, progress=not no_progress)
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from exc
-    click.echo(f"tracked {len(result.frames)} frames ({result.seconds_per_frame:.2f} s/frame median) "
-               f"-> {out_dir}")
+    if result.frames.size == 0:
+        click.echo(f"nothing tracked -> {out_dir}")
+    elif result.seconds_per_frame != result.seconds_per_frame:  # NaN: no frame was left to track
+        click.echo(f"nothing left to track: {out_dir} already holds frames {int(result.frames[0])}.."
+                   f"{int(result.frames[-1])}")
+    else:
+        new = "" if result.resumed_from is None else f", resumed at frame {result.resumed_from}"
+        click.echo(f"tracked {len(result.frames)} frames ({result.seconds_per_frame:.2f} s/frame median{new}) "
+                   f"-> {out_dir}")
     if result.stage_seconds and len(result.frames):
         click.echo("seconds per stage (all frames of this call): "
                    + ", ".join(f"{k} {v:.2f}" for k, v in result.stage_seconds.items()))

@@ -6,10 +6,12 @@ of each session input that changes the result (``session.toml``, ``calibration.t
 frame files of the tracked range: names and sizes, so a copied session still matches) and
 the frame range. :func:`check_rerun` decides what a rerun with a new record may do:
 
-- same identity and config, same first frame: resume; a larger stop extends the range
-  (frames are tracked in order from the last saved one, so no gap is possible);
-- anything else (another session, other inputs, another config, another first frame, a
-  stop that would drop frames already written): refused with one line naming ``--restart``.
+- same identity and config: resume after the last saved frame; a range that starts inside
+  the frames already written, or right after them, extends the output (frames are tracked in
+  order from the last saved one, so no gap is possible); a range that ends before the last
+  saved frame tracks nothing and keeps what is there;
+- anything else (another session, other inputs, another config, a range that starts before
+  the output's first frame or after a gap): refused with one line naming ``--restart``.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from pfmocap.errors import OutputError
 
 #: Session files whose bytes are part of the identity (absent files count as absent).
 IDENTITY_FILES = ("session.toml", "calibration.toml", "init_joints.csv", "subject.toml", "occluders.toml")
-_RESTART = "use another output folder, or --restart to discard it"
+RESTART = "use another output folder, or --restart to discard it"
 
 
 def _digest_bytes(path: Path) -> str:
@@ -35,16 +37,30 @@ def _digest_bytes(path: Path) -> str:
         raise OutputError(f"{path}: cannot read: {exc.strerror or exc}") from None
 
 
-def _digest_sizes(paths) -> str:
+def _digest_files(paths) -> str:
+    """Digest of the names, sizes and sampled bytes (head, middle, tail: 4 KiB each) of files.
+
+    Not the modification times, so a copied session still matches; the sampled bytes catch a
+    file rewritten to the same size (a session re-synthesized in place) at a few reads per file.
+    """
     h = hashlib.sha256()
     for p in paths:
         p = Path(p)
         try:
             size = p.stat().st_size
+            h.update(f"{p.parent.name}/{p.name}:{size}\n".encode())
+            with open(p, "rb") as fh:
+                for at in sorted({0, max(0, size // 2 - _SAMPLE // 2), max(0, size - _SAMPLE)}):
+                    fh.seek(at)
+                    h.update(fh.read(_SAMPLE))
         except FileNotFoundError:
-            size = -1
-        h.update(f"{p.parent.name}/{p.name}:{size}\n".encode())
+            h.update(f"{p.parent.name}/{p.name}:absent\n".encode())
+        except OSError as exc:
+            raise OutputError(f"{p}: cannot read: {exc.strerror or exc}") from None
     return h.hexdigest()[:16]
+
+
+_SAMPLE = 4096
 
 
 def run_identity(session, frames: tuple[int, int], masks: str = "segment") -> dict:
@@ -57,9 +73,9 @@ def run_identity(session, frames: tuple[int, int], masks: str = "segment") -> di
     a, b = int(frames[0]), int(frames[1])
     ident["frames"] = frame_digest(session, a, b)
     files = session.input_files() if hasattr(session, "input_files") else {"plates": []}
-    ident["plates"] = _digest_sizes(files["plates"])
+    ident["plates"] = _digest_files(files["plates"])
     if masks == "groundtruth":
-        ident["gt_masks"] = _digest_sizes(root / "groundtruth" / "masks" / c / f"{f:06d}.png"
+        ident["gt_masks"] = _digest_files(root / "groundtruth" / "masks" / c / f"{f:06d}.png"
                                           for c in session.camera_names for f in range(a, b))
     return ident
 
@@ -67,8 +83,8 @@ def run_identity(session, frames: tuple[int, int], masks: str = "segment") -> di
 def frame_digest(session, start: int, stop: int) -> str:
     """Digest of the frame files (names and sizes) of frames ``start..stop-1`` (or the videos)."""
     if session.source == "videos":
-        return _digest_sizes(session.video_paths[c] for c in session.camera_names)
-    return _digest_sizes(session.frame_path(c, f) for c in session.camera_names for f in range(start, stop))
+        return _digest_files(session.video_paths[c] for c in session.camera_names)
+    return _digest_files(session.frame_path(c, f) for c in session.camera_names for f in range(start, stop))
 
 
 def check_rerun(out_dir, old: dict, new: dict, last_done: int | None, session=None, masks: str = "segment"):
@@ -85,16 +101,16 @@ def check_rerun(out_dir, old: dict, new: dict, last_done: int | None, session=No
 
     Returns
     -------
-    (start, stop) : the range the output holds after this run.
+    (start, stop) : the range the output holds after this run (stop exclusive).
     """
     out = Path(out_dir)
     o_ident, n_ident = old.get("identity"), dict(new["identity"])
     if not isinstance(o_ident, dict):
-        raise OutputError(f"{out}: holds a run without an identity record (an older pfmocap?); {_RESTART}")
+        raise OutputError(f"{out}: holds a run without an identity record (an older pfmocap?); {RESTART}")
     try:
         oa, ob = (int(v) for v in old["frames"])
     except (KeyError, TypeError, ValueError):
-        raise OutputError(f"{out}: run.toml has no valid [pfmocap] frames; {_RESTART}") from None
+        raise OutputError(f"{out}: run.toml has no valid [pfmocap] frames; {RESTART}") from None
     na, nb = (int(v) for v in new["frames"])
     if session is not None and (oa, ob) != (na, nb):
         n_ident["frames"] = frame_digest(session, oa, ob)
@@ -104,14 +120,17 @@ def check_rerun(out_dir, old: dict, new: dict, last_done: int | None, session=No
     if changed:
         what = ", ".join(_LABELS.get(k, k) for k in changed)
         raise OutputError(f"{out}: holds a run of other inputs ({what} differ: another session, or the "
-                          f"session changed); {_RESTART}")
-    if na != oa:
-        raise OutputError(f"{out}: holds a run that starts at frame {oa}; --frames {na}:{nb} would leave a gap or "
-                          f"a second start (resume with --frames {oa}:{max(nb, ob)}); {_RESTART}")
-    if last_done is not None and nb <= last_done:
-        raise OutputError(f"{out}: already holds frames {oa}..{last_done}; --frames {na}:{nb} would drop the "
-                          f"frames from {nb} on (use --frames {oa}:{max(ob, last_done + 1)}); {_RESTART}")
-    return (oa, max(nb, last_done + 1 if last_done is not None else nb))
+                          f"session changed); {RESTART}")
+    if last_done is None:  # nothing tracked yet: any range of the same inputs starts afresh
+        return (na, nb)
+    if na < oa:
+        raise OutputError(f"{out}: holds frames {oa}..{last_done}; --frames {na}:{nb} starts before them "
+                          f"(a run is tracked forward from its first frame); {RESTART}")
+    if na > last_done + 1:
+        raise OutputError(f"{out}: holds frames {oa}..{last_done}; --frames {na}:{nb} would leave frames "
+                          f"{last_done + 1}..{na - 1} out (use --frames {last_done + 1}:{nb} or {oa}:{nb}); "
+                          f"{RESTART}")
+    return (oa, max(nb, last_done + 1))
 
 
 _LABELS = {"session_toml": "session.toml", "calibration_toml": "calibration.toml",
@@ -129,7 +148,7 @@ def read_saved_frame(state_path: Path) -> int:
             return int(st["frame"])
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         raise OutputError(f"{state_path}: unreadable particle state ({type(exc).__name__}: truncated or "
-                          f"damaged?); {_RESTART}") from None
+                          f"damaged?); {RESTART}") from None
 
 
-__all__ = ["IDENTITY_FILES", "check_rerun", "frame_digest", "read_saved_frame", "run_identity"]
+__all__ = ["IDENTITY_FILES", "RESTART", "check_rerun", "frame_digest", "read_saved_frame", "run_identity"]

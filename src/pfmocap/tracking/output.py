@@ -2,9 +2,12 @@
 
 Written frame by frame (see docs/session-format.md): ``joints.csv`` (world frame),
 ``pose.csv`` (model frame), ``diagnostics.csv`` and the particle state ``state.npz``
-(rewritten atomically after every frame). ``run.toml`` holds the resolved configuration; a
-rerun with the same configuration resumes after the frame of ``state.npz`` (rows written
-after it are dropped), another configuration is refused. ``motion.bvh`` and ``joints.trc``
+(rewritten atomically after every frame). ``run.toml`` holds the resolved configuration and
+what produced the output (the session's identity and the frame range,
+:mod:`pfmocap.tracking.identity`); a rerun of the same work resumes after the frame of
+``state.npz`` (rows written after it are dropped) or extends the range without a gap; other
+work (another session, changed inputs, another configuration, a gap) is refused with one line
+naming ``--restart``. ``motion.bvh`` and ``joints.trc``
 are written from pose.csv / joints.csv when the run finishes.
 """
 
@@ -20,12 +23,28 @@ import numpy as np
 from pfmocap._config import from_dict, load_toml, to_dict, write_toml
 from pfmocap.body.bvh import motion_to_bvh, write_bvh
 from pfmocap.body.shape import BodySize, size_from_coefficients
-from pfmocap.errors import ConfigError
+from pfmocap.errors import ConfigError, OutputError
 from pfmocap.io.joints import JointTable, read_joints_csv, write_joints_csv
 from pfmocap.io.pose_csv import PoseTable, read_pose_csv, write_pose_csv
 from pfmocap.io.trc import joints_to_trc, write_trc
 from pfmocap.sampling.state import ParticleSet
 from pfmocap.tracking.config import TrackConfig
+
+
+def _config_diff(old: dict, new: dict, prefix: str = "") -> str:
+    """The keys that differ between two config dicts, e.g. ``"particles 800 -> 64, init.passes"``."""
+    out = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k), new.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            sub = _config_diff(a, b, f"{prefix}{k}.")
+            if sub:
+                out.append(sub)
+        elif a != b:
+            out.append(f"{prefix}{k} {a!r} -> {b!r}" if not isinstance(a, dict | list) and
+                       not isinstance(b, dict | list) else f"{prefix}{k}")
+    return ", ".join(out[:4]) + (f" and {len(out) - 4} more" if len(out) > 4 else "")
+
 
 DIAG_COLUMNS = ("frame", "seconds", "evaluations", "best_error_px", "estimate_error_px")
 ROW_FILES = ("joints", "pose", "diag")  # appended one row per frame
@@ -52,13 +71,25 @@ class OutputFolder:
     ----------
     out_dir : path
     config : TrackConfig, this run's (compared with run.toml's on resume)
-    record : dict, the ``[pfmocap]`` table of run.toml (session, frames)
+    record : dict, the ``[pfmocap]`` table of run.toml: ``session`` (its path, for the reader),
+        ``frames`` ([start, stop) of this run) and ``identity`` (:func:`~pfmocap.tracking.identity.run_identity`
+        of the session's inputs); without ``identity`` (a caller that has no session) the inputs
+        are not compared.
+    session : the session (to compare the frame files of the earlier run's range on resume)
+
+    ``open`` takes an exclusive lock on ``OUT/.lock`` for as long as the folder is open (until
+    :meth:`close` or the process ends, a SIGKILL included), so a second run into the same OUT
+    is refused instead of interleaving its rows with the first.
     """
 
-    def __init__(self, out_dir, config: TrackConfig, record: dict):
+    LOCK = ".lock"
+
+    def __init__(self, out_dir, config: TrackConfig, record: dict, session=None):
         self.dir = Path(out_dir)
         self.config = config
-        self.record = record
+        self.record = dict(record)
+        self.session = session
+        self._lock = None
         o = self.dir
         self.paths = {"joints": o / "joints.csv", "pose": o / "pose.csv", "diag": o / "diagnostics.csv",
                       "state": o / "state.npz", "run": o / "run.toml", "bvh": o / "motion.bvh",
@@ -66,43 +97,99 @@ class OutputFolder:
 
     # ----------------------------------------------------------------- start
     def open(self, restart: bool = False) -> SavedState | None:
-        """Create OUT, check a resumable earlier run, write run.toml.
+        """Create and lock OUT, check an earlier run there, write run.toml.
 
         Returns the saved state to resume from (rows after its frame are dropped), or None
-        for a fresh run (earlier rows are removed). Raises ConfigError when OUT holds a run
-        with another configuration (unless ``restart``).
+        for a fresh run (earlier rows are removed). Raises :class:`OutputError` (one line naming
+        ``--restart``) when OUT holds other work: another session or changed inputs, another
+        configuration, a frame range that would leave a gap, an unreadable state (unless
+        ``restart``). Nothing in OUT is changed when it refuses.
         """
-        self.dir.mkdir(parents=True, exist_ok=True)
-        if restart:
-            for p in self.paths.values():
-                p.unlink(missing_ok=True)
-        resume = self._check_resume()
-        write_toml(self.paths["run"], {"pfmocap": self.record, "config": to_dict(self.config)},
-                   header="pfmocap track: the fully resolved configuration of this output")
-        if not resume:
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"{self.dir}: cannot create the output folder: {exc.strerror or exc}") from None
+        self._acquire_lock()
+        try:
+            if restart:
+                for p in self.paths.values():
+                    p.unlink(missing_ok=True)
+            last = self._check_earlier()
+            write_toml(self.paths["run"], {"pfmocap": self.record, "config": to_dict(self.config)},
+                       header="pfmocap track: the fully resolved configuration of this output")
+            if last is None:
+                for k in ROW_FILES:
+                    self.paths[k].unlink(missing_ok=True)
+                self.paths["state"].unlink(missing_ok=True)
+                return None
+            saved = self.read_state()
             for k in ROW_FILES:
-                self.paths[k].unlink(missing_ok=True)
-            return None
-        saved = self.read_state()
-        for k in ROW_FILES:
-            self._truncate(self.paths[k], saved.frame)
-        return saved
+                self._truncate(self.paths[k], saved.frame)
+            return saved
+        except BaseException:
+            self.close()
+            raise
 
-    def _check_resume(self) -> bool:
-        """True when OUT holds a compatible earlier run to resume."""
-        if not self.paths["state"].exists():
-            return False
-        run = self.paths["run"]
-        if run.exists():
-            old = load_toml(run).get("config", {})
-            try:
-                old_cfg = from_dict(TrackConfig, old, where=str(run))
-            except ConfigError:
-                old_cfg = None
-            if old_cfg != self.config:
-                raise ConfigError(f"{self.dir}: holds a run with a different configuration "
-                                  "(see its run.toml); use another output folder or --restart")
-        return True
+    def close(self) -> None:
+        """Release the lock on OUT (idempotent)."""
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
+
+    def _acquire_lock(self) -> None:
+        import fcntl
+
+        path = self.dir / self.LOCK
+        try:
+            fh = open(path, "a")  # noqa: SIM115 - held open: the lock lives as long as the file
+        except OSError as exc:
+            raise OutputError(f"{self.dir}: the output folder is not writable ({exc.strerror or exc})") from None
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            raise OutputError(f"{self.dir}: another pfmocap run is writing this output folder; wait for it "
+                              "or use another output folder") from None
+        self._lock = fh
+
+    def _check_earlier(self) -> int | None:
+        """The last saved frame of a compatible earlier run to resume, or None for a fresh run.
+
+        Updates ``record["frames"]`` to the range the output holds after this run.
+        """
+        from pfmocap.tracking.identity import RESTART, check_rerun, read_saved_frame, run_identity
+
+        state, run = self.paths["state"], self.paths["run"]
+        rows = [self.paths[k] for k in ROW_FILES if self.paths[k].exists()]
+        if not run.exists():
+            if state.exists() or rows:
+                raise OutputError(f"{self.dir}: holds tracking output without its run.toml (not known what "
+                                  f"produced it); {RESTART}")
+            return None
+        try:
+            earlier = load_toml(run)
+        except (ConfigError, OSError, UnicodeDecodeError, ValueError) as exc:
+            raise OutputError(f"{run}: unreadable ({exc}); {RESTART}") from None
+        old_cfg_dict = earlier.get("config", {})
+        try:
+            old_cfg = from_dict(TrackConfig, old_cfg_dict, where=str(run))
+        except (ConfigError, TypeError, ValueError):
+            old_cfg = None
+        last = read_saved_frame(state) if state.exists() else None
+        if old_cfg != self.config and (last is not None or rows):
+            what = _config_diff(old_cfg_dict, to_dict(self.config))
+            raise OutputError(f"{self.dir}: holds a run with a different configuration ({what}; see its "
+                              f"run.toml); {RESTART}")
+        if "identity" in self.record:
+            old_rec = earlier.get("pfmocap", {})
+            if last is None and not rows:
+                return None  # a run.toml alone (a refused or an empty start): nothing to keep
+            rng = check_rerun(self.dir, old_rec if isinstance(old_rec, dict) else {}, self.record, last,
+                              self.session, self.config.masks)
+            if list(rng) != list(self.record["frames"]) and self.session is not None:
+                self.record["identity"] = run_identity(self.session, rng, self.config.masks)
+            self.record["frames"] = [int(rng[0]), int(rng[1])]
+        return last
 
     @staticmethod
     def _truncate(path: Path, last_frame: int) -> None:

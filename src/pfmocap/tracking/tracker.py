@@ -142,11 +142,25 @@ class Tracker:
 
     # ----------------------------------------------------------------- main loop
     def run(self, progress: bool = True, restart: bool = False) -> TrackResult:
+        out = OutputFolder(self.out, self.config, self.record(), self.session)
+        saved = out.open(restart)
+        try:
+            return self._run(out, saved, progress)
+        finally:
+            out.close()
+
+    def record(self) -> dict:
+        """The ``[pfmocap]`` table of run.toml: the session, this run's frame range and the
+        identity of the inputs (:func:`~pfmocap.tracking.identity.run_identity`)."""
+        from pfmocap.tracking.identity import run_identity
+
+        rng = (int(self.frames[0]), int(self.frames[-1]) + 1)
+        return {"session": str(Path(self.session.root).resolve()), "frames": list(rng),
+                "identity": run_identity(self.session, rng, self.config.masks)}
+
+    def _run(self, out: OutputFolder, saved, progress: bool) -> TrackResult:
         from pfmocap._progress import progress_bar
 
-        out = OutputFolder(self.out, self.config, {"session": str(Path(self.session.root).resolve()),
-                                                   "frames": [int(self.frames[0]), int(self.frames[-1]) + 1]})
-        saved = out.open(restart)
         todo = list(self.frames)
         resumed_from = None
         state = None
