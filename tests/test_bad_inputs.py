@@ -243,17 +243,19 @@ SESSION_CASES = [
 ]
 
 
-@pytest.mark.parametrize("command", ["check", "track"])
+def _error_line(out: str) -> str:
+    return next(ln for ln in out.splitlines() if ln.startswith("Error:"))
+
+
 @pytest.mark.parametrize("case", SESSION_CASES, ids=[c[0] for c in SESSION_CASES])
-def test_session_breakage_is_refused_alike(case, command, sess, tmp_path):
+def test_session_breakage_is_refused_alike(case, sess, tmp_path):
+    """``session check`` and ``track`` refuse with the same exit code and the same first line."""
     _, breakage, snippet = case
     breakage(sess)
     out_dir = tmp_path / "out"
-    if command == "check":
-        res = run("session", "check", sess)
-    else:
-        res = run("track", sess, "-o", out_dir, "--particles", 20, "--layers", 2, "--no-progress")
-    expect(res, 1, snippet)
+    checked = expect(run("session", "check", sess), 1, snippet)
+    tracked = expect(run("track", sess, "-o", out_dir, "--particles", 20, "--layers", 2, "--no-progress"), 1, snippet)
+    assert _error_line(checked) == _error_line(tracked)
     assert not (out_dir / "joints.csv").exists() and not (out_dir / "run.toml").exists()  # nothing mixed in
 
 

@@ -20,7 +20,7 @@ def _load(path: str):
     try:
         return load_session(path)
     except SessionError as exc:
-        raise click.ClickException(f"invalid session: {exc}") from None
+        raise click.ClickException(str(exc)) from None  # the same line as track
 
 
 def _summary(s) -> list[str]:
