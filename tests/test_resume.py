@@ -3,7 +3,8 @@ extends a range without a gap, and otherwise refuses with one line naming ``--re
 changes nothing in OUT; an interrupted run (SIGINT, SIGKILL) resumes byte-identically.
 
 Runs go through the command line (click's CliRunner, in-process; the interruption tests in a
-subprocess) on a 5-frame synthetic session with ground-truth masks and a tiny sampler.
+subprocess) on a 5-frame synthetic session with ground-truth masks and a tiny sampler (``sir``:
+one evaluation per layer; resuming does not depend on the strategy).
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from click.testing import CliRunner
 
 from pfmocap.cli import main
 
-FAST = """particles = 30
+FAST = """strategy = "sir"
+particles = 30
 layers = 2
 masks = "groundtruth"
 [init]
