@@ -140,6 +140,8 @@ def main(verbose: int, threads: int | None, debug: bool) -> None:
     """
     level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    for h in logging.getLogger().handlers:  # the terminal shows -v's level even when a command
+        h.setLevel(level)                   # logs more to a file (track.log records INFO)
     if threads is not None:  # configured once, here, for whichever subcommand runs
         from pfmocap._threads import configure_threads
 
