@@ -193,6 +193,16 @@ def test_a_second_run_into_a_locked_output_is_refused(base, part):
     expect(track(base, base["s1"], part), 0)
 
 
+def test_rows_after_the_saved_state_are_dropped_byte_for_byte(base, part):
+    """Killed between a frame's rows and its state (or mid-row): the rerun equals one run."""
+    for name in ("joints.csv", "pose.csv", "diagnostics.csv"):
+        extra = (base["full"] / name).read_bytes().splitlines(keepends=True)[3]  # frame 2's row
+        with open(part / name, "ab") as fh:
+            fh.write(extra + extra[: len(extra) // 2])  # a whole row, then a cut one
+    expect(track(base, base["s1"], part), 0, "resumed at frame 2")
+    same_outputs(part, base["full"])
+
+
 # ---- the same work resumes / extends without a gap -----------------------------------------
 
 @pytest.mark.parametrize("frames", [None, "0:5", "2:5", "1:5"], ids=["all", "same-start", "right-after", "overlap"])

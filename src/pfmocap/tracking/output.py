@@ -193,15 +193,27 @@ class OutputFolder:
 
     @staticmethod
     def _truncate(path: Path, last_frame: int) -> None:
-        """Drop rows after ``last_frame`` (written after the last saved state)."""
+        """Drop rows after ``last_frame`` (written after the last saved state).
+
+        The kept lines are written back byte for byte (a resumed run's files equal an
+        uninterrupted run's); a last line cut by a kill mid-write is dropped too.
+        """
         if not path.exists():
             return
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-        keep = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= last_frame]
-        if len(keep) != len(rows):
-            with open(path, "w", newline="") as fh:
-                csv.writer(fh).writerows(keep)
+        data = path.read_bytes()
+        lines = data.splitlines(keepends=True)
+        keep = lines[:1]
+        for ln in lines[1:]:
+            head = ln.split(b",", 1)[0]
+            if not ln.endswith(b"\n") or not head.strip().lstrip(b"-").isdigit():
+                continue  # a partial line (killed mid-write) or a blank one
+            if int(head) <= last_frame:
+                keep.append(ln)
+        out = b"".join(keep)
+        if out != data:
+            tmp = path.with_name(path.name + ".tmp")
+            tmp.write_bytes(out)
+            os.replace(tmp, path)
 
     # ----------------------------------------------------------------- particle state
     def read_state(self) -> SavedState:
