@@ -157,6 +157,11 @@ def test_posed_vertices_rows_and_the_incremental_vertices(world):
     np.testing.assert_array_equal(posed_vertices(body.mesh, T, rows), full[:, rows])
     with pytest.raises(ShapeError):
         posed_vertices(body.mesh, T, [body.mesh.n_vertices])
+    buf = np.full((len(poses), len(rows), 3), np.nan)
+    assert posed_vertices(body.mesh, T, rows, out=buf) is buf
+    np.testing.assert_array_equal(buf, full[:, rows])
+    with pytest.raises(ShapeError, match="out"):
+        posed_vertices(body.mesh, T, out=np.empty((len(poses), 3, 3)))
     score = SilhouetteScore(body, cams, obs, engine=EngineConfig(max_group_fraction=1.0))
     mparts, labels = score._groups(poses, dofs)
     wv = score._incremental_vertices(poses, mparts, labels)
@@ -166,3 +171,9 @@ def test_posed_vertices_rows_and_the_incremental_vertices(world):
     reps = group_representatives(labels)
     np.testing.assert_array_equal(wv[reps], full[reps])
     assert len(reps) < len(poses)
+    # the score's buffers are reused between calls: a second, different batch is exact too
+    other = _layer(np.random.default_rng(12), sk, base, std, dofs, n_ancestors=2, n=9)
+    fresh = SilhouetteScore(body, cams, obs, engine=EngineConfig(incremental=False))
+    for batch in (poses, other, poses[:5]):
+        np.testing.assert_array_equal(score.per_camera(batch, moving=dofs), fresh.per_camera(batch))
+        np.testing.assert_array_equal(score.per_camera(batch), fresh.per_camera(batch))

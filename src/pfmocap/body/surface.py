@@ -209,7 +209,7 @@ def build_mesh(skeleton: Skeleton, size: BodySize) -> BodyMesh:
     )
 
 
-def posed_vertices(mesh: BodyMesh, transforms: np.ndarray, rows=None) -> np.ndarray:
+def posed_vertices(mesh: BodyMesh, transforms: np.ndarray, rows=None, out: np.ndarray | None = None) -> np.ndarray:
     """World positions of every mesh vertex for a batch of bone transforms (numba, parallel over P).
 
     Parameters
@@ -219,6 +219,8 @@ def posed_vertices(mesh: BodyMesh, transforms: np.ndarray, rows=None) -> np.ndar
         Bone-to-world transforms from :func:`pfmocap.body.kinematics.forward_kinematics`.
     rows : (R,) int, optional
         Only these vertices (e.g. the moving parts' rows), in this order.
+    out : (P, V or R, 3) float64 C-contiguous, optional
+        Written in place and returned (a caller's reused buffer: no fresh pages per batch).
 
     Returns
     -------
@@ -234,7 +236,12 @@ def posed_vertices(mesh: BodyMesh, transforms: np.ndarray, rows=None) -> np.ndar
         if r.size and (r.min() < 0 or r.max() >= mesh.n_vertices):
             raise ShapeError(f"rows: vertex indices must lie in [0, {mesh.n_vertices})")
         verts, bone = verts[r], bone[r]
-    out = np.empty((T.shape[0], len(verts), 3))
+    shape = (T.shape[0], len(verts), 3)
+    if out is None:
+        out = np.empty(shape)
+    elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
+        raise ShapeError(f"out: expected a C-contiguous float64 array of shape {shape}, got "
+                         f"{out.dtype} {out.shape}")
     kern = posed_kernel if T.shape[0] >= 16 else posed_kernel_serial
     kern(T, np.ascontiguousarray(verts), np.ascontiguousarray(bone), out)
     return out
