@@ -15,7 +15,7 @@ from pfmocap.body import (
     size_from_coefficients,
 )
 from pfmocap.body.kinematics import JOINT_NAMES
-from pfmocap.body.shape import N_SIZE_COEFFS
+from pfmocap.body.shape import MODE_STD, N_SIZE_COEFFS
 from pfmocap.errors import ConfigError, ShapeError
 
 
@@ -207,8 +207,8 @@ def test_size_space_bounds_and_proportions():
     assert 0.25 < s.segment_length("l_forearm") / 1.75 * 1.75 < 0.4  # upper arm ~0.33 m
     lo = size_from_coefficients(np.full(N_SIZE_COEFFS, -3.0), 1.75)
     hi = size_from_coefficients(np.full(N_SIZE_COEFFS, 3.0), 1.75)
-    for z in (lo, hi):
-        assert 1.4 < z.height < 2.1 and 0.25 < z.shoulder_width < 0.55 and np.all(z.radii > 0)
+    for z in (lo, hi):  # every mode at +-3 std at once: still a person
+        assert 1.3 < z.height < 2.3 and 0.2 < z.shoulder_width < 0.65 and np.all(z.radii > 0)
     with pytest.raises(ConfigError):
         size_from_coefficients(np.full(N_SIZE_COEFFS, 3.5), 1.75)
     with pytest.raises(ConfigError):
@@ -297,3 +297,56 @@ def test_benchmark_runs_on_a_tiny_batch():
     res = run(n_particles=3, repeats=1)
     assert set(res) == {f"{v} {w}" for v in ("full", "reduced") for w in ("fk", "fk_numpy", "posed_vertices")}
     assert all(0 < best <= med for best, med in res.values())
+
+
+def test_five_whole_body_coefficients_are_the_same_body():
+    # a size stored before the per-segment modes (5 values) reads as the same body
+    c5 = np.array([0.7, -1.2, 0.4, 1.1, -0.5])
+    a = size_from_coefficients(c5, 1.7, "f")
+    b = size_from_coefficients(np.concatenate([c5, np.zeros(N_SIZE_COEFFS - 5)]), 1.7, "f")
+    np.testing.assert_array_equal(a.offsets, b.offsets)
+    np.testing.assert_array_equal(a.radii, b.radii)
+    assert a.coeffs.shape == (N_SIZE_COEFFS,) and a.height == b.height
+
+
+@pytest.mark.parametrize(("mode", "bone"), [
+    (5, "l_shank"), (6, "l_foot"), (7, "l_forearm"), (8, "l_hand"), (10, "head")])
+def test_a_segment_mode_lengthens_its_segment_alone(full, mode, bone):
+    base = BodySize.from_height(1.75)
+    c = np.zeros(N_SIZE_COEFFS)
+    c[mode] = 1.0
+    s = size_from_coefficients(c, 1.75)
+    assert s.segment_length(bone) == pytest.approx(base.segment_length(bone) * (1 + MODE_STD[mode]))
+    changed = {b for i, b in enumerate(full.bone_names) if not np.allclose(s.offsets[i], base.offsets[i])}
+    assert changed <= {bone, bone.replace("l_", "r_")}
+    np.testing.assert_array_equal(s.radii, base.radii)
+
+
+def test_trunk_drop_widths_and_ankle_modes(full):
+    base = BodySize.from_height(1.75)
+    J0 = joint_positions(full, base, forward_kinematics(full, base, full.default[None]))[0]
+
+    def joints(mode, value=1.0):
+        c = np.zeros(N_SIZE_COEFFS)
+        c[mode] = value
+        s = size_from_coefficients(c, 1.75)
+        return s, joint_positions(full, s, forward_kinematics(full, s, full.default[None]))[0]
+
+    s, J = joints(9)  # trunk: the thorax rises by the spine's share, the hips stay
+    assert J[1, 2] - J[0, 2] == pytest.approx((J0[1, 2] - J0[0, 2]) * (1 + MODE_STD[9]))
+    np.testing.assert_allclose(J[9:], J0[9:])
+    s, J = joints(14)  # shoulder drop: shoulders lower below an unmoved thorax
+    np.testing.assert_allclose(J[1], J0[1])
+    assert J0[3, 2] - J[3, 2] == pytest.approx(0.3 * (J0[1, 2] - J0[3, 2]))
+    s, J = joints(11)
+    assert s.shoulder_width == pytest.approx(base.shoulder_width * (1 + MODE_STD[11]))
+    s, J = joints(12)
+    assert s.hip_width == pytest.approx(base.hip_width * (1 + MODE_STD[12]))
+    s, J = joints(13)  # ankle height: the stature grows by it
+    assert s.ankle_height == pytest.approx(base.ankle_height * 1.1)
+    assert s.height - base.height == pytest.approx(s.ankle_height - base.ankle_height)
+    s, J = joints(15)  # torso girth: the trunk's radii only
+    trunk = [full.bone_index(b) for b in ("pelvis", "lower_spine", "upper_spine")]
+    np.testing.assert_allclose(s.radii[trunk], base.radii[trunk] * (1 + MODE_STD[15]))
+    others = np.setdiff1d(np.arange(full.n_bones), trunk)
+    np.testing.assert_array_equal(s.radii[others], base.radii[others])

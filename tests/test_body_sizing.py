@@ -86,3 +86,20 @@ def test_no_limb_measured_is_an_error():
     J[:, :3] = [0.0, 0.0, 1.0]
     with pytest.raises(SessionError, match="no limb segment"):
         estimate_size(sk, J)
+
+
+def test_proportions_outside_the_whole_body_modes_are_measured():
+    # a long shank on a short thigh, a short upper arm, a long trunk: what five modes cannot
+    # reproduce (the synthetic subjects' signature) is measured over frames of noisy joints
+    sk = make_skeleton("reduced")
+    c = np.zeros(16)
+    c[[5, 6, 7, 9, 10]] = [-1.5, 2.0, -2.5, 1.5, 1.0]
+    size = size_from_coefficients(c, 1.75)
+    rng = np.random.default_rng(6)
+    _, J = frames_of(sk, size, rng, 60)
+    est = estimate_size(sk, J + rng.normal(scale=0.01, size=J.shape), height_m=1.75)
+    for b in ("l_shank", "l_foot", "l_forearm", "l_hand"):
+        assert est.size.segment_length(b) == pytest.approx(size.segment_length(b), abs=0.008), b
+    assert abs(est.size.height - size.height) < 0.035  # trunk and head count less (SEGMENT_WEIGHTS)
+    five = estimate_size(sk, J, height_m=1.75, modes=(1, 2, 3))  # the whole-body modes alone
+    assert np.abs(five.residual_m[:8]).max() > 3 * np.abs(est.residual_m[:8]).max()

@@ -22,7 +22,14 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from pfmocap.body.kinematics import JOINT_NAMES, forward_kinematics, joint_positions
-from pfmocap.body.shape import N_SIZE_COEFFS, SIZE_COEFF_BOUNDS, BodySize, size_from_coefficients
+from pfmocap.body.shape import (
+    JOINT_MODES,
+    N_SIZE_COEFFS,
+    SIZE_COEFF_BOUNDS,
+    BodySize,
+    full_coefficients,
+    size_from_coefficients,
+)
 from pfmocap.body.skeleton import Skeleton
 from pfmocap.errors import SessionError, check_array
 
@@ -210,10 +217,11 @@ def fit_to_joints(
         Sex-specific width proportions (see :func:`pfmocap.body.shape.size_from_coefficients`).
     noise_m : float
         Expected joint noise (m per axis): weight of the standard-normal prior on the size
-        coefficients (small = trust the joints; ~the noise = MAP estimate).
+        coefficients (small = trust the joints; ~the noise = MAP estimate). The coefficients
+        fitted are :data:`pfmocap.body.shape.JOINT_MODES` (the stature's only without ``height_m``).
     restarts : int
         Extra limb restarts tried when a joint stays > 2 cm off (deterministic, ``seed``).
-    size_coeffs : (K,) float, optional
+    size_coeffs : (K,) or (5,) float, optional
         A known size (e.g. :func:`pfmocap.body.sizing.estimate_size` over several frames): the
         pose alone is fitted, with ``height_m`` as the reference height (required then).
 
@@ -228,12 +236,12 @@ def fit_to_joints(
     if known.sum() < 4:
         raise SessionError(f"fit_to_joints: only {int(known.sum())} of 15 joints are known (need >= 4)")
     h_ref = float(height_m) if height_m is not None else estimate_height(j)
-    free_c = np.arange(N_SIZE_COEFFS) if height_m is None else np.arange(1, N_SIZE_COEFFS)
+    free_c = np.array([k for k in JOINT_MODES if height_m is None or k != 0], dtype=np.int64)
     base_c = np.zeros(N_SIZE_COEFFS)
     if size_coeffs is not None:
         if height_m is None:
             raise ValueError("fit_to_joints: size_coeffs needs height_m (its reference height)")
-        base_c = check_array("size_coeffs", size_coeffs, (N_SIZE_COEFFS,), "fiu").astype(np.float64)
+        base_c = full_coefficients(size_coeffs)
         free_c = np.arange(0)
     K, D = free_c.size, skeleton.n_dofs
     lo = np.concatenate([SIZE_COEFF_BOUNDS[free_c, 0], skeleton.lower])

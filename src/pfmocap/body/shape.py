@@ -7,8 +7,13 @@ height 0.039 H, shoulder joint height ~0.80 H, head 0.13 H ...). Joint-centre he
 here (standing, floor at 0): ankle 0.039 H, knee 0.285 H, hip 0.52 H, neck base (C7) 0.82 H,
 head top 1.0 H; hip joint centres 0.095 H apart, shoulder joint centres 0.23 H apart.
 
-Size space (:func:`size_from_coefficients`): ``K = 5`` standardized coefficients, each
-bounded to ``[-3, 3]`` (+-3 population standard deviations, so sizes stay plausible):
+Size space (:func:`size_from_coefficients`): ``K = 16`` standardized coefficients, each
+bounded to ``[-3, 3]`` (+-3 population standard deviations, so sizes stay plausible). The
+first five are whole-body modes; the rest scale ONE segment each (the proportions that a
+subject's segments show and five modes cannot: a long shank with a short upper arm, a long
+trunk on long legs), each with the spread of that proportion in adult populations (segment
+length / stature varies by 3-5 %, the shoulder drop and the ankle height by more; Winter's
+tables, ANSUR-type surveys):
 
 ===  ======================  ===================================================
 k    mode                    effect per unit coefficient
@@ -18,7 +23,23 @@ k    mode                    effect per unit coefficient
 2    arm length              arm segments * (1 + 0.04 c2)
 3    shoulder / hip width    shoulders * (1 + 0.06 c3), hips * (1 + 0.03 c3)
 4    girth                   every radius * (1 + 0.12 c4)
+5    thigh                   thigh * (1 + 0.035 c5)
+6    shank                   shank * (1 + 0.035 c6)
+7    upper arm               upper arm * (1 + 0.05 c7)
+8    forearm                 forearm (and hand) * (1 + 0.04 c8)
+9    trunk                   pelvis -> neck base (spine segments) * (1 + 0.035 c9)
+10   neck + head             neck base -> head top * (1 + 0.06 c10)
+11   shoulder width          shoulder joint distance * (1 + 0.05 c11)
+12   hip width               hip joint distance * (1 + 0.06 c12)
+13   ankle height            ankle joint above the sole * (1 + 0.10 c13)
+14   shoulder drop           shoulder joints below the neck base * (1 + 0.30 c14)
+15   torso girth             trunk depth and width * (1 + 0.08 c15)
 ===  ======================  ===================================================
+
+Modes 5-15 leave the stature of :meth:`BodySize.from_height` unless they change a vertical
+segment: ``BodySize.height`` is always the model's own floor-to-head-top height. A vector of
+the first five coefficients only (the size space before modes 5-15, e.g. an older
+``state.npz``) is read with the others at zero: the same body.
 """
 
 from __future__ import annotations
@@ -32,12 +53,31 @@ from pfmocap.body.skeleton import BONE_NAMES
 from pfmocap.errors import ConfigError, check_array
 from pfmocap.io.session import STATURE_RANGE_M
 
-__all__ = ["N_SIZE_COEFFS", "SIZE_COEFF_BOUNDS", "BodySize", "n_size_coeffs", "normalize_sex",
-           "size_from_coefficients"]
+__all__ = [
+    "JOINT_MODES",
+    "MODE_STD",
+    "N_SIZE_COEFFS",
+    "SIZE_COEFF_BOUNDS",
+    "SIZE_MODE_NAMES",
+    "BodySize",
+    "full_coefficients",
+    "n_size_coeffs",
+    "normalize_sex",
+    "size_from_coefficients",
+]
 
-N_SIZE_COEFFS = 5
+N_SIZE_COEFFS = 16
 SIZE_COEFF_BOUNDS = readonly([[-3.0, 3.0]] * N_SIZE_COEFFS)
-_MODE_STD = np.array([0.04, 0.03, 0.04, 0.06, 0.12])
+#: Relative change per unit coefficient of each mode (module table).
+MODE_STD = readonly([0.04, 0.03, 0.04, 0.06, 0.12,
+                     0.035, 0.035, 0.05, 0.04, 0.035, 0.06, 0.05, 0.06, 0.10, 0.30, 0.08])
+#: Name of each size coefficient (module table).
+SIZE_MODE_NAMES: tuple[str, ...] = (
+    "stature", "leg_torso", "arm_length", "width", "girth", "thigh", "shank", "upper_arm", "forearm",
+    "trunk", "neck_head", "shoulder_width", "hip_width", "ankle_height", "shoulder_drop", "torso_girth")
+N_WHOLE_BODY_MODES = 5
+#: The modes that move any of the 15 evaluation joints (all but the girths and the ankle height).
+JOINT_MODES: tuple[int, ...] = (0, 1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 14)
 
 # Per-bone girth rings (x half-depth, y half-width) at proximal / middle / distal stations,
 # as fractions of the height. For feet / toes the pair is (z half-height, y half-width).
@@ -125,20 +165,30 @@ def normalize_sex(sex: str | None) -> str | None:
         raise ConfigError(f"sex must be None, 'male' / 'm' or 'female' / 'f', got {sex!r}") from None
 
 
+def full_coefficients(coeffs) -> np.ndarray:
+    """``(K,)`` float64 coefficients from ``(K,)`` or the five whole-body modes ``(5,)`` (others 0)."""
+    c = np.asarray(coeffs)
+    if c.ndim == 1 and c.shape[0] == N_WHOLE_BODY_MODES:
+        c = np.concatenate([c, np.zeros(N_SIZE_COEFFS - N_WHOLE_BODY_MODES, c.dtype)])
+    return check_array("coeffs", c, (N_SIZE_COEFFS,), "fiu").astype(np.float64)
+
+
 def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str | None = None) -> BodySize:
     """Body size from ``K`` standardized size coefficients and a reference height.
 
     Parameters
     ----------
-    coeffs : (K,) float
-        Size coefficients, each within ``SIZE_COEFF_BOUNDS`` (see module table).
+    coeffs : (K,) float, or (5,) float
+        Size coefficients, each within ``SIZE_COEFF_BOUNDS`` (see module table). Five values
+        are the whole-body modes alone (modes 5.. at zero).
     height_m : float
-        Reference stature in metres (the actual stature is ``height_m * (1 + 0.04 c0)``).
+        Reference stature in metres (the stature with modes 5.. at zero is
+        ``height_m * (1 + 0.04 c0)``).
     sex : {None, "male", "female", "m", "f"}
         Optional sex-specific width proportions (female: hips wider, shoulders narrower);
         ``"m"`` / ``"f"`` (the ``subject.toml`` spelling) mean ``"male"`` / ``"female"``.
     """
-    c = check_array("coeffs", coeffs, (N_SIZE_COEFFS,), "fiu").astype(np.float64)
+    c = full_coefficients(coeffs)
     if not np.all(np.isfinite(c)) or np.any(c < SIZE_COEFF_BOUNDS[:, 0] - 1e-9) or np.any(
         c > SIZE_COEFF_BOUNDS[:, 1] + 1e-9
     ):
@@ -147,31 +197,36 @@ def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str 
     if not (lo <= float(height_m) <= hi):
         raise ConfigError(f"height {height_m!r} m is not a plausible human stature ({lo}..{hi} m)")
     sex = normalize_sex(sex)
-    f = 1.0 + _MODE_STD * c
+    f = 1.0 + MODE_STD * c
     H = float(height_m) * f[0]
     f_leg, f_arm, f_sh, f_g = f[1], f[2], f[3], f[4]
+    (f_thigh, f_shank, f_upper, f_fore, f_trunk, f_head, f_shw, f_hipw, f_ankle, f_drop,
+     f_tg) = f[N_WHOLE_BODY_MODES:]
     f_hip = 1.0 + 0.5 * (f_sh - 1.0)
     w_sh, w_hip = {None: (1.0, 1.0), "male": (1.03, 0.97), "female": (0.94, 1.06)}[sex]
 
-    ankle_h = 0.039 * H
-    thigh = 0.235 * H * f_leg
-    shank = 0.246 * H * f_leg
-    z_hip = ankle_h + shank + thigh
-    u = H - z_hip  # hip centre to head top (nominally 0.48 H)
-    sh_half = 0.115 * H * f_sh * w_sh
-    hip_half = 0.0475 * H * f_hip * w_hip
+    # the whole-body modes' stature split (the five-mode body), then each segment's own factor
+    ankle0 = 0.039 * H
+    thigh0, shank0 = 0.235 * H * f_leg, 0.246 * H * f_leg
+    u = H - (ankle0 + shank0 + thigh0)  # hip centre to head top (nominally 0.48 H)
+    ankle_h, thigh, shank = ankle0 * f_ankle, thigh0 * f_thigh, shank0 * f_shank
+    t = u * f_trunk  # trunk factor: spine segments (and the clavicles' height on them)
+    hu = u * f_head  # neck + head factor: head bone offset and head top
+    drop = 0.042 * u * f_drop  # shoulder joint below the neck base (nominally 0.042 u)
+    sh_half = 0.115 * H * f_sh * w_sh * f_shw
+    hip_half = 0.0475 * H * f_hip * w_hip * f_hipw
     stern = 0.02 * H * f_sh * w_sh
-    upper_arm, forearm, hand = 0.186 * H * f_arm, 0.146 * H * f_arm, 0.108 * H * f_arm
+    upper_arm, forearm, hand = 0.186 * H * f_arm * f_upper, 0.146 * H * f_arm * f_fore, 0.108 * H * f_arm * f_fore
     foot_len = 0.152 * H
     mtp = 0.6 * foot_len
     off = {
         "pelvis": (0.0, 0.0, 0.0),
-        "lower_spine": (0.0, 0.0, 0.125 * u),
-        "upper_spine": (0.0, 0.0, 0.25 * u),
-        "neck": (0.0, 0.0, 0.25 * u),
-        "head": (0.0, 0.0, 0.135 * u),
-        "l_clavicle": (0.0, stern, 0.229 * u),
-        "l_upper_arm": (0.0, sh_half - stern, -0.021 * u),
+        "lower_spine": (0.0, 0.0, 0.125 * t),
+        "upper_spine": (0.0, 0.0, 0.25 * t),
+        "neck": (0.0, 0.0, 0.25 * t),
+        "head": (0.0, 0.0, 0.135 * hu),
+        "l_clavicle": (0.0, stern, 0.229 * t),
+        "l_upper_arm": (0.0, sh_half - stern, 0.021 * t - drop),
         "l_forearm": (0.0, 0.0, -upper_arm),
         "l_hand": (0.0, 0.0, -forearm),
         "l_thigh": (0.0, hip_half, 0.0),
@@ -187,18 +242,19 @@ def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str 
         if side == "r":
             o[1] = -o[1]
         offsets[i] = o
-        torso_w = {"pelvis": f_hip * w_hip, "upper_spine": f_sh * w_sh}.get(base, 1.0)
+        torso_w = {"pelvis": f_hip * w_hip * f_hipw, "upper_spine": f_sh * w_sh * f_shw}.get(base, 1.0)
         r = np.array(_RADII[base]) * H * f_g
         if base in ("pelvis", "upper_spine", "lower_spine"):
             r[:, 1] *= torso_w
+            r *= f_tg
         radii[i] = r
     hr = np.array([0.057, 0.045, 0.065]) * H * np.array([f_g**0.3, f_g**0.3, 1.0])
     return BodySize(
-        height=H,
+        height=float(ankle_h + shank + thigh + 0.625 * t + 0.375 * hu),
         offsets=readonly(offsets, np.float64),
         radii=readonly(radii, np.float64),
         head_radii=readonly(hr, np.float64),
-        head_top=0.24 * u,
+        head_top=0.24 * hu,
         hand_length=hand,
         foot_length=foot_len,
         heel_length=0.2 * foot_len,

@@ -9,11 +9,12 @@ segment do not change with the pose, so over frames they are repeated measuremen
 2. per segment, a robust centre over the frames: frames whose length is more than
    ``outlier_k`` MADs (+ 1 cm) from the median are dropped, then the median of the rest, less
    the lengthening by noise across the segment (``sigma^2 / L``, ``sigma`` the robust spread);
-3. the size coefficients (:func:`pfmocap.body.shape.size_from_coefficients`) are fitted so that
-   the model's segment lengths (its joints at the default pose) match those robust lengths, in
-   weighted least squares (weights per segment: joints whose detector definition differs from
-   the model's count less, see :data:`SEGMENT_WEIGHTS`) with the same standard-normal prior on
-   the coefficients as :func:`pfmocap.body.fit.fit_to_joints`.
+3. the size coefficients (:func:`pfmocap.body.shape.size_from_coefficients`, every length
+   mode of :data:`SEGMENT_MODES`: whole-body and per-segment) are fitted so that the model's
+   segment lengths (its joints at the default pose) match those robust lengths: maximum a
+   posteriori, each segment weighted by its measurement's precision over the frames (and by
+   :data:`SEGMENT_WEIGHTS`: joints whose detector definition differs from the model's count
+   less), each coefficient with its standard-normal anthropometric prior.
 
 Used by the tracker's automatic start: the size from several frames (or a static trial), then
 the first frame's pose alone fitted with ``fit_to_joints(..., size_coeffs=...)``.
@@ -33,7 +34,7 @@ from pfmocap.body.shape import N_SIZE_COEFFS, SIZE_COEFF_BOUNDS, BodySize, size_
 from pfmocap.body.skeleton import Skeleton
 from pfmocap.errors import SessionError, check_array
 
-__all__ = ["SEGMENTS", "SEGMENT_WEIGHTS", "SizeEstimate", "estimate_size", "segment_lengths"]
+__all__ = ["SEGMENTS", "SEGMENT_MODES", "SEGMENT_WEIGHTS", "SizeEstimate", "estimate_size", "segment_lengths"]
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +51,12 @@ _SEG = np.array([[_J[a], _J[b]] for a, b in SEGMENTS])
 #: Default weight of each segment in the size fit: limbs 1; hip width, trunk 0.5 (detector hips
 #: sit outside the joint centres, the thorax is the shoulder midpoint); head 0.25 (extrapolated).
 SEGMENT_WEIGHTS: tuple[float, ...] = (1.0,) * 8 + (0.5, 0.5, 0.5, 0.25)
+
+#: The size coefficients that segment lengths measure (:mod:`pfmocap.body.shape`): every length
+#: and width mode but the girths, the ankle height and the shoulder drop (no segment of
+#: :data:`SEGMENTS` shows them; the silhouettes do, :mod:`pfmocap.tracking.sizing`).
+SEGMENT_MODES: tuple[int, ...] = (0, 1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12)
+_DEFINITION_M = 0.01  # a detector's / a clicker's joint vs the model's joint centre (per segment)
 
 # segment length / stature at the average body (for the reference height)
 _RATIO = {("l_hip", "l_knee"): 0.235, ("l_knee", "l_ankle"): 0.246, ("l_shoulder", "l_elbow"): 0.186,
@@ -126,8 +133,16 @@ def _model_lengths(skeleton: Skeleton, C: np.ndarray, h_ref: float, sex) -> np.n
 
 def estimate_size(skeleton: Skeleton, joints, height_m: float | None = None, sex: str | None = None,
                   weights=SEGMENT_WEIGHTS, noise_m: float = 0.01, outlier_k: float = 3.0,
-                  min_frames: int = 1) -> SizeEstimate:
+                  min_frames: int = 1, modes=None) -> SizeEstimate:
     """Body size from the joints of several frames (robust segment lengths -> size coefficients).
+
+    A maximum a posteriori fit: each coefficient has its standard-normal prior (the
+    anthropometric spread of its proportion, :mod:`pfmocap.body.shape`), each measured
+    segment a Gaussian likelihood whose std is its measurement's over the frames used
+    (``sqrt(2) noise_m`` or the observed spread, whichever is larger, over ``sqrt(frames)``)
+    plus 1 cm for the difference between a joint's definition and the model's joint centre,
+    divided by ``sqrt(weight)``. One frame of 3 cm noise moves a segment's coefficient little;
+    a hundred frames measure it.
 
     Parameters
     ----------
@@ -135,17 +150,21 @@ def estimate_size(skeleton: Skeleton, joints, height_m: float | None = None, sex
     joints : (F, 15, 3) float
         Joints of F frames (world or model frame: only distances are used); NaN = unknown.
     height_m : float, optional
-        Known stature (the stature coefficient is then held at 0); estimated when None.
+        Known stature (the stature coefficient is then held at 0 and ``height_m`` is the
+        reference height); estimated from the limb lengths when None.
     sex : optional, as :func:`pfmocap.body.shape.size_from_coefficients`
     weights : (S,) float
         Weight of each of :data:`SEGMENTS` in the fit (0 = not used).
     noise_m : float
-        Weight of the standard-normal prior on the coefficients (metres per unit coefficient).
+        Expected noise of a joint (m per axis) in one frame.
     outlier_k : float
         Frames further than ``outlier_k`` robust standard deviations (+ 1 cm) from a segment's
         median are not used for that segment.
     min_frames : int
         A segment measured in fewer frames is not used.
+    modes : sequence of int, optional
+        The size coefficients fitted (default :data:`SEGMENT_MODES`, less the stature when
+        ``height_m`` is given); the others stay 0.
 
     Returns
     -------
@@ -161,7 +180,8 @@ def estimate_size(skeleton: Skeleton, joints, height_m: float | None = None, sex
     centre, spread, used = _robust_lengths(L, float(outlier_k))
     # noise perpendicular to a segment lengthens it on average by ~sigma^2 / L (sigma ~ spread)
     centre = np.where(np.isfinite(spread), centre - np.nan_to_num(spread) ** 2 / centre, centre)
-    use = np.isfinite(centre) & (used.sum(axis=0) >= int(min_frames)) & (w > 0)
+    n_used = used.sum(axis=0)
+    use = np.isfinite(centre) & (n_used >= int(min_frames)) & (w > 0)
     if height_m is not None:
         h_ref = float(height_m)
     else:
@@ -176,9 +196,13 @@ def estimate_size(skeleton: Skeleton, joints, height_m: float | None = None, sex
             raise SessionError("estimate_size: no limb segment (thigh, shank, upper arm, forearm) "
                                f"is measured in any of the {L.shape[0]} frames")
         h_ref = float(np.clip(np.median(est), 1.0, 2.3))
-    free = np.arange(N_SIZE_COEFFS - 1) if height_m is None else np.arange(1, N_SIZE_COEFFS - 1)  # not girth
+    free = np.array(SEGMENT_MODES if modes is None else modes, dtype=np.int64)
+    if height_m is not None:
+        free = free[free != 0]
     lo, hi = SIZE_COEFF_BOUNDS[free, 0], SIZE_COEFF_BOUNDS[free, 1]
-    sw = np.sqrt(w[use])
+    meas = np.maximum(np.sqrt(2.0) * float(noise_m), np.nan_to_num(spread)) / np.sqrt(np.maximum(n_used, 1))
+    sigma = np.sqrt(_DEFINITION_M ** 2 + meas ** 2) / np.sqrt(np.where(w > 0, w, 1.0))
+    inv = 1.0 / sigma[use]
 
     def coeffs_of(X):
         C = np.zeros((X.shape[0], N_SIZE_COEFFS))
@@ -187,7 +211,7 @@ def estimate_size(skeleton: Skeleton, joints, height_m: float | None = None, sex
 
     def res_batch(X):
         M = _model_lengths(skeleton, coeffs_of(X), h_ref, sex)[:, use]
-        return np.concatenate([(M - centre[use]) * sw, noise_m * X], axis=1)
+        return np.concatenate([(M - centre[use]) * inv, X], axis=1)
 
     def jac(x):
         h = 1e-6

@@ -36,7 +36,8 @@ log = logging.getLogger(__name__)
 
 
 class JointsSource(Protocol):
-    """Approximate joints of a frame: what the initialization fits the body to."""
+    """Approximate joints of a frame: what the initialization fits the body to (an optional
+    ``noise_m`` attribute: their expected error in m per axis, default 0.01)."""
 
     def joints(self, frame: int) -> np.ndarray:
         """(15, 3) float joints of ``frame`` in the MODEL frame (metres, NaN = unknown)."""
@@ -50,7 +51,15 @@ class InitJointsFile:
     ----------
     session : pfmocap.io.session.Session
     A : (3, 3) world -> model rotation
+
+    Attributes
+    ----------
+    noise_m : float
+        Expected error of a joint (m per axis): the file is "a few centimetres off"
+        (docs/session-format.md); the size fit weighs its prior by it.
     """
+
+    noise_m = 0.03
 
     def __init__(self, session, A: np.ndarray):
         self.session = session
@@ -119,7 +128,8 @@ class Initializer:
         """Body size and first pose (model frame) fitted to the joints of ``frame``."""
         height = self.subject.get("height_m")
         sex = self.subject.get("sex")
-        fit = fit_to_joints(self.skeleton, self.source.joints(frame), height_m=height, sex=sex)
+        noise = float(getattr(self.source, "noise_m", 0.01))
+        fit = fit_to_joints(self.skeleton, self.source.joints(frame), height_m=height, sex=sex, noise_m=noise)
         pose = fit.pose.copy()
         if self.pose_offset is not None:
             pose[ROOT_TRANSLATION] += self.pose_offset
