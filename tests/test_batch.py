@@ -336,7 +336,8 @@ def test_rerun_skips_finished_resumes_unfinished_reports_failures(ray_local, bat
         assert_same_outputs(out / f"s{k}", serial / f"s{k}")
     # a finished record with another configuration is not a reason to skip
     item = find_sessions([sessions / "s0"])[0]
-    assert finished_report(out, item, build_config(cfg), None) is not None
+    skipped = finished_report(out, item, build_config(cfg), None)
+    assert skipped.status == "skipped" and skipped.tracked == 0 and skipped.frames == N_FRAMES
     assert finished_report(out, item, build_config(cfg, particles=41), None) is None
     assert np.isfinite(float(rows["s2"]["s_per_frame"]))
 

@@ -1,9 +1,18 @@
-"""The strategy benchmark's configurations and table (engine variants, stages, naive units);
-the benchmark itself is run by hand (``pfmocap bench strategies``), never timed in tests."""
+"""The strategy benchmark's configurations and table (engine variants, stages, naive units, the
+systematic part of the error); the benchmark itself is run by hand (``pfmocap bench strategies``),
+never timed in tests."""
 
 import numpy as np
+import pytest
 
-from pfmocap.bench.strategies import STAGES, default_runs, run_config, summarize
+from pfmocap.bench.strategies import (
+    STAGES,
+    BenchRun,
+    default_runs,
+    joint_errors,
+    run_config,
+    summarize,
+)
 
 
 def test_engine_variants_reach_the_config():
@@ -44,3 +53,32 @@ def test_summary_quotes_naive_renders_and_stages():
         rs = [r for r in own if r["name"] == run.name]
         want = np.median([r["seconds_per_frame"] / r["naive_s_per_render"] for r in rs])
         assert np.isclose(s_own[run.name]["naive_renders_per_frame"], want)
+
+
+def test_joint_errors_split_a_constant_offset_from_the_noise():
+    rng = np.random.default_rng(0)
+    gt = rng.normal(size=(40, 15, 3))
+    noise = rng.normal(scale=0.01, size=gt.shape)
+    off = np.zeros((15, 3))
+    off[1] = (0.0, 0.0, 0.05)  # the thorax 5 cm too high in every frame (1.6 cm noise: ~33 mm more)
+    e = joint_errors(gt + off + noise, gt)
+    plain = joint_errors(gt + noise, gt)
+    # removing each joint's mean offset removes a constant one exactly
+    np.testing.assert_allclose(e["corrected"], plain["corrected"], atol=1e-9)
+    assert e["systematic"][1] > 30.0 and max(np.delete(e["systematic"], 1)) < 3.0
+    np.testing.assert_allclose(np.array(e["mean"]) - e["corrected"], e["systematic"])
+    gt[3, 4] = np.nan  # an unknown joint in one frame is skipped, not NaN everywhere
+    assert np.isfinite(joint_errors(gt + noise, gt)["mean"]).all()
+
+
+def test_summary_reports_the_systematic_part():
+    def run(seed, sysm):
+        return {"name": "hierarchical", "seed": seed, "mean_mm": 30.0 + sysm, "median_mm": 29.0,
+                "offset_corrected_mm": 30.0, "lost_fraction": 0.0, "seconds_per_frame": 1.0, "budget": 8000,
+                "dof": "reduced", "systematic_mm": sysm,
+                "joints_mm": {"systematic": [sysm] * 15, "mean": [0.0] * 15, "corrected": [0.0] * 15}}
+
+    table, summary = summarize([run(0, 8.0), run(1, 12.0)], [BenchRun("hierarchical", "hierarchical", "reduced")])
+    assert summary["hierarchical"]["systematic_mm"] == pytest.approx((10.0, 2.0))
+    assert summary["hierarchical"]["joint_systematic_mm"] == pytest.approx([10.0] * 15)
+    assert "| 10.0 ± 2.0 |" in table and "Systematic part per joint" in table and "l_knee" in table

@@ -5,6 +5,7 @@ import pytest
 
 from pfmocap.body import forward_kinematics, joint_positions, make_skeleton, size_from_coefficients
 from pfmocap.body.fit import fit_to_joints
+from pfmocap.body.shape import N_SIZE_COEFFS
 from pfmocap.body.sizing import SEGMENTS, estimate_size, segment_lengths
 from pfmocap.errors import SessionError
 
@@ -92,7 +93,7 @@ def test_proportions_outside_the_whole_body_modes_are_measured():
     # a long shank on a short thigh, a short upper arm, a long trunk: what five modes cannot
     # reproduce (the synthetic subjects' signature) is measured over frames of noisy joints
     sk = make_skeleton("reduced")
-    c = np.zeros(16)
+    c = np.zeros(N_SIZE_COEFFS)
     c[[5, 6, 7, 9, 10]] = [-1.5, 2.0, -2.5, 1.5, 1.0]
     size = size_from_coefficients(c, 1.75)
     rng = np.random.default_rng(6)

@@ -57,7 +57,7 @@ def test_bad_toml_names_the_file(tmp_path):
 
 def test_check_array_patterns():
     a = np.zeros((3, 4, 2))
-    assert check_array("a", a, (..., 2)) is not None
+    np.testing.assert_array_equal(check_array("a", a, (..., 2)), a)
     assert check_array("a", a, (3, None, 2), "f").shape == (3, 4, 2)
     with pytest.raises(ShapeError, match=r"a: expected shape \(3, N, 3\)"):
         check_array("a", a, (3, None, 3))

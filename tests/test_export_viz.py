@@ -1,3 +1,4 @@
+import cv2
 import numpy as np
 import pytest
 
@@ -54,4 +55,7 @@ def test_tile_and_plot(tmp_path):
     assert grid.shape == (20, 24, 3) and grid[15, 5, 0] == 80 and grid[15, 20, 0] == 0
     p = plot_error_per_frame(tmp_path / "e.png", {"a": (np.arange(5), np.arange(5.0)),
                                                   "b": (np.arange(5), np.ones(5), np.ones(5))})
-    assert p.exists() and p.stat().st_size > 1000
+    img = cv2.imread(str(p))  # a picture with two coloured lines on it, not just a file
+    assert img.ndim == 3 and min(img.shape[:2]) > 100
+    colours = {tuple(int(v) for v in px) for px in img.reshape(-1, 3)[::7]}
+    assert len(colours) > 10

@@ -3,6 +3,7 @@
 import logging
 from typing import ClassVar
 
+import cv2
 import numpy as np
 import pytest
 
@@ -160,7 +161,8 @@ def test_cli_segment_session(tmp_path):
     png.write_bytes(b"")  # a corrupt cache entry is reported, --force recomputes it
     assert CliRunner().invoke(main, ["segment", str(root), "--no-progress"]).exit_code != 0
     assert CliRunner().invoke(main, ["segment", str(root), "--no-progress", "--force"]).exit_code == 0
-    assert png.stat().st_size > 0
+    fixed = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)  # a mask again, not an empty file
+    assert fixed.shape == (H, W) and set(np.unique(fixed)) <= {0, 255} and fixed.any()
 
 
 # ------------------------------------------------------------- the person model's masks

@@ -144,7 +144,8 @@ def test_errors_and_config(setup):
         ObservationFrame.build(fg, scale=3)
     with pytest.raises(ConfigError):
         LikelihoodConfig(scale=3)
-    assert LikelihoodConfig().scale == 1
+    assert ObservationFrame.build(fg, scale=LikelihoodConfig(scale=2).scale).fg.shape[1:] == (
+        (fg.shape[1] + 1) // 2, (fg.shape[2] + 1) // 2)
     assert silhouette_errors(wv[:0], pr, cams, ObservationFrame.build(fg)).shape == (0, cams.n)
 
 

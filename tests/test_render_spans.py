@@ -62,7 +62,8 @@ def test_from_rig_duck_typed_and_camera_rig(cams):
     assert ca.names == cams.names
     np.testing.assert_array_equal(ca.dist[:, 4], 0.0)
     np.testing.assert_array_equal(ca.K, cams.K)
-    cameras = pytest.importorskip("pfmocap.cameras")
+    from pfmocap import cameras
+
     rig = cameras.CameraRig(tuple(cameras.Camera(cams.names[c], tuple(int(v) for v in cams.size[c]), cams.K[c],
                                                  cams.dist[c], cams.R[c], cams.t[c]) for c in range(cams.n)))
     X = np.random.default_rng(12).normal([0, 0, 1], 0.5, (1, 40, 3))

@@ -107,7 +107,7 @@ def test_budget_respected_within_one_layer(name, budget):
     assert info.budget == budget and len(info.layers) == len(calls)
     assert [layer.particles for layer in info.layers] == calls
     assert np.all(out.poses >= BODY.space.lower) and np.all(out.poses <= BODY.space.upper)
-    assert out.weights.sum() == pytest.approx(1.0) and out.errors is not None
+    assert out.weights.sum() == pytest.approx(1.0) and out.errors.shape == (len(out.poses),)
     assert info.best_error == pytest.approx(out.errors.min())
     assert info.estimate.shape == (BODY.dim,)
 
@@ -187,8 +187,9 @@ def test_hierarchical_beats_apf_and_ps_at_equal_budget():
 
 def test_search_space_from_the_body_skeleton():
     # the tracker builds the space from the body model: its partitions and hierarchy must fit
-    skeleton = pytest.importorskip("pfmocap.body.skeleton")
-    sk = skeleton.make_skeleton("reduced")
+    from pfmocap.body.skeleton import make_skeleton
+
+    sk = make_skeleton("reduced")
     sp = SearchSpace(sk.lower, sk.upper, sk.std_per_frame(25.0), sk.partitions, sk.hierarchy)
     assert sp.hierarchy.torso[0] == sp.partition_names[0]
     strat = make_strategy("hierarchical", budget=900)

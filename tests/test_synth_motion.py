@@ -76,7 +76,7 @@ def test_motions_feet_on_floor_smooth(subject, name):
                                        np.linalg.norm(subject.offsets[j]), rtol=1e-9)
     assert np.ptp(X[:, S.JI["r_wrist"]], axis=0).max() > 0.15  # it moves
     if name in ("reach", "pickup"):
-        assert m.obj_pos is not None
+        assert m.obj_pos.shape == (len(X), 3)
         # the object rests on the surface when not carried and is carried by the hand otherwise
         resting = np.isclose(m.obj_pos[:, 2], stage.surface_z)
         assert resting.any() and (~resting).any()

@@ -174,3 +174,25 @@ def test_engine_speed_settings_keep_the_result_and_stages_add_up(session, tmp_pa
     coarse = tr.run(progress=False)
     assert reads == [0, 1, 2] and np.isfinite(coarse.poses).all()
     assert tr.observation(2).silhouette_at(2).scale == 2 and reads == [0, 1, 2]
+
+
+def test_tracks_on_half_resolution_masks(session, tmp_path):
+    """likelihood.scale = 2: the score sees masks halved per axis (a quarter of the pixels) with
+    the cameras scaled to them, and the track stays about as close to the truth as at full size."""
+    from pfmocap.evaluate import humaneva_error
+    from pfmocap.observe.silhouette import LikelihoodConfig
+    from pfmocap.tracking.tracker import Tracker
+
+    tr = Tracker(session, tmp_path / "half", TrackConfig(**SMALL, likelihood=LikelihoodConfig(scale=2)))
+    half = tr.run(progress=False)
+    obs = tr.observation(int(session.frame_indices[-1])).silhouette
+    w, h = session.image_size(session.camera_names[0])
+    assert obs.scale == 2 and obs.fg.shape[1:] == ((h + 1) // 2, (w + 1) // 2)
+    assert load_toml(tmp_path / "half" / "run.toml")["config"]["likelihood"]["scale"] == 2
+    full = track(session, tmp_path / "full", TrackConfig(**SMALL), progress=False)
+    gt = session.groundtruth
+    err = {}
+    for name, res in (("half", half), ("full", full)):
+        err[name] = humaneva_error(res.joints, gt.positions, pred_frames=res.frames, gt_frames=gt.frames).mean
+    assert err["half"] < 90.0 and err["half"] < err["full"] + 25.0, err
+    assert not np.allclose(half.poses, full.poses)  # another likelihood, not the same run

@@ -89,6 +89,25 @@ def run_config(run: BenchRun, seed: int, particles: int, layers: int):
     return cfg
 
 
+def joint_errors(pred, gt) -> dict:
+    """Per joint (mm, lists in :data:`pfmocap.io.joints.JOINT_NAMES` order): ``mean`` error,
+    ``corrected`` (after removing the joint's mean offset over the frames) and ``systematic``
+    (their difference: what a body of other proportions, or another joint definition, costs).
+
+    Parameters
+    ----------
+    pred, gt : (F, 15, 3) float, metres, the same frames (NaN = unknown)
+    """
+    d = (np.asarray(pred, float) - np.asarray(gt, float)) * 1000.0
+    ok = np.all(np.isfinite(d), axis=2)
+    dz = np.where(ok[..., None], d, 0.0)
+    n = np.maximum(ok.sum(axis=0), 1)
+    off = dz.sum(axis=0) / n[:, None]
+    mean = np.where(ok, np.linalg.norm(dz, axis=2), 0.0).sum(axis=0) / n
+    corr = np.where(ok, np.linalg.norm(dz - off, axis=2), 0.0).sum(axis=0) / n
+    return {"mean": mean.tolist(), "corrected": corr.tolist(), "systematic": (mean - corr).tolist()}
+
+
 def _worker(args):
     """Track one (run, seed) in a worker process; returns per-frame errors and timing."""
     session_dir, out_dir, run, seed, particles, layers, threads = args
@@ -107,10 +126,12 @@ def _worker(args):
     naive_s = naive_render_seconds(session)  # in this worker, right after its run: the same load
     gt = session.groundtruth
     ev = humaneva_error(res.joints, gt.positions, pred_frames=res.frames, gt_frames=gt.frames)
+    rows = np.searchsorted(gt.frames, res.frames)
     return {"name": run.name, "seed": seed, "frames": res.frames.tolist(),
             "per_frame_mm": np.asarray(ev.per_frame).tolist(), "mean_mm": ev.mean,
             "median_mm": ev.median, "offset_corrected_mm": ev.offset_corrected,
             "lost_fraction": ev.lost_fraction, "seconds_per_frame": res.seconds_per_frame,
+            "systematic_mm": ev.mean - ev.offset_corrected, "joints_mm": joint_errors(res.joints, gt.positions[rows]),
             "wall_s": wall, "budget": cfg.budget, "dof": run.dof, "strategy": run.strategy,
             "naive_s_per_render": naive_s,
             "stage_s_per_frame": {k: v / max(1, len(res.frames)) for k, v in res.stage_seconds.items()}}
@@ -148,9 +169,10 @@ def summarize(results: list[dict], runs: list[BenchRun], naive_s: float | None =
     """Markdown table (mean +- std over seeds) and a JSON-friendly summary. s/frame in naive
     renders: each run's own ``naive_s_per_render`` (timed in its worker right after it, under
     the same load), else ``naive_s`` (seconds per naive render, :func:`naive_render_seconds`)."""
-    lines = [("| configuration | DOF | budget | mean [mm] | median [mm] | offset-corr. [mm] | lost [%] "
+    lines = [("| configuration | DOF | budget | mean [mm] | median [mm] | offset-corr. [mm] | systematic [mm] "
+              "| lost [%] "
               "| s/frame | naive renders/frame | s/frame io / prepare / fk / render / sampling | seeds |"),
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     summary = {}
     for run in runs:
         rs = [r for r in results if r["name"] == run.name]
@@ -162,6 +184,9 @@ def summarize(results: list[dict], runs: list[BenchRun], naive_s: float | None =
             return float(v.mean()), float(v.std())
 
         s = {k: ms(k) for k in ("mean_mm", "median_mm", "offset_corrected_mm")}
+        s["systematic_mm"] = ms("systematic_mm") if all("systematic_mm" in r for r in rs) else (np.nan, np.nan)
+        if all("joints_mm" in r for r in rs):  # per joint, mean over seeds
+            s["joint_systematic_mm"] = np.mean([r["joints_mm"]["systematic"] for r in rs], axis=0).tolist()
         s["lost_pct"] = ms("lost_fraction", 100.0)
         s["seconds_per_frame"] = float(np.median([r["seconds_per_frame"] for r in rs]))
         own = [r["seconds_per_frame"] / r["naive_s_per_render"] for r in rs if r.get("naive_s_per_render")]
@@ -177,9 +202,18 @@ def summarize(results: list[dict], runs: list[BenchRun], naive_s: float | None =
             f"| {run.name} | {s['dof']} | {s['budget']} | {s['mean_mm'][0]:.1f} ± {s['mean_mm'][1]:.1f} "
             f"| {s['median_mm'][0]:.1f} ± {s['median_mm'][1]:.1f} "
             f"| {s['offset_corrected_mm'][0]:.1f} ± {s['offset_corrected_mm'][1]:.1f} "
+            f"| {s['systematic_mm'][0]:.1f} ± {s['systematic_mm'][1]:.1f} "
             f"| {s['lost_pct'][0]:.1f} ± {s['lost_pct'][1]:.1f} | {s['seconds_per_frame']:.2f} "
             f"| {s['naive_renders_per_frame']:.0f} "
             f"| {' / '.join(format(s['stage_s_per_frame'][k], '.3f') for k in STAGES)} | {s['seeds']} |")
+    per_joint = [n for n in summary if "joint_systematic_mm" in summary[n]]
+    if per_joint:
+        from pfmocap.io.joints import JOINT_NAMES
+
+        lines += ["", "Systematic part per joint (mean minus offset-corrected, mm, mean over seeds):", "",
+                  "| configuration | " + " | ".join(JOINT_NAMES) + " |", "|---" * (len(JOINT_NAMES) + 1) + "|"]
+        lines += [f"| {n} | " + " | ".join(f"{v:.0f}" for v in summary[n]["joint_systematic_mm"]) + " |"
+                  for n in per_joint]
     return "\n".join(lines), summary
 
 

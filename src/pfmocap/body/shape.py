@@ -7,7 +7,7 @@ height 0.039 H, shoulder joint height ~0.80 H, head 0.13 H ...). Joint-centre he
 here (standing, floor at 0): ankle 0.039 H, knee 0.285 H, hip 0.52 H, neck base (C7) 0.82 H,
 head top 1.0 H; hip joint centres 0.095 H apart, shoulder joint centres 0.23 H apart.
 
-Size space (:func:`size_from_coefficients`): ``K = 16`` standardized coefficients, each
+Size space (:func:`size_from_coefficients`): ``K = 17`` standardized coefficients, each
 bounded to ``[-3, 3]`` (+-3 population standard deviations, so sizes stay plausible). The
 first five are whole-body modes; the rest scale ONE segment each (the proportions that a
 subject's segments show and five modes cannot: a long shank with a short upper arm, a long
@@ -26,7 +26,7 @@ k    mode                    effect per unit coefficient
 5    thigh                   thigh * (1 + 0.035 c5)
 6    shank                   shank * (1 + 0.035 c6)
 7    upper arm               upper arm * (1 + 0.05 c7)
-8    forearm                 forearm (and hand) * (1 + 0.04 c8)
+8    forearm                 forearm * (1 + 0.04 c8)
 9    trunk                   pelvis -> neck base (spine segments) * (1 + 0.035 c9)
 10   neck + head             neck base -> head top * (1 + 0.06 c10)
 11   shoulder width          shoulder joint distance * (1 + 0.05 c11)
@@ -34,6 +34,7 @@ k    mode                    effect per unit coefficient
 13   ankle height            ankle joint above the sole * (1 + 0.10 c13)
 14   shoulder drop           shoulder joints below the neck base * (1 + 0.30 c14)
 15   torso girth             trunk depth and width * (1 + 0.08 c15)
+16   hand                    hand length * (1 + 0.08 c16)
 ===  ======================  ===================================================
 
 Modes 5-15 leave the stature of :meth:`BodySize.from_height` unless they change a vertical
@@ -66,17 +67,18 @@ __all__ = [
     "size_from_coefficients",
 ]
 
-N_SIZE_COEFFS = 16
+N_SIZE_COEFFS = 17
 SIZE_COEFF_BOUNDS = readonly([[-3.0, 3.0]] * N_SIZE_COEFFS)
 #: Relative change per unit coefficient of each mode (module table).
 MODE_STD = readonly([0.04, 0.03, 0.04, 0.06, 0.12,
-                     0.035, 0.035, 0.05, 0.04, 0.035, 0.06, 0.05, 0.06, 0.10, 0.30, 0.08])
+                     0.035, 0.035, 0.05, 0.04, 0.035, 0.06, 0.05, 0.06, 0.10, 0.30, 0.08, 0.08])
 #: Name of each size coefficient (module table).
 SIZE_MODE_NAMES: tuple[str, ...] = (
     "stature", "leg_torso", "arm_length", "width", "girth", "thigh", "shank", "upper_arm", "forearm",
-    "trunk", "neck_head", "shoulder_width", "hip_width", "ankle_height", "shoulder_drop", "torso_girth")
+    "trunk", "neck_head", "shoulder_width", "hip_width", "ankle_height", "shoulder_drop", "torso_girth", "hand")
 N_WHOLE_BODY_MODES = 5
-#: The modes that move any of the 15 evaluation joints (all but the girths and the ankle height).
+#: The modes that move any of the 15 evaluation joints (all but the girths, the ankle height
+#: and the hand length).
 JOINT_MODES: tuple[int, ...] = (0, 1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 14)
 
 # Per-bone girth rings (x half-depth, y half-width) at proximal / middle / distal stations,
@@ -201,7 +203,7 @@ def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str 
     H = float(height_m) * f[0]
     f_leg, f_arm, f_sh, f_g = f[1], f[2], f[3], f[4]
     (f_thigh, f_shank, f_upper, f_fore, f_trunk, f_head, f_shw, f_hipw, f_ankle, f_drop,
-     f_tg) = f[N_WHOLE_BODY_MODES:]
+     f_tg, f_hand) = f[N_WHOLE_BODY_MODES:]
     f_hip = 1.0 + 0.5 * (f_sh - 1.0)
     w_sh, w_hip = {None: (1.0, 1.0), "male": (1.03, 0.97), "female": (0.94, 1.06)}[sex]
 
@@ -216,7 +218,7 @@ def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str 
     sh_half = 0.115 * H * f_sh * w_sh * f_shw
     hip_half = 0.0475 * H * f_hip * w_hip * f_hipw
     stern = 0.02 * H * f_sh * w_sh
-    upper_arm, forearm, hand = 0.186 * H * f_arm * f_upper, 0.146 * H * f_arm * f_fore, 0.108 * H * f_arm * f_fore
+    upper_arm, forearm, hand = 0.186 * H * f_arm * f_upper, 0.146 * H * f_arm * f_fore, 0.108 * H * f_arm * f_hand
     foot_len = 0.152 * H
     mtp = 0.6 * foot_len
     off = {

@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from pfmocap.body.shape import N_SIZE_COEFFS
 from pfmocap.errors import ConfigError
 from pfmocap.observe.segment import SegmentConfig
 from pfmocap.observe.silhouette import LikelihoodConfig
@@ -53,6 +54,52 @@ class InitConfig:
             raise ConfigError("init: root_sigma_m, spread_m must be >= 0, rot_sigma_scale > 0")
         if self.anchor_weight < 0 or self.anchor_free_m < 0:
             raise ConfigError("init: anchor_weight and anchor_free_m must be >= 0")
+
+
+#: Size coefficients the silhouettes are searched for by default (:mod:`pfmocap.body.shape`):
+#: girth and every segment mode (thigh ... hand); the whole-body modes are the joints'.
+SILHOUETTE_MODES: tuple[int, ...] = (4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16)
+
+
+@dataclass(frozen=True)
+class SizeConfig:
+    """Body proportions from the silhouettes of the first frames (:mod:`pfmocap.tracking.sizing`).
+
+    ``frames``: frames of the window the size is scored on (0: the size from the joints alone);
+    ``span``: the window is spread over the first ``span`` frames (tracked first at
+    ``track_budget`` evaluations per frame, without output); ``min_run``: runs of fewer frames
+    keep the joints' size (the search costs about as much as ~10 frames); ``sweeps``: passes
+    over ``modes`` (a parabola through the cost at the current value and +-``step`` prior stds
+    per mode), the step halved after each; ``budget``: evaluations of
+    the local pose search per frame and candidate size; ``scale``: mask downsampling of the
+    search (1, 2, 4); ``prior_weight``: the anthropometric prior's pixels per unit coefficient
+    squared, as a fraction of the window's foreground pixels |F & B|.
+    """
+
+    frames: int = 0
+    span: int = 24
+    min_run: int = 50
+    track_budget: int = 2000
+    sweeps: int = 1
+    step: float = 1.5
+    budget: int = 800
+    scale: int = 2
+    prior_weight: float = 0.0005
+    modes: tuple[int, ...] = SILHOUETTE_MODES
+
+    def __post_init__(self):
+        object.__setattr__(self, "modes", tuple(int(m) for m in self.modes))
+        if self.frames < 0 or self.span < 1 or self.sweeps < 0 or self.step <= 0 or self.min_run < 0:
+            raise ConfigError("size: frames, sweeps and min_run must be >= 0, span >= 1, step > 0")
+        if self.budget < 100 or self.track_budget < 100:
+            raise ConfigError(f"size: budget and track_budget must be >= 100, got {self.budget}, "
+                              f"{self.track_budget}")
+        if self.scale not in (1, 2, 4):
+            raise ConfigError(f"size.scale must be 1, 2 or 4, got {self.scale}")
+        if self.prior_weight < 0:
+            raise ConfigError(f"size.prior_weight must be >= 0, got {self.prior_weight}")
+        if any(not 0 <= m < N_SIZE_COEFFS for m in self.modes):
+            raise ConfigError(f"size.modes must be size coefficients 0..{N_SIZE_COEFFS - 1}, got {self.modes}")
 
 
 @dataclass(frozen=True)
@@ -128,6 +175,7 @@ class TrackConfig:
     likelihood: LikelihoodConfig = field(default_factory=LikelihoodConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     init: InitConfig = field(default_factory=InitConfig)
+    size: SizeConfig = field(default_factory=SizeConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     sir: SirConfig = field(default_factory=SirConfig)
     apf: ApfConfig = field(default_factory=ApfConfig)

@@ -7,6 +7,7 @@ set against it; the estimate is scored by the same score. The parts, each readab
 
 - :mod:`pfmocap.tracking.initialize`: body size and first pose from approximate joints,
   widened first-frame passes (and the hook for a re-initialization);
+  :mod:`pfmocap.tracking.sizing`: the size refined on the silhouettes of the first frames;
 - :mod:`pfmocap.tracking.output`: OUT/ (rows appended per frame, ``state.npz``, run.toml,
   resume, motion.bvh / joints.trc at the end); :mod:`pfmocap.tracking.overlays` the pictures;
 - :mod:`pfmocap.tracking.scoring`: poses -> errors; :mod:`pfmocap.tracking.frames`: model
@@ -34,6 +35,7 @@ from pfmocap.tracking.frames import FrameCache, ObservationSource, model_cameras
 from pfmocap.tracking.initialize import Initializer, InitJointsFile, JointsSource
 from pfmocap.tracking.output import DIAG_COLUMNS, OutputFolder
 from pfmocap.tracking.scoring import BodyModel, ScoreFactory, make_score
+from pfmocap.tracking.sizing import refine_start
 
 __all__ = ["DIAG_COLUMNS", "TrackResult", "Tracker", "search_space", "track"]
 
@@ -172,7 +174,7 @@ class Tracker:
             resumed_from = int(todo[0]) if todo else None
             log.info("resuming %s after frame %d (%d frames left)", self.out, saved.frame, len(todo))
         else:
-            start = self.initializer.body(int(todo[0]))
+            start = refine_start(self, self.initializer.body(int(todo[0])), todo)
             meta = start.meta
             self.body = BodyModel.build(self.skeleton, start.size)
 
