@@ -140,9 +140,9 @@ def test_engine_config_validation():
         EngineConfig(max_group_fraction=0)
 
 
-def test_posed_vertices_rows_and_the_incremental_vertices(world):
-    """posed_vertices(rows=) equals the full posing on those rows; the score's incremental
-    vertices pose exactly what the incremental path reads (moving parts, group representatives)."""
+def test_posed_vertices_rows_out_and_reused_buffers(world):
+    """posed_vertices(rows=, out=) equals the full posing on those rows; the score's kept
+    posing buffers give exact errors batch after batch."""
     from pfmocap.body.surface import posed_vertices
     from pfmocap.errors import ShapeError
     from pfmocap.observe.silhouette import group_representatives
@@ -164,13 +164,7 @@ def test_posed_vertices_rows_and_the_incremental_vertices(world):
         posed_vertices(body.mesh, T, out=np.empty((len(poses), 3, 3)))
     score = SilhouetteScore(body, cams, obs, engine=EngineConfig(max_group_fraction=1.0))
     mparts, labels = score._groups(poses, dofs)
-    wv = score._incremental_vertices(poses, mparts, labels)
-    pr = body.mesh.part_ranges
-    mrows = np.concatenate([np.arange(*pr[q]) for q in mparts])
-    np.testing.assert_array_equal(wv[:, mrows], full[:, mrows])
-    reps = group_representatives(labels)
-    np.testing.assert_array_equal(wv[reps], full[reps])
-    assert len(reps) < len(poses)
+    assert len(group_representatives(labels)) < len(poses) and 0 < len(mparts) < len(body.mesh.part_ranges)
     # the score's buffers are reused between calls: a second, different batch is exact too
     other = _layer(np.random.default_rng(12), sk, base, std, dofs, n_ancestors=2, n=9)
     fresh = SilhouetteScore(body, cams, obs, engine=EngineConfig(incremental=False))

@@ -125,7 +125,7 @@ class EngineConfig:
     ``device``: ``cpu`` (numba kernels) or ``cuda`` (numba-cuda kernels, the same integer
     errors; needs a CUDA GPU). ``incremental``: in layers that move only some body parts (the
     sampler's ``moving`` hint), render the other parts once per group of poses that share
-    them, exactly, and pose only what is rendered (used when the groups number at most
+    them, exactly (used when the groups number at most
     ``max_group_fraction`` of the poses; measured on a 143-pose layer of 4 cameras, 1 thread:
     1.8-2.3x faster than the full render at 45 groups, 1.3x at 79 groups).
     ``torso_scale``: layers that move only torso DOFs (the hierarchical torso stage, ``ps``'s

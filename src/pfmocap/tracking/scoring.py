@@ -26,7 +26,6 @@ from pfmocap.cameras.arrays import CameraArrays
 from pfmocap.errors import check_array
 from pfmocap.observe.silhouette import (
     ObservationFrame,
-    group_representatives,
     silhouette_errors,
     silhouette_errors_incremental,
 )
@@ -183,10 +182,9 @@ class SilhouetteScore:
                 p = poses[s:s + self.chunk]
                 grp = self._groups(p, moving)
                 t0 = time.perf_counter()
-                if grp is None:
-                    wv = posed_vertices(self.body.mesh, self.body.transforms(p), out=self._buffer(0, len(p)))
-                else:
-                    wv = self._incremental_vertices(p, *grp)
+                # every part of every pose, into the kept buffer: measured faster than posing only
+                # the rows the incremental kernel reads (scattered writes; fk 0.44 vs 0.81 s/frame)
+                wv = posed_vertices(self.body.mesh, self.body.transforms(p), out=self._buffer(0, len(p)))
                 t1 = time.perf_counter()
                 if grp is None:
                     out[s:s + self.chunk] = silhouette_errors(wv, self.body.mesh.part_ranges, self.cams, obs,
@@ -201,19 +199,6 @@ class SilhouetteScore:
         self.calls += 1
         self.evaluations += poses.shape[0]
         return out
-
-    def _incremental_vertices(self, poses: np.ndarray, moving_parts: np.ndarray, labels: np.ndarray) -> np.ndarray:
-        """(P, V, 3) posed vertices holding what the incremental path reads: the moving parts of
-        every pose and every part of each group's first pose (the other rows are not posed)."""
-        body = self.body
-        T = body.transforms(poses)
-        pr = body.mesh.part_ranges
-        rows = np.concatenate([np.arange(pr[q, 0], pr[q, 1]) for q in moving_parts])
-        reps = group_representatives(labels)
-        wv = self._buffer(0, len(poses))
-        wv[:, rows] = posed_vertices(body.mesh, T, rows)
-        wv[reps] = posed_vertices(body.mesh, T[reps], out=self._buffer(1, len(reps)))
-        return wv
 
     def _buffer(self, k: int, n: int) -> np.ndarray:
         """(n, V, 3) float64 scratch ``k`` of this score, kept between calls (posing into fresh
