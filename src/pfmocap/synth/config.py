@@ -27,6 +27,9 @@ class SynthConfig:
     backgrounds : empty-scene plates per camera (1 = ``background/<cam>.png``, more = a folder).
     init_noise : std (m) of the noise on ``init_joints.csv``.
     height, sex : fix the subject's height (m) / sex ("m", "f") instead of drawing them (0 / "" = draw).
+    bystander : a second person (own proportions, other clothes, own walk loop) walks through
+        the views and passes between camera C2 and the subject; the ground-truth masks stay
+        the subject's visible pixels.
     """
 
     scene: str = "lab"
@@ -46,6 +49,7 @@ class SynthConfig:
     init_noise: float = 0.03
     height: float = 0.0
     sex: str = ""
+    bystander: bool = False
 
     def __post_init__(self):
         from pfmocap.synth.motions import MOTIONS
@@ -87,6 +91,9 @@ PRESETS: dict[str, tuple[str, dict]] = {
                       {"scene": "lab", "rig": "humaneva", "motion": "walk", "frames": 120, "fps": 60.0}),
     "kitchen-reach": ("kitchen, humaneva rig, reach to the table, 240 frames at 60 Hz",
                       {"scene": "kitchen", "rig": "humaneva", "motion": "reach", "frames": 240, "fps": 60.0}),
+    "kitchen-busy": ("kitchen-reach with a second person walking through the views, 240 frames at 60 Hz",
+                     {"scene": "kitchen", "rig": "humaneva", "motion": "reach", "frames": 240, "fps": 60.0,
+                      "bystander": True}),
     "ring6-pickup": ("lab, ring6 rig, pickup, 120 frames at 30 Hz",
                      {"scene": "lab", "rig": "ring6", "motion": "pickup", "frames": 120, "fps": 30.0}),
     "test": ("kitchen, humaneva rig, reach, 12 frames at 10 Hz, quarter resolution (unit tests)",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import cv2
@@ -25,10 +26,18 @@ from pfmocap.io import (
 )
 from pfmocap.synth import raycast as rc
 from pfmocap.synth.config import SynthConfig
-from pfmocap.synth.motions import Motion, make_motion
+from pfmocap.synth.motions import Motion, Stage, make_motion, walk
 from pfmocap.synth.render import ViewRenderer, make_view
 from pfmocap.synth.scenes import Material, Scene, make_rig, make_scene
-from pfmocap.synth.subject import JI, Subject, draw_subject, dress, eval_joints
+from pfmocap.synth.subject import (
+    JI,
+    N_SUBJECT_MATERIALS,
+    Subject,
+    draw_subject,
+    dress,
+    eval_joints,
+    rot,
+)
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +52,13 @@ class Plan:
     rig: CameraRig
     motion: Motion
     materials: tuple
+    bystander: tuple | None = None   # (Subject, Motion) of a second person, or None
+
+    @cached_property
+    def bystander_prims(self) -> np.ndarray:
+        """The second person's primitives ``(F, Nb, NCOL)`` (materials after the scene's)."""
+        sub, mot = self.bystander
+        return dress(sub, mot.joints, material_base=len(self.materials) - N_SUBJECT_MATERIALS)
 
     @property
     def joints(self) -> np.ndarray:
@@ -54,9 +70,10 @@ class Plan:
         return dress(self.subject, self.motion.joints)
 
     def objects(self, frames=None, background: bool = False) -> np.ndarray:
-        """Non-human dynamic primitives ``(F, No, NCOL)``: handled object, then the door.
+        """Non-human dynamic primitives ``(F, No, NCOL)``: handled object, the door, then the
+        second person (not the subject: never in the ground-truth masks).
 
-        ``background=True``: the object at its first rest place and the door closed.
+        ``background=True``: the object at its first rest place, the door closed, nobody else.
         """
         F = len(self.motion.joints)
         frames = np.arange(F) if frames is None else np.atleast_1d(frames)
@@ -68,9 +85,13 @@ class Plan:
             r = []
             if m.obj_pos is not None:
                 half = 0.5 * np.asarray(m.obj_size)
-                pos = m.obj_pos[0 if background else f]
-                r.append(rc.box(pos + np.array([0.0, 0.0, half[2]]), np.eye(3), half, self.scene.object_material))
+                g = 0 if background else f
+                pos = m.obj_pos[g]
+                R = rot("z", 0.0 if m.obj_yaw is None else float(m.obj_yaw[g]))[0]
+                r.append(rc.box(pos + np.array([0.0, 0.0, half[2]]), R, half, self.scene.object_material))
             r.extend(door[k])
+            if self.bystander is not None and not background:
+                r.extend(self.bystander_prims[f])
             rows.append(np.array(r).reshape(-1, rc.NCOL))
         return np.stack(rows)
 
@@ -112,7 +133,8 @@ def _clearance(subject: Subject, X, boxes) -> tuple[float, int]:
 
 def _shift(motion: Motion, d) -> Motion:
     d = np.array([d[0], d[1], 0.0])
-    return Motion(motion.joints + d, None if motion.obj_pos is None else motion.obj_pos + d, motion.obj_size)
+    return Motion(motion.joints + d, None if motion.obj_pos is None else motion.obj_pos + d, motion.obj_size,
+                  motion.obj_yaw)
 
 
 def _place(subject: Subject, scene: Scene, motion: Motion, margin: float = 0.03) -> Motion:
@@ -163,7 +185,32 @@ def plan(config: SynthConfig, rng: np.random.Generator | None = None) -> Plan:
     else:
         motion = make_motion(config.motion, subject, config.fps, config.frames, scene.stage, r_mot)
     motion = _place(subject, scene, motion)
-    return Plan(config, subject, scene, rig, motion, _subject_materials(scene, subject))
+    materials = _subject_materials(scene, subject)
+    bystander = None
+    if config.bystander:
+        bystander, extra = _bystander(np.random.default_rng([config.seed, 7]), config, scene, subject)
+        materials = materials + extra
+    return Plan(config, subject, scene, rig, motion, materials, bystander)
+
+
+#: where the second person walks: a loop between the subject's spot and the high camera C2
+#: of the humaneva rig (crosses its line of sight to the subject), clear of the furniture
+BYSTANDER_STAGE = Stage((-1.05, 1.05), 0.6, 0.0, 0.0)
+
+
+def _bystander(rng, config: SynthConfig, scene: Scene, subject: Subject):
+    """A second person (own proportions, other clothes, own walk) and their 5 materials."""
+    other = draw_subject(rng)
+    c = other.colors.copy()
+    for k in (2, 3):  # shirt and trousers clearly unlike the subject's (hue-rotated, other brightness)
+        if np.linalg.norm(c[k] - subject.colors[k]) < 0.35:
+            c[k] = np.clip(np.roll(subject.colors[k], 1) * 0.8 + 0.1, 0, 1)
+    other = Subject(other.height, other.sex, other.offsets, other.radii, c, other.stripes, other.ankle_height)
+    t = np.arange(config.frames) / float(config.fps)
+    mot = walk(other, t, BYSTANDER_STAGE, rng)
+    mot = _place(other, scene, mot)
+    mats = _subject_materials(scene, other)[:N_SUBJECT_MATERIALS]
+    return (other, mot), tuple(mats)
 
 
 def table_polygons(plan: Plan) -> list[dict]:
@@ -294,6 +341,8 @@ def generate(out_dir, config: SynthConfig | None = None, rng: np.random.Generato
     for f in frames:
         dyn = np.concatenate([person[f], objs[f]])
         casters = dyn[: len(person[f]) + n_obj]
+        if p.bystander is not None:
+            casters = np.concatenate([casters, p.bystander_prims[f]])
         for vr in renderers:
             name = vr.view.camera.name
             img, mask, _ = vr.render(dyn, len(person[f]), casters, r_noise, config.noise)

@@ -43,12 +43,13 @@ class Motion:
     """A rendered-ready motion: joints ``(F, 24, 3)`` and, optionally, the handled object.
 
     obj_pos : (F, 3) centre of the bottom face of the handled object (None = no object);
-    obj_size : (3,) its full size (m).
+    obj_size : (3,) its full size (m); obj_yaw : (F,) its heading (rad) about z (None = 0).
     """
 
     joints: np.ndarray
     obj_pos: np.ndarray | None = None
     obj_size: tuple[float, float, float] = (0.1, 0.08, 0.14)
+    obj_yaw: np.ndarray | None = None
 
 
 def smoothstep(x):
@@ -264,16 +265,29 @@ def _handle(subject, t, stage, rng, kind):
     a.spine_twist += bend * (tg + (tr - tg) * smoothstep((u - 1.6) / 1.1))
     X = _place_feet(subject, a, start, stage.facing)
     hand = _hand_point(X)
-    # object: on the surface at the hand's grasp spot, carried from 1.5 s to 2.8 s of each cycle
+    fore = X[:, JI["r_hand"], :2] - X[:, JI["r_elbow"], :2]
+    hand_yaw = np.unwrap(np.arctan2(fore[:, 1], fore[:, 0]))
+    # object: on the surface at the hand's grasp spot, carried from 1.5 s to 2.8 s of each cycle,
+    # rigidly in the hand (its offset and heading turn with the forearm's heading), never below
+    # the surface it stands on; put down where the hand leaves it
     obj = np.zeros((F, 3))
+    yaw = np.zeros(F)
     fr = np.arange(F)
     rest = None
+    rest_yaw = 0.0
     for f in fr:
         carried = 1.5 <= u[f] < 2.8
         if carried:
             if rest is None or (f > 0 and not (1.5 <= u[f - 1] < 2.8)):
                 grab = hand[f] - (rest if rest is not None else np.r_[hand[f, :2], stage.surface_z])
-            obj[f] = hand[f] - grab
+                grab_yaw = hand_yaw[f]
+                obj_yaw0 = rest_yaw
+            turn_by = hand_yaw[f] - grab_yaw
+            c, s_ = np.cos(turn_by), np.sin(turn_by)
+            off = np.array([c * grab[0] - s_ * grab[1], s_ * grab[0] + c * grab[1], grab[2]])
+            obj[f] = hand[f] - off
+            obj[f, 2] = max(obj[f, 2], stage.surface_z)
+            yaw[f] = obj_yaw0 + turn_by
         else:
             if rest is None:
                 # the first grasp of the sequence decides where the object starts
@@ -284,8 +298,10 @@ def _handle(subject, t, stage, rng, kind):
                     rest = np.r_[_grasp_spot(subject, angles, depth, start, stage), stage.surface_z]
             elif f > 0 and 1.5 <= u[f - 1] < 2.8:
                 rest = np.r_[obj[f - 1, :2], stage.surface_z]
+                rest_yaw = yaw[f - 1]
             obj[f] = rest
-    return Motion(X, obj, (0.09, 0.09, obj_h))
+            yaw[f] = rest_yaw
+    return Motion(X, obj, (0.09, 0.09, obj_h), yaw)
 
 
 def _grasp_spot(subject, angles, depth, start, stage):
