@@ -11,6 +11,7 @@ BENCHMARKS = {
     "strategies": ("pfmocap.bench.strategies:command", "Sampling strategies at equal evaluation budgets (paper Fig. 3)."),
     "batch": ("pfmocap.bench.batch:command", "pfmocap batch on W workers vs the same sessions tracked serially."),
     "memory": ("pfmocap.bench.memory:command", "Resident memory of a long tracking run (CSV + plot, growth per frame)."),
+    "layers": ("pfmocap.bench.layers:command", "Observation layers (shape / static / appearance / full) on the kitchen presets."),
 }
 
 

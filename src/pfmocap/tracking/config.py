@@ -22,6 +22,7 @@ from typing import Literal
 
 from pfmocap.body.shape import N_SIZE_COEFFS
 from pfmocap.errors import ConfigError
+from pfmocap.observe.appearance import AppearanceConfig
 from pfmocap.observe.segment import SegmentConfig
 from pfmocap.observe.silhouette import LikelihoodConfig
 from pfmocap.sampling.strategies import ApfConfig, HierarchicalConfig, PsConfig, SirConfig
@@ -163,6 +164,10 @@ class TrackConfig:
     frame is always ``particles * layers`` evaluations. ``masks``: ``segment`` (background
     subtraction, the real thing) or ``groundtruth`` (synthetic sessions only, for ablations).
     ``chunk``: poses scored per call of the likelihood kernel (bounds memory).
+    ``observation``: the layers of the observation model, cumulative (paper secs. 3.3-3.4;
+    :mod:`pfmocap.tracking.appearance`): ``shape`` (silhouettes, no blocking), ``static``
+    (+ the occluders' blocking layer), ``appearance`` (+ the colour term of eq. 2, weights in
+    ``[appearance]``), ``full`` (+ the implicit environment model, eqs. 5-7).
     """
 
     dof: Literal["full", "reduced"] = "reduced"
@@ -172,7 +177,9 @@ class TrackConfig:
     seed: int = 0
     masks: Literal["segment", "groundtruth"] = "segment"
     chunk: int = 4096
+    observation: Literal["shape", "static", "appearance", "full"] = "static"
     likelihood: LikelihoodConfig = field(default_factory=LikelihoodConfig)
+    appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     init: InitConfig = field(default_factory=InitConfig)
     size: SizeConfig = field(default_factory=SizeConfig)

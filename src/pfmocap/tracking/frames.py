@@ -49,11 +49,18 @@ class ObservationSource:
 
     ``masks = "segment"``: background subtraction (cached under the session's mask cache);
     ``"groundtruth"``: the session's ``groundtruth/masks`` (synthetic sessions, ablations).
+    ``observation``: the layers (:data:`pfmocap.tracking.appearance.OBSERVATIONS`); ``shape``
+    has no blocking layer. ``appearance``: the run's
+    :class:`~pfmocap.tracking.appearance.AppearanceLayer` (set by the tracker once the body is
+    known; None: no colour term).
     """
 
-    def __init__(self, session, masks: str = "segment", segment: SegmentConfig | None = None):
+    def __init__(self, session, masks: str = "segment", segment: SegmentConfig | None = None,
+                 observation: str = "static"):
         self.session = session
         self.kind = masks
+        self.observation = observation
+        self.appearance = None
         if masks == "groundtruth" and not session.has_gt_masks:
             raise SessionError("masks = 'groundtruth' but the session has no groundtruth/masks",
                                session.root)
@@ -107,11 +114,13 @@ class FrameObservation:
         self.frame = int(frame)
         self.scale = int(scale)
         self._fg = None
-        self._silhouettes: dict[int, ObservationFrame] = {}
+        self._silhouettes: dict = {}
         self._images = None
         #: seconds spent building this observation: ``io`` (masks read / segmented, images
         #: read), ``prepare`` (bit rows, prefix sums, downsampled masks)
         self.seconds = {"io": 0.0, "prepare": 0.0}
+        self._layered = None
+        self._no_block = None
 
     @property
     def foreground(self) -> np.ndarray:
@@ -124,23 +133,57 @@ class FrameObservation:
 
     @property
     def blocking(self) -> np.ndarray:
-        """(C, H, W) bool blocking layer at full resolution (True = pixel counts)."""
+        """(C, H, W) bool static blocking layer at full resolution (True = pixel counts; all
+        True for ``observation = "shape"``)."""
+        if self.source.observation == "shape":
+            if self._no_block is None:
+                self._no_block = np.ones(self.source.blocking.mask.shape, bool)
+            return self._no_block
         return self.source.blocking.mask
 
     @property
+    def layered(self):
+        """The appearance / dynamic blocking layers of the frame
+        (:class:`~pfmocap.tracking.appearance.LayeredFrame`), or None without a learned
+        appearance model. Rebuilt when the model changed since."""
+        app = self.source.appearance
+        if app is None or not app.model.is_learned:
+            return None
+        if self._layered is None or self._layered.version != app.version:
+            self._layered = app.layer(self.frame, self.foreground, self.images)
+        return self._layered
+
+    @property
+    def appearance(self):
+        """The frame's :class:`~pfmocap.observe.appearance.AppearanceFrame` (None: shape only)."""
+        lay = self.layered
+        return None if lay is None else lay.appearance
+
+    @property
     def silhouette(self) -> ObservationFrame:
-        """The prepared silhouette observation (downsampled by ``scale``)."""
+        """The prepared silhouette observation (downsampled by ``scale``): of the layered
+        foreground / blocking (I'_F, I''_B) when the appearance layers are active, else of
+        (I_F, I_B)."""
         return self.silhouette_at(self.scale)
 
     def silhouette_at(self, scale: int) -> ObservationFrame:
         """The prepared silhouette observation downsampled by ``scale`` (coarse-to-fine layers),
-        built from the full-resolution masks on first use and kept (bit rows included)."""
+        built from the full-resolution masks on first use and kept (bit rows included); of the
+        layered masks (I'_F, I''_B) while the appearance layers are active (kept per model version)."""
         scale = int(scale)
-        obs = self._silhouettes.get(scale)
+        lay = self.layered
+        if lay is not None:
+            if scale == self.scale:
+                return lay.appearance.obs
+            key, fg, block = (lay.version, scale), lay.fg, lay.block
+        else:
+            key, fg, block = scale, None, None
+        obs = self._silhouettes.get(key)
         if obs is None:
-            fg = self.foreground
+            if fg is None:
+                fg, block = self.foreground, self.blocking
             t0 = time.perf_counter()
-            obs = self._silhouettes[scale] = ObservationFrame.build(fg, self.blocking, scale=scale)
+            obs = self._silhouettes[key] = ObservationFrame.build(fg, block, scale=scale)
             obs.bits  # noqa: B018  (the bit rows, once per frame and scale)
             self.seconds["prepare"] += time.perf_counter() - t0
         return obs

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import csv
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -48,15 +48,18 @@ def _config_diff(old: dict, new: dict, prefix: str = "") -> str:
 
 DIAG_COLUMNS = ("frame", "seconds", "evaluations", "best_error_px", "estimate_error_px")
 ROW_FILES = ("joints", "pose", "diag")  # appended one row per frame
+EXTRA = "extra_"  # prefix of SavedState.extra arrays in state.npz
 
 
 @dataclass(frozen=True, eq=False)
 class SavedState:
-    """What ``state.npz`` holds: the particle set after ``frame`` and the body size's meta."""
+    """What ``state.npz`` holds: the particle set after ``frame``, the body size's meta and the
+    arrays other parts of the tracker keep with it (``extra``, e.g. the appearance model)."""
 
     state: ParticleSet
     frame: int
     meta: dict
+    extra: dict = field(default_factory=dict)
 
     def size(self) -> BodySize:
         """The body size the run was tracking with."""
@@ -221,16 +224,21 @@ class OutputFolder:
         meta = {"coeffs": st["coeffs"].tolist(), "reference_height": float(st["reference_height"]),
                 "sex": str(st["sex"])}
         errors = st["errors"] if st["errors"].size else None
-        return SavedState(ParticleSet(st["poses"], st["weights"], errors), int(st["frame"]), meta)
+        extra = {k[len(EXTRA):]: st[k] for k in st.files if k.startswith(EXTRA)}
+        return SavedState(ParticleSet(st["poses"], st["weights"], errors), int(st["frame"]), meta, extra)
 
-    def write_state(self, state: ParticleSet, frame: int, meta: dict) -> None:
-        """Replace state.npz atomically (an interrupted write leaves the previous one)."""
+    def write_state(self, state: ParticleSet, frame: int, meta: dict, extra: dict | None = None) -> None:
+        """Replace state.npz atomically (an interrupted write leaves the previous one).
+
+        ``extra``: named arrays kept with the state of this frame (read back as ``SavedState.extra``).
+        """
         path = self.paths["state"]
         tmp = path.with_suffix(".tmp.npz")
+        more = {EXTRA + k: np.asarray(v) for k, v in (extra or {}).items()}
         np.savez(tmp, poses=state.poses, weights=state.weights,
                  errors=state.errors if state.errors is not None else np.zeros(0),
                  frame=frame, coeffs=np.asarray(meta["coeffs"]),
-                 reference_height=meta["reference_height"], sex=meta["sex"])
+                 reference_height=meta["reference_height"], sex=meta["sex"], **more)
         os.replace(tmp, path)
 
     # ----------------------------------------------------------------- per frame

@@ -264,12 +264,30 @@ class PostureAnchor:
         d = np.linalg.norm(J[:, self.known] - J[:, :1] - self.rel, axis=2)
         return self.px_per_m * np.maximum(d - self.free_m, 0.0).sum(axis=1)
 
-    accepts_moving = True
+    @property
+    def accepts_moving(self) -> bool:
+        """Whether the wrapped score takes the sampler's ``moving`` hint (passed on)."""
+        return bool(getattr(self.score, "accepts_moving", False))
+
+    @property
+    def term_weights(self):
+        """The wrapped score's ``term_weights`` (the prior is added to the shape term, column 0)."""
+        return getattr(self.score, "term_weights", None)
 
     def __call__(self, poses: np.ndarray, moving=None) -> np.ndarray:
-        """(P, D) poses -> (P,) float errors (pixels; the prior scaled to the observation used)."""
-        s = self.score.observation_for(moving).scale / self.score.obs.scale
-        return self.score(poses, moving) + self.penalty(poses) / (s * s)
+        """(P, D) poses -> (P,) float errors (pixels; the prior scaled to the observation used),
+        or (P, K) terms with the prior in column 0."""
+        if self.accepts_moving:
+            s = self.score.observation_for(moving).scale / self.score.obs.scale
+            e = np.array(self.score(poses, moving), dtype=np.float64)
+        else:
+            s = 1.0
+            e = np.array(self.score(poses), dtype=np.float64)
+        pen = self.penalty(poses) / (s * s)
+        if e.ndim == 2:
+            e[:, 0] += pen
+            return e
+        return e + pen
 
 
 def torso_dofs(skeleton: Skeleton) -> np.ndarray:
@@ -283,21 +301,88 @@ def torso_dofs(skeleton: Skeleton) -> np.ndarray:
     return np.union1d(np.concatenate(torso) if torso else np.zeros(0, np.int64), np.flatnonzero(~covered))
 
 
+class AppearanceScore:
+    """``score_fn`` for one frame with appearance: two error terms per pose (paper eq. 2).
+
+    Column 0 is the silhouette error e_S (pixels summed over cameras), column 1 the appearance
+    error ``COUNT(OR_q M_q AND F AND B) - c_A`` (person-coloured counted pixels that no
+    consistent part covers), whose NORM over a particle set is ``1 - NORM(c_A)``. With
+    ``term_weights = (alpha, beta)`` the sampler's weighting is exactly eq. 2,
+    ``alpha (1 - NORM(e_S)) + beta NORM(c_A)`` (``pfmocap.sampling.weights.combined_fitness``).
+
+    Parameters
+    ----------
+    body : BodyModel; cams : CameraArrays (full resolution, model frame);
+    frame : pfmocap.observe.appearance.AppearanceFrame of this frame;
+    alpha, beta : the weights of the shape and the appearance term.
+    """
+
+    def __init__(self, body: BodyModel, cams: CameraArrays, frame, alpha: float = 0.7, beta: float = 0.3,
+                 chunk: int = 4096, near: float | None = None):
+        self.body = body
+        self.cams = cams
+        self.frame = frame
+        self.obs = frame.obs
+        self.term_weights = (float(alpha), float(beta))
+        self.chunk = int(chunk)
+        self.near = near
+        self.calls = 0
+        self.evaluations = 0
+
+    def terms_per_camera(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P, C, 2) int64 [e_S, c_A] per camera."""
+        from pfmocap.observe.appearance import appearance_errors
+
+        poses = check_array("poses", poses, (None, self.body.skeleton.n_dofs), "f")
+        out = np.empty((poses.shape[0], self.cams.n, 2), np.int64)
+        kw = {} if self.near is None else {"near": self.near}
+        for s in range(0, poses.shape[0], self.chunk):
+            wv = self.body.vertices(poses[s:s + self.chunk])
+            out[s:s + self.chunk] = appearance_errors(wv, self.body.mesh.part_ranges, self.cams, self.frame,
+                                                      topology=self.body.topology, **kw)
+        self.calls += 1
+        self.evaluations += poses.shape[0]
+        return out
+
+    def per_camera(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P, C) int64 silhouette errors (as :class:`SilhouetteScore`)."""
+        return self.terms_per_camera(poses)[..., 0]
+
+    def __call__(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P, 2) float [e_S, appearance error] summed over cameras."""
+        t = self.terms_per_camera(poses).sum(axis=1)
+        out = np.empty((t.shape[0], 2))
+        out[:, 0] = t[:, 0]
+        out[:, 1] = float(self.frame.count_a.sum()) - t[:, 1]
+        return out
+
+
 def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
-               config: TrackConfig) -> SilhouetteScore:
+               config: TrackConfig) -> SilhouetteScore | AppearanceScore:
     """The score of one frame: ``score_fn(poses (P, D)) -> errors (P,)`` (the tracker's likelihood).
+
+    With an appearance layer (``config.observation`` ``appearance`` or ``full``) and a learned
+    appearance model, the score returns the two terms [e_S, appearance error] with
+    ``term_weights = (alpha, beta)`` (eq. 2); otherwise the silhouette error alone, on the
+    frame's layered silhouette observation (``obs.silhouette``: no blocking for ``shape``).
 
     Parameters
     ----------
     body : BodyModel
     cams : CameraArrays, full resolution, model frame
     obs : FrameObservation, the frame's observation (built once per frame)
-    config : TrackConfig (``chunk``, ``likelihood``, ``engine``: incremental rendering, the
-        coarse torso layers at ``engine.torso_scale``, the device)
+    config : TrackConfig (``chunk``, ``likelihood``, ``appearance``; ``engine``: incremental
+        rendering, the coarse torso layers at ``engine.torso_scale``, the device — the
+        silhouette score only: the two-term appearance score renders every pose in full)
     """
+    near = config.likelihood.near
+    frame = obs.appearance
+    if frame is not None:
+        a = config.appearance
+        return AppearanceScore(body, cams, frame, a.alpha, a.beta, config.chunk, near=near)
     eng = config.engine
     coarse = obs.silhouette_at(eng.torso_scale) if eng.torso_scale > config.likelihood.scale else None
-    return SilhouetteScore(body, cams, obs.silhouette, config.chunk, near=config.likelihood.near,
+    return SilhouetteScore(body, cams, obs.silhouette, config.chunk, near=near,
                            engine=eng, coarse_obs=coarse, torso_dofs=torso_dofs(body.skeleton))
 
 

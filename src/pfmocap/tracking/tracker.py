@@ -28,8 +28,9 @@ import numpy as np
 
 from pfmocap.body.skeleton import make_skeleton
 from pfmocap.errors import ConfigError
-from pfmocap.sampling.state import SearchSpace
+from pfmocap.sampling.state import SearchSpace, primary_errors
 from pfmocap.sampling.strategies import make_strategy
+from pfmocap.tracking.appearance import AppearanceLayer, uses_appearance
 from pfmocap.tracking.config import TrackConfig
 from pfmocap.tracking.frames import FrameCache, ObservationSource, model_cameras, world_to_model
 from pfmocap.tracking.initialize import Initializer, InitJointsFile, JointsSource
@@ -117,7 +118,7 @@ class Tracker:
         self.skeleton = make_skeleton(config.dof)
         self.space = search_space(self.skeleton, session.fps)
         self.strategy = make_strategy(config.strategy, config.strategy_config())
-        self.source = ObservationSource(session, config.masks, config.segment)
+        self.source = ObservationSource(session, config.masks, config.segment, config.observation)
         self.observations = FrameCache(self.source, config.likelihood.scale)
         self.score_factory = make_score if score_factory is None else score_factory
         self.initializer = Initializer(self.skeleton, self.space, self.strategy, config,
@@ -133,6 +134,23 @@ class Tracker:
     def score_fn(self, frame: int):
         """The frame's score (``score_fn(poses (P, D)) -> errors (P,)``), on its cached observation."""
         return self.score_factory(self.body, self.cams, self.observation(frame), self.config)
+
+    def _attach_body(self, size) -> None:
+        """Build the body model (and, with a colour term, the empty appearance model on it)."""
+        self.body = BodyModel.build(self.skeleton, size)
+        if uses_appearance(self.config.observation):
+            lk = self.config.likelihood
+            self.source.appearance = AppearanceLayer(self.body, self.cams, self.source.blocking,
+                                                     self.config.observation, self.config.appearance,
+                                                     lk.scale, lk.near)
+
+    def learn_appearance(self, frame: int, pose: np.ndarray, initial: bool = False) -> dict | None:
+        """Learn (first frame) or refine the appearance model from the frame's estimate."""
+        app = self.source.appearance
+        if app is None:
+            return None
+        obs = self.observation(frame)
+        return app.learn(frame, pose, obs.foreground, obs.images, obs.silhouette, initial=initial)
 
     def _rng(self, frame: int, salt: int = 0) -> np.random.Generator:
         return np.random.default_rng([self.config.seed, int(frame) + 1_000_000 * salt])
@@ -168,7 +186,9 @@ class Tracker:
         state = None
         if saved is not None:
             meta = saved.meta
-            self.body = BodyModel.build(self.skeleton, saved.size())
+            self._attach_body(saved.size())
+            if self.source.appearance is not None and not self.source.appearance.restore(saved.extra):
+                log.info("resuming without a saved appearance model: it learns again on the next frame")
             state = saved.state
             todo = [f for f in todo if f > saved.frame]
             resumed_from = int(todo[0]) if todo else None
@@ -176,7 +196,7 @@ class Tracker:
         else:
             start = refine_start(self, self.initializer.body(int(todo[0])), todo)
             meta = start.meta
-            self.body = BodyModel.build(self.skeleton, start.size)
+            self._attach_body(start.size)
 
         times = []
         stages = dict.fromkeys(STAGES, 0.0)
@@ -184,12 +204,14 @@ class Tracker:
         for frame in bar:
             t0 = time.perf_counter()
             score = self.score_fn(frame)
-            if state is None:  # first frame of a fresh run
+            first = state is None
+            if first:  # first frame of a fresh run
                 state, info = self.initializer.state(start.pose, frame, score)
             else:
                 state, info = self.strategy.step(self._rng(frame), state, score, self.space)
             est = info.estimate
-            score_est = float(score(est[None])[0])
+            score_est = float(primary_errors(score(est[None]))[0])
+            self.learn_appearance(frame, est, initial=first)
             dt = time.perf_counter() - t0
             times.append(dt)
             self._account(stages, dt, self.observation(frame), score)
@@ -197,7 +219,8 @@ class Tracker:
             out.append(frame, joints_w, est, self.skeleton.dof_names,
                        {"seconds": f"{dt:.4f}", "evaluations": info.evaluations,
                         "best_error_px": f"{info.best_error:.1f}", "estimate_error_px": f"{score_est:.1f}"})
-            out.write_state(state, frame, meta)
+            app = self.source.appearance
+            out.write_state(state, frame, meta, None if app is None else app.state())
             bar.set_postfix(err_px=f"{score_est:.0f}", s_per_frame=f"{dt:.2f}")
         bar.close()
 

@@ -34,19 +34,18 @@ log = logging.getLogger(__name__)
 
 
 def frame_problem(image) -> str | None:
-    """Why a camera image cannot be trusted for colour, or None: 'grayscale' (all channels equal),
-    'black' (almost no light) or 'saturated' (almost all white). ``image (H, W, 3)`` uint8 BGR."""
+    """Why a camera image cannot be trusted for colour, or None: 'black' (almost no light),
+    'saturated' (almost all white) or 'grayscale' (all channels equal). ``image (H, W, 3)`` uint8 BGR."""
     img = np.asarray(image)
     sub = img[::4, ::4].astype(np.int16)
     if sub.size == 0:
         return "empty"
-    if np.array_equal(sub[..., 0], sub[..., 1]) and np.array_equal(sub[..., 1], sub[..., 2]):
-        return "grayscale"
-    lum = sub.max(axis=2)
-    if np.percentile(lum, 99) < 16:
+    if np.percentile(sub.max(axis=2), 99) < 16:
         return "black"
     if np.percentile(sub.min(axis=2), 5) > 247:
         return "saturated"
+    if np.array_equal(sub[..., 0], sub[..., 1]) and np.array_equal(sub[..., 1], sub[..., 2]):
+        return "grayscale"
     return None
 
 

@@ -282,7 +282,7 @@ class AppearanceModel:
         self.version += 1
 
     def learn(self, frame_bgr, ids, facing, fg, block, frame: int = 0, confident: bool = True,
-              initial: bool = False) -> dict:
+              initial: bool = False, cameras_ok=None) -> dict:
         """Learn (``initial``) or refine from one frame; rebuilds the lookup tables if anything changed.
 
         Parameters
@@ -293,6 +293,8 @@ class AppearanceModel:
         fg : (C, Hm, Wm) bool foreground I_F; block : (C, Hm, Wm) bool static blocking layer.
         frame : frame number (for the log); confident : refine only when True.
         initial : accept any colour (the first pose); else only colours close to the mean.
+        cameras_ok : (C,) bool cameras that may teach (default all; the others, e.g. with an
+            untrustworthy image, are skipped without being reported as hidden).
 
         Returns
         -------
@@ -312,7 +314,10 @@ class AppearanceModel:
         hls = to_hls(img)
         cams_ok = np.zeros(C, bool)
         hidden = []
+        allowed = np.ones(C, bool) if cameras_ok is None else check_array("cameras_ok", cameras_ok, (C,), "b")
         for c in range(C):
+            if not allowed[c]:
+                continue
             model = (ids[c, :H, :W] >= 0) & block[c, :H, :W]
             area = int(model.sum())
             overlap = float((model & fg[c, :H, :W]).sum()) / area if area else 0.0
@@ -339,3 +344,23 @@ class AppearanceModel:
         if added:
             self.rebuild()
         return {"added": added, "cameras": tuple(taught), "hidden": tuple(hidden)}
+
+
+    # ---- persistence (the tracker keeps it with its particle state, for resume) -------------
+    def state(self) -> dict:
+        """The learned colours as named arrays (:meth:`restore` takes them back)."""
+        return {"samples": self.samples.copy(), "count": self.count.copy(),
+                "learned": np.array(sorted(self.learned_cameras), np.int64)}
+
+    def restore(self, state: dict) -> AppearanceModel:
+        """Restore the colours of :meth:`state` (same mesh and ``max_samples``); rebuilds the tables."""
+        samples = np.asarray(state["samples"])
+        if samples.shape != self.samples.shape:
+            raise ShapeError(f"appearance model of shape {samples.shape}, expected {self.samples.shape} "
+                             "(another mesh or max_samples)")
+        self.samples[:] = samples
+        self.count[:] = np.asarray(state["count"])
+        self.learned_cameras = {int(c) for c in np.asarray(state["learned"])}
+        if self.is_learned:
+            self.rebuild()
+        return self

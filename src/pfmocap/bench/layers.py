@@ -1,0 +1,176 @@
+"""``pfmocap bench layers``: the layered observation model, layer by layer (paper secs. 3.3-3.4).
+
+On the kitchen-reach preset (a table hides the legs in two views, a door swings, the handled
+object moves with the hand) and the kitchen-busy preset (+ a second person who walks through
+the views, between a camera and the subject), every observation model
+
+* ``shape``: silhouettes only; ``static``: + the static blocking layer (tables);
+* ``appearance``: + the colour term of eq. 2; ``full``: + the dynamic blocking of eqs. 5-7
+
+is tracked with several seeds at the same budget. Reported (mean +- std over seeds): HumanEva
+mean, median and offset-corrected error, lost frames (> 100 mm), the head-top joint's error
+(the paper found colour helps the head), median seconds per frame. Writes ``results.md``,
+``results.json``, ``error_per_frame.png``. Runs go in worker processes (one thread each).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import click
+import numpy as np
+
+MODES = ("shape", "static", "appearance", "full")
+PRESETS = ("kitchen-reach", "kitchen-busy")
+HEAD = 2  # head top, in pfmocap.io.joints.JOINT_NAMES order
+
+
+def _worker(args):
+    session_dir, out_dir, preset, mode, seed, particles, layers, threads = args
+    os.environ["PFMOCAP_THREADS"] = str(threads)
+    from pfmocap._threads import configure_threads
+    from pfmocap.evaluate import humaneva_error
+    from pfmocap.io.session import load_session
+    from pfmocap.tracking.config import OutputConfig, TrackConfig
+    from pfmocap.tracking.tracker import track
+
+    configure_threads(threads)
+    session = load_session(session_dir)
+    cfg = TrackConfig(particles=particles, layers=layers, seed=seed, observation=mode,
+                      output=OutputConfig(overlays=False))
+    t0 = time.perf_counter()
+    res = track(session, out_dir, cfg, progress=False, restart=True)
+    wall = time.perf_counter() - t0
+    gt = session.groundtruth
+    ev = humaneva_error(res.joints, gt.positions, pred_frames=res.frames, gt_frames=gt.frames)
+    return {"preset": preset, "mode": mode, "seed": seed, "frames": res.frames.tolist(),
+            "per_frame_mm": np.asarray(ev.per_frame).tolist(), "mean_mm": ev.mean, "median_mm": ev.median,
+            "offset_corrected_mm": ev.offset_corrected, "lost_fraction": ev.lost_fraction,
+            "head_mm": float(ev.per_joint[HEAD]), "seconds_per_frame": res.seconds_per_frame, "wall_s": wall,
+            "budget": cfg.budget}
+
+
+def summarize(results: list[dict]) -> tuple[str, dict]:
+    """Markdown table (mean +- std over seeds) and a JSON-friendly summary."""
+    lines = [("| preset | observation | mean [mm] | median [mm] | offset-corr. [mm] | lost [%] | head [mm] "
+              "| s/frame | seeds |"), "|---|---|---|---|---|---|---|---|---|"]
+    summary: dict = {}
+    for preset in PRESETS:
+        for mode in MODES:
+            rs = [r for r in results if r["preset"] == preset and r["mode"] == mode]
+            if not rs:
+                continue
+
+            def ms(key, scale=1.0, rs=rs):
+                v = np.array([r[key] for r in rs], float) * scale
+                return float(v.mean()), float(v.std())
+
+            s = {k: ms(k) for k in ("mean_mm", "median_mm", "offset_corrected_mm", "head_mm")}
+            s["lost_pct"] = ms("lost_fraction", 100.0)
+            s["seconds_per_frame"] = float(np.median([r["seconds_per_frame"] for r in rs]))
+            s["seeds"] = len(rs)
+            s["budget"] = rs[0]["budget"]
+            summary.setdefault(preset, {})[mode] = s
+            lines.append(
+                f"| {preset} | {mode} | {s['mean_mm'][0]:.1f} ± {s['mean_mm'][1]:.1f} "
+                f"| {s['median_mm'][0]:.1f} ± {s['median_mm'][1]:.1f} "
+                f"| {s['offset_corrected_mm'][0]:.1f} ± {s['offset_corrected_mm'][1]:.1f} "
+                f"| {s['lost_pct'][0]:.1f} ± {s['lost_pct'][1]:.1f} | {s['head_mm'][0]:.1f} ± {s['head_mm'][1]:.1f} "
+                f"| {s['seconds_per_frame']:.2f} | {s['seeds']} |")
+    for preset, modes in summary.items():
+        if "shape" in modes and "full" in modes:
+            a, b = modes["shape"], modes["full"]
+            lines.append(f"\n{preset}: full vs shape: mean error {100 * (1 - b['mean_mm'][0] / a['mean_mm'][0]):+.0f} % "
+                         f"lower, s/frame x{b['seconds_per_frame'] / a['seconds_per_frame']:.2f}")
+    return "\n".join(lines), summary
+
+
+def plot(results: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(PRESETS), figsize=(6 * len(PRESETS), 3.8), squeeze=False)
+    for ax, preset in zip(axes[0], PRESETS):
+        for mode in MODES:
+            rs = [r for r in results if r["preset"] == preset and r["mode"] == mode]
+            if not rs:
+                continue
+            e = np.array([r["per_frame_mm"] for r in rs], float)
+            f = np.array(rs[0]["frames"])
+            m = np.nanmean(e, axis=0)
+            ax.plot(f, m, label=f"{mode} ({np.nanmean(m):.0f} mm)")
+            if len(rs) > 1:
+                ax.fill_between(f, np.nanmin(e, axis=0), np.nanmax(e, axis=0), alpha=0.15)
+        ax.axhline(100, color="k", lw=0.6, ls=":")
+        ax.set_title(preset)
+        ax.set_xlabel("frame")
+        ax.set_ylabel("HumanEva error [mm]")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+@click.command("layers")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("bench_layers"),
+              show_default=True, help="Output folder (sessions are synthesized into OUT/sessions/).")
+@click.option("--frames", type=int, default=80, show_default=True, help="Frames per synthesized session.")
+@click.option("--fps", type=float, default=20.0, show_default=True)
+@click.option("--scale", type=float, default=2.0, show_default=True, help="Image downscale of the sessions.")
+@click.option("--seeds", type=int, default=3, show_default=True, help="Tracker seeds per configuration.")
+@click.option("--particles", type=int, default=200, show_default=True)
+@click.option("--layers", type=int, default=10, show_default=True)
+@click.option("--presets", "presets", multiple=True, type=click.Choice(PRESETS), help="Default: both.")
+@click.option("--modes", "modes", multiple=True, type=click.Choice(MODES), help="Default: all four.")
+@click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (one thread each).")
+def command(out_dir, frames, fps, scale, seeds, particles, layers, presets, modes, jobs):
+    """Ablation of the observation layers at equal budget; writes results.md, results.json, a PNG."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm import tqdm
+
+    from pfmocap.io.session import load_session
+    from pfmocap.observe.segment import segment_session
+    from pfmocap.synth import generate
+    from pfmocap.synth import preset as synth_preset
+
+    presets = presets or PRESETS
+    modes = modes or MODES
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sessions = {}
+    for p in presets:
+        sd = out_dir / "sessions" / p
+        if not (sd / "session.toml").exists():
+            click.echo(f"synthesizing {p} ({frames} frames at {fps:g} Hz, scale {scale:g}) -> {sd}")
+            generate(sd, synth_preset(p, frames=frames, fps=fps, scale=scale), progress=True)
+        segment_session(load_session(sd), progress=True)
+        sessions[p] = sd
+    tasks = [(sessions[p], out_dir / "runs" / f"{p}_{m}_s{s}", p, m, s, particles, layers, 1)
+             for s in range(seeds) for p in presets for m in modes]
+    results: list[dict] = []
+    t0 = time.perf_counter()
+
+    def write(final: bool) -> str:
+        table, summary = summarize(results)
+        header = (f"# Observation layers at equal budget\n\nsessions: {', '.join(presets)} ({frames} frames at "
+                  f"{fps:g} Hz, image scale 1/{scale:g}); budget {particles} x {layers} evaluations per frame; "
+                  f"{seeds} seeds; wall {time.perf_counter() - t0:.0f} s; {jobs} worker(s) x 1 thread"
+                  f"{'' if final else f'; PARTIAL: {len(results)} of {len(tasks)} runs'}\n\n")
+        (out_dir / "results.md").write_text(header + table + "\n")
+        (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
+        plot(results, out_dir / "error_per_frame.png")
+        return header + table
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+        futures = [ex.submit(_worker, t) for t in tasks]
+        for fut in tqdm(as_completed(futures), total=len(tasks), desc="bench layers"):
+            results.append(fut.result())
+            write(final=False)
+    click.echo(write(final=True))
+    click.echo(f"\nwrote {out_dir / 'results.md'}, {out_dir / 'results.json'}, {out_dir / 'error_per_frame.png'}")

@@ -1,0 +1,230 @@
+"""The layered observation model of a run: shape, static blocking, appearance, dynamic blocking.
+
+``TrackConfig.observation`` switches the layers, cumulatively, for ablations (paper secs. 3.3-3.4):
+
+- ``shape``: silhouette XOR of the foreground alone (no blocking layer);
+- ``static``: + the static blocking layer I_B from occluders.toml (tables, doors);
+- ``appearance``: + the colour appearance term, omega = alpha (1 - NORM(e_S)) + beta NORM(c_A);
+- ``full``: + the implicit environment model, I'_F = AND(I_F, I_H), I''_B (eqs. 5-7), plugged
+  into the blocking layer per frame (``BlockingLayer.with_human``).
+
+:class:`AppearanceLayer` keeps the run's :class:`~pfmocap.observe.appearance.AppearanceModel`:
+learned from the first frame's estimate and refined every ``appearance.refine_every`` frames
+from a confident estimate (:meth:`AppearanceLayer.learn`, called by the tracker). Until
+anything is learned the frame is scored as ``static``. Per camera and frame, an image that
+cannot be trusted for colour (grayscale, black, saturated) or where too few foreground pixels
+look like the person falls back to shape with static blocking there (logged once per camera
+and reason). :meth:`AppearanceLayer.layer` makes one frame's layered observation
+(:class:`LayeredFrame`); :class:`pfmocap.tracking.frames.FrameObservation` caches it per model
+version and :func:`pfmocap.tracking.scoring.make_score` scores it.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from pfmocap.errors import SessionError
+from pfmocap.observe.appearance import (
+    AppearanceConfig,
+    AppearanceFrame,
+    AppearanceModel,
+    frame_problem,
+    human_and_part_bits,
+)
+from pfmocap.observe.blocking import BlockingLayer
+from pfmocap.observe.silhouette import ObservationFrame, silhouette_errors
+from pfmocap.render.reference import triangle_parts
+from pfmocap.render.zbuffer import facing_cameras, render_triangle_ids
+
+log = logging.getLogger(__name__)
+
+OBSERVATIONS = ("shape", "static", "appearance", "full")
+STATE_KEY = "appearance_"  # prefix of the model's arrays in the tracker's saved state
+
+
+def uses_appearance(observation: str) -> bool:
+    """Whether an observation mode has the colour term."""
+    return observation in ("appearance", "full")
+
+
+def image_stack(images, size, names, root=None) -> np.ndarray:
+    """(C, Hm, Wm, 3) uint8 BGR of the cameras' frames (padded with black to the largest).
+
+    ``images``: one (H, W, 3) uint8 (or (H, W) grayscale, repeated to 3 channels) per camera;
+    ``size (C, 2)`` (width, height). Anything else raises a SessionError naming the camera.
+    """
+    size = np.asarray(size)
+    Wm, Hm = size.max(axis=0)
+    out = np.zeros((len(names), int(Hm), int(Wm), 3), np.uint8)
+    for c, (cam, img) in enumerate(zip(names, images)):
+        img = np.asarray(img)
+        if img.ndim == 2:
+            img = np.repeat(img[..., None], 3, axis=2)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise SessionError(f"camera {cam}: expected an 8-bit colour image, got shape {img.shape} "
+                               f"{img.dtype}", root)
+        out[c, :img.shape[0], :img.shape[1]] = img[:Hm, :Wm]
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class LayeredFrame:
+    """One frame's layered observation (what the score uses, and the pictures of Fig. 7/8).
+
+    Attributes
+    ----------
+    images : (C, H, W, 3) uint8 BGR camera images (padded)
+    human : (C, H, W) bool I_H (the human appearance mask)
+    fg : (C, H, W) bool the foreground the shape term uses (I'_F in ``full``, else I_F)
+    block : (C, H, W) bool the blocking layer it uses (I''_B in ``full``, else I_B)
+    use : (C,) bool cameras whose colours were trusted this frame
+    appearance : AppearanceFrame (its ``obs`` is the silhouette observation of fg / block)
+    version : the appearance model's version it was built with
+    """
+
+    images: np.ndarray
+    human: np.ndarray
+    fg: np.ndarray
+    block: np.ndarray
+    use: np.ndarray
+    appearance: AppearanceFrame
+    version: int
+
+
+class AppearanceLayer:
+    """The run's appearance model and the per-frame appearance / dynamic blocking layers.
+
+    Parameters
+    ----------
+    body : pfmocap.tracking.scoring.BodyModel
+    cams : CameraArrays, full resolution, model frame
+    static : BlockingLayer of the session's occluders
+    observation : ``appearance`` or ``full``
+    config : AppearanceConfig
+    scale, near : the likelihood's settings (``LikelihoodConfig``)
+    """
+
+    def __init__(self, body, cams, static: BlockingLayer, observation: str = "full",
+                 config: AppearanceConfig | None = None, scale: int = 1, near: float | None = None):
+        if not uses_appearance(observation):
+            raise ValueError(f"AppearanceLayer: observation must be 'appearance' or 'full', got {observation!r}")
+        self.body = body
+        self.cams = cams
+        self.static = static
+        self.observation = observation
+        self.config = config or AppearanceConfig()
+        self.scale = int(scale)
+        self.near = near
+        self.names = tuple(static.names)
+        mesh = body.mesh
+        self.model = AppearanceModel(mesh.triangles, triangle_parts(mesh.triangles, mesh.part_ranges),
+                                     mesh.part_ranges.shape[0], self.config, self.names)
+        self.fallbacks: dict = {}
+        self._since_refine = 0
+
+    @property
+    def version(self) -> int:
+        """Changes whenever the model (and its lookup tables) changes."""
+        return self.model.version
+
+    def _fallback(self, cam: str, frame: int, reason: str) -> None:
+        key = (cam, reason)
+        self.fallbacks[key] = self.fallbacks.get(key, 0) + 1
+        if self.fallbacks[key] == 1:
+            log.warning("appearance: camera %s, frame %d: %s; its colours are not used there (shape with "
+                        "static blocking; further frames of this camera and reason are not logged)",
+                        cam, frame, reason)
+
+    def problems(self, images) -> list:
+        """Per camera why its image cannot be trusted for colour, or None."""
+        return [frame_problem(images[c, :h, :w]) for c, (w, h) in enumerate(self.static.size)]
+
+    # ------------------------------------------------------------------ per frame
+    def layer(self, frame: int, fg: np.ndarray, images) -> LayeredFrame | None:
+        """The layered observation of one frame, or None while nothing is learned.
+
+        fg : (C, H, W) bool I_F; images : one BGR image per camera.
+        """
+        if not self.model.is_learned:
+            return None
+        imgs = image_stack(images, self.static.size, self.names)
+        block = self.static.mask
+        human, bits = human_and_part_bits(imgs, self.model)
+        use = np.ones(len(self.names), bool)
+        for c, (cam, problem) in enumerate(zip(self.names, self.problems(imgs))):
+            if problem is not None:
+                use[c] = False
+                self._fallback(cam, frame, f"{problem} image")
+                continue
+            n_fg = int(fg[c].sum())
+            if n_fg >= 50 and int((fg[c] & human[c]).sum()) < self.config.min_human_fraction * n_fg:
+                use[c] = False
+                self._fallback(cam, frame, f"under {100 * self.config.min_human_fraction:.0f} % of the "
+                                           "foreground looks like the person")
+        fg_used, block_used = fg, block
+        if self.observation == "full":
+            dynamic, fgp = self.static.with_human(fg, human)
+            fg_used = np.where(use[:, None, None], fgp, fg)
+            block_used = np.where(use[:, None, None], dynamic.mask, block)
+        aframe = AppearanceFrame.build(fg_used, block_used, bits, self.model.n_parts, self.scale, use)
+        return LayeredFrame(imgs, human, fg_used, block_used, use, aframe, self.version)
+
+    # ------------------------------------------------------------------ learning
+    def learn(self, frame: int, pose: np.ndarray, fg: np.ndarray, images, obs: ObservationFrame,
+              initial: bool = False) -> dict | None:
+        """Learn from the first estimate (``initial``), or refine every ``refine_every`` frames
+        when the estimate is confident (its e_S on ``obs`` < ``confident_error`` x |F & B|).
+
+        Returns the model's learning info (``added``, ``cameras``, ``hidden``, ``confident``), or
+        None when this frame is not a learning frame.
+        """
+        cfg = self.config
+        if not initial and self.model.is_learned:
+            self._since_refine += 1
+            if not cfg.refine_every or self._since_refine < cfg.refine_every:
+                return None
+        self._since_refine = 0
+        pose = np.asarray(pose, float)
+        wv = self.body.vertices(pose[None])
+        kw = {} if self.near is None else {"near": self.near}
+        e = int(silhouette_errors(wv, self.body.mesh.part_ranges, self.cams, obs, topology=self.body.topology,
+                                  **kw)[0].sum())
+        area = float(obs.count_fb.sum())
+        confident = area > 0 and e < cfg.confident_error * area
+        first = not self.model.is_learned
+        if not first and not confident:
+            return {"added": 0, "cameras": (), "hidden": (), "confident": False}
+        imgs = image_stack(images, self.static.size, self.names)
+        zb = render_triangle_ids(wv[0], self.body.mesh.part_ranges, self.body.mesh.triangles, self.cams, **kw)
+        face = facing_cameras(wv[0], self.body.mesh.triangles, self.cams, cfg.facing_cos)
+        problems = self.problems(imgs)
+        for cam, problem in zip(self.names, problems):
+            if problem is not None:
+                self._fallback(cam, frame, f"{problem} image")
+        ok = np.array([p is None for p in problems])
+        info = self.model.learn(imgs, zb.ids, face, fg, self.static.mask, frame=frame, confident=True,
+                                initial=first, cameras_ok=ok)
+        info["confident"] = confident
+        if first and not self.model.is_learned:
+            log.warning("appearance: nothing learned from frame %d (no camera showed the estimate in "
+                        "colour); scoring on shape until a frame teaches the model", frame)
+        return info
+
+    # ------------------------------------------------------------------ resume
+    def state(self) -> dict:
+        """The model's arrays, keyed for the tracker's saved state."""
+        out = {STATE_KEY + k: v for k, v in self.model.state().items()}
+        out[STATE_KEY + "since_refine"] = np.int64(self._since_refine)
+        return out
+
+    def restore(self, extra: dict) -> bool:
+        """Restore the model from a saved state's ``extra``; False when it holds none."""
+        mine = {k[len(STATE_KEY):]: v for k, v in extra.items() if k.startswith(STATE_KEY)}
+        if not mine:
+            return False
+        self._since_refine = int(mine.pop("since_refine", 0))
+        self.model.restore(mine)
+        return True

@@ -1,0 +1,208 @@
+"""The layered observation model in the tracker: layer switches, eq. 2 score, learning, bad input."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from pfmocap.errors import ConfigError, SessionError
+from pfmocap.io.session import load_session
+from pfmocap.observe.silhouette import ObservationFrame
+from pfmocap.tracking import TrackConfig
+from pfmocap.tracking.appearance import image_stack
+from pfmocap.tracking.config import InitConfig, OutputConfig
+from pfmocap.tracking.scoring import AppearanceScore, PostureAnchor, SilhouetteScore, make_score
+from pfmocap.tracking.tracker import Tracker
+
+SMALL = {"particles": 60, "layers": 3, "masks": "groundtruth", "init": InitConfig(passes=1),
+         "output": OutputConfig(overlays=False)}
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    """A tiny kitchen (table, door, handled object) at quarter resolution."""
+    from pfmocap.synth import generate, preset
+
+    root = tmp_path_factory.mktemp("layers") / "s"
+    generate(root, preset("test", frames=4, fps=10.0, seed=3))
+    return load_session(root)
+
+
+def _tracker(session, tmp_path, observation, **kw):
+    tr = Tracker(session, tmp_path / observation, TrackConfig(**{**SMALL, "observation": observation, **kw}))
+    start = tr.initializer.body(0)
+    tr._attach_body(start.size)
+    return tr, start.pose
+
+
+def test_observation_modes_switch_the_layers(session, tmp_path):
+    """shape: no blocking; static: the occluders; appearance/full: no colour term until learned,
+    then the two-term score of eq. 2 with the configured weights; full: I'_F and I''_B."""
+    shape, _ = _tracker(session, tmp_path, "shape")
+    assert shape.observation(0).blocking.all() and shape.source.appearance is None
+    static, _ = _tracker(session, tmp_path, "static")
+    assert not static.observation(0).blocking.all()  # the kitchen's table is blocked
+    assert static.source.appearance is None
+    assert isinstance(make_score(static.body, static.cams, static.observation(0), static.config), SilhouetteScore)
+
+    from pfmocap.observe.appearance import AppearanceConfig
+
+    full, pose = _tracker(session, tmp_path, "full", appearance=AppearanceConfig(alpha=0.6, beta=0.4))
+    obs = full.observation(0)
+    assert obs.appearance is None  # nothing learned yet: scored as static
+    assert isinstance(full.score_fn(0), SilhouetteScore)
+    info = full.learn_appearance(0, pose, initial=True)
+    assert info["added"] > 0 and full.source.appearance.model.is_learned
+    score = full.score_fn(0)
+    assert isinstance(score, AppearanceScore) and score.term_weights == (0.6, 0.4)
+    lay = obs.layered
+    fg, block = obs.foreground, obs.blocking
+    assert lay.use.all()
+    np.testing.assert_array_equal(lay.fg, fg & lay.human)                      # eq. 5
+    np.testing.assert_array_equal(lay.block, (block & ~(fg & ~lay.human)) | (fg & lay.human))  # eqs. 6-7
+    assert (fg & ~lay.human).any() and (block & ~lay.block).any()  # the door / object are blocked
+    ref = ObservationFrame.build(lay.fg, lay.block)
+    np.testing.assert_array_equal(obs.silhouette.bits, ref.bits)
+    e = score(np.stack([pose, pose + 0.05]))
+    assert e.shape == (2, 2) and np.all(e >= 0)
+    # e_S of the two-term score equals the silhouette score on the same layered observation
+    np.testing.assert_array_equal(e[:, 0], SilhouetteScore(full.body, full.cams, obs.silhouette)(
+        np.stack([pose, pose + 0.05])))
+    # the appearance mode keeps I_F and I_B
+    app, pose_a = _tracker(session, tmp_path, "appearance")
+    app.learn_appearance(0, pose_a, initial=True)
+    la = app.observation(0).layered
+    np.testing.assert_array_equal(la.fg, app.observation(0).foreground)
+    np.testing.assert_array_equal(la.block, app.observation(0).blocking)
+
+
+def test_posture_anchor_adds_its_prior_to_the_shape_term(session, tmp_path):
+    full, pose = _tracker(session, tmp_path, "full")
+    full.learn_appearance(0, pose, initial=True)
+    score = full.score_fn(0)
+    joints = full.initializer.source.joints(0)
+    anchor = PostureAnchor(score, joints, 1.0, 0.0)
+    poses = np.stack([pose, pose])
+    poses[1, 10] += 0.5
+    e, a = score(poses), anchor(poses)
+    assert anchor.term_weights == score.term_weights
+    np.testing.assert_allclose(a[:, 1], e[:, 1])
+    np.testing.assert_allclose(a[:, 0], e[:, 0] + anchor.penalty(poses))
+    assert anchor.penalty(poses)[1] > anchor.penalty(poses)[0]
+
+
+def test_config_rejects_unknown_observation():
+    with pytest.raises(ConfigError):
+        from pfmocap._config import from_dict
+
+        from_dict(TrackConfig, {"observation": "colour"})
+
+
+def test_grayscale_camera_falls_back_and_tracks(session, tmp_path, caplog):
+    """Grayscale frames of one camera (the background plates stay colour): that camera is logged
+    and scored without colour; the run finishes, learns from the other cameras and resumes."""
+    import shutil
+
+    import cv2
+
+    root = tmp_path / "gray"
+    shutil.copytree(session.root, root)
+    gray_cam = session.camera_names[1]
+    for f in sorted((root / "frames" / gray_cam).glob("*.png")):
+        g = cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2GRAY)
+        cv2.imwrite(str(f), cv2.cvtColor(g, cv2.COLOR_GRAY2BGR))
+    session = load_session(root)
+    cfg = TrackConfig(**{**SMALL, "observation": "full"})
+    with caplog.at_level(logging.WARNING):
+        tr = Tracker(session, tmp_path / "g", cfg, frames=(0, 3))
+        res = tr.run(progress=False)
+    assert len(res.frames) == 3 and np.all(np.isfinite(res.poses))
+    assert f"camera {gray_cam}" in caplog.text and "grayscale image" in caplog.text
+    assert caplog.text.count("grayscale image") == 1  # logged once per camera and reason
+    app = tr.source.appearance
+    assert 1 not in app.model.learned_cameras and len(app.model.learned_cameras) >= 2
+    assert gray_cam not in caplog.text.split("hidden in camera(s)")[-1].split("\n")[0]
+    lay = tr.observation(2).layered
+    assert not lay.use[1] and lay.use[[0, 2, 3]].all()
+    np.testing.assert_array_equal(lay.fg[1], tr.observation(2).foreground[1])  # shape with static there
+    # resume: the appearance model comes back with the particle state
+    again = Tracker(session, tmp_path / "g", cfg, frames=(0, 4))
+    res2 = again.run(progress=False)
+    assert res2.resumed_from == 3
+    assert again.source.appearance.model.learned_cameras == app.model.learned_cameras  # restored
+    full = Tracker(session, tmp_path / "g2", cfg, frames=(0, 4)).run(progress=False)
+    np.testing.assert_allclose(res2.poses, full.poses, atol=1e-7)
+
+
+@pytest.mark.parametrize("kind", ["black", "saturated"])
+def test_black_or_saturated_frames_are_logged_fallbacks(session, tmp_path, caplog, kind):
+    full, pose = _tracker(session, tmp_path, "full")
+    images = [np.asarray(session.read_frame(c, 0)) for c in session.camera_names]
+    bad = np.zeros_like(images[0]) if kind == "black" else np.full_like(images[0], 255)
+    obs = full.observation(0)
+    obs._images = [bad] + images[1:]
+    with caplog.at_level(logging.WARNING):
+        info = full.learn_appearance(0, pose, initial=True)
+    assert f"{kind} image" in caplog.text and session.camera_names[0] not in info["cameras"]
+    assert info["added"] > 0
+    lay = obs.layered
+    assert not lay.use[0] and lay.use[1:].all()
+    assert lay.appearance.count_a[0] == 0  # no colour evidence from that camera
+
+
+def test_all_cameras_black_on_the_first_frame_learns_later(session, tmp_path, caplog):
+    full, pose = _tracker(session, tmp_path, "full")
+    obs = full.observation(0)
+    obs._images = [np.zeros_like(np.asarray(session.read_frame(c, 0))) for c in session.camera_names]
+    with caplog.at_level(logging.WARNING):
+        full.learn_appearance(0, pose, initial=True)
+    assert "nothing learned from frame 0" in caplog.text
+    assert not full.source.appearance.model.is_learned
+    assert isinstance(full.score_fn(0), SilhouetteScore)
+    info = full.learn_appearance(1, pose)  # the next (colour) frame teaches, without waiting
+    assert info["added"] > 0 and full.source.appearance.model.is_learned
+
+
+def test_person_hidden_in_a_camera_at_the_first_frame_learns_later(session, tmp_path, caplog):
+    from pfmocap.observe.appearance import AppearanceConfig
+
+    full, pose = _tracker(session, tmp_path, "full", appearance=AppearanceConfig(refine_every=1))
+    cam = session.camera_names[2]
+    obs = full.observation(0)
+    fg = obs.foreground.copy()
+    fg[2] = False
+    obs._fg = fg
+    with caplog.at_level(logging.INFO):
+        info = full.learn_appearance(0, pose, initial=True)
+        assert cam in info["hidden"] and "learn later" in caplog.text
+        assert 2 not in full.source.appearance.model.learned_cameras
+        info = full.learn_appearance(1, pose)
+    assert cam in info["cameras"] and f"camera {cam} taught the model first at frame 1" in caplog.text
+
+
+def test_images_of_the_wrong_kind_are_a_clear_error():
+    names, size = ("a", "b"), np.array([[4, 3], [4, 3]])
+    good = np.zeros((3, 4, 3), np.uint8)
+    assert image_stack([good, good[..., 0]], size, names).shape == (2, 3, 4, 3)  # gray 2D: repeated
+    with pytest.raises(SessionError, match="camera b"):
+        image_stack([good, good.astype(np.uint16)], size, names)
+    with pytest.raises(SessionError, match="camera b"):
+        image_stack([good, np.zeros((3, 4, 4), np.uint8)], size, names)
+
+
+def test_full_model_tracks_the_kitchen(session, tmp_path):
+    """End to end on a tiny kitchen: the first frame teaches the model, every later frame is
+    scored with both terms, and the track stays on."""
+    kinds = []
+
+    def factory(body, cams, obs, config):
+        score = make_score(body, cams, obs, config)
+        kinds.append(type(score).__name__)
+        return score
+
+    tr = Tracker(session, tmp_path / "t", TrackConfig(**{**SMALL, "observation": "full"}), score_factory=factory)
+    res = tr.run(progress=False)
+    assert kinds == ["SilhouetteScore"] + ["AppearanceScore"] * 3
+    gt = session.groundtruth.positions
+    err = np.linalg.norm(res.joints - gt[res.frames], axis=2).mean(axis=1)
+    assert err[-1] < 0.1, err
