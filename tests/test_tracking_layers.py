@@ -206,3 +206,23 @@ def test_full_model_tracks_the_kitchen(session, tmp_path):
     gt = session.groundtruth.positions
     err = np.linalg.norm(res.joints - gt[res.frames], axis=2).mean(axis=1)
     assert err[-1] < 0.1, err
+
+
+def test_bench_layers_summary_is_over_seeds(tmp_path):
+    from pfmocap.bench.layers import plot, summarize
+
+    def run(mode, seed, mean):
+        per = [mean - 10, mean, mean + 10]
+        return {"preset": "kitchen-busy", "mode": mode, "seed": seed, "frames": [0, 1, 2], "per_frame_mm": per,
+                "mean_mm": mean, "median_mm": mean, "offset_corrected_mm": mean - 5, "lost_fraction": 0.0,
+                "head_mm": 2 * mean, "seconds_per_frame": 1.0 + 0.5 * (mode == "full"), "wall_s": 9.0,
+                "budget": 100}
+
+    runs = [run("shape", 0, 80.0), run("shape", 1, 100.0), run("full", 0, 45.0), run("full", 1, 45.0)]
+    table, summary = summarize(runs)
+    s = summary["kitchen-busy"]
+    assert s["shape"]["mean_mm"] == (90.0, 10.0) and s["full"]["mean_mm"] == (45.0, 0.0)
+    assert s["shape"]["head_mm"][0] == 180.0 and s["full"]["seconds_per_frame"] == 1.5
+    assert "full vs shape: mean error +50 % lower, s/frame x1.50" in table
+    plot(runs, tmp_path / "p.png")
+    assert (tmp_path / "p.png").stat().st_size > 1000

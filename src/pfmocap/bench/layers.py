@@ -94,8 +94,9 @@ def plot(results: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(PRESETS), figsize=(6 * len(PRESETS), 3.8), squeeze=False)
-    for ax, preset in zip(axes[0], PRESETS):
+    presets = [p for p in PRESETS if any(r["preset"] == p for r in results)] or list(PRESETS[:1])
+    fig, axes = plt.subplots(1, len(presets), figsize=(6 * len(presets), 3.8), squeeze=False)
+    for ax, preset in zip(axes[0], presets):
         for mode in MODES:
             rs = [r for r in results if r["preset"] == preset and r["mode"] == mode]
             if not rs:
@@ -110,7 +111,8 @@ def plot(results: list[dict], path: Path) -> None:
         ax.set_title(preset)
         ax.set_xlabel("frame")
         ax.set_ylabel("HumanEva error [mm]")
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -119,11 +121,12 @@ def plot(results: list[dict], path: Path) -> None:
 @click.command("layers")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("bench_layers"),
               show_default=True, help="Output folder (sessions are synthesized into OUT/sessions/).")
-@click.option("--frames", type=int, default=80, show_default=True, help="Frames per synthesized session.")
-@click.option("--fps", type=float, default=20.0, show_default=True)
+@click.option("--frames", type=int, default=40, show_default=True,
+              help="Frames per synthesized session (40 at 10 Hz: one reach cycle of the 240-frame presets).")
+@click.option("--fps", type=float, default=10.0, show_default=True)
 @click.option("--scale", type=float, default=2.0, show_default=True, help="Image downscale of the sessions.")
 @click.option("--seeds", type=int, default=3, show_default=True, help="Tracker seeds per configuration.")
-@click.option("--particles", type=int, default=200, show_default=True)
+@click.option("--particles", type=int, default=100, show_default=True)
 @click.option("--layers", type=int, default=10, show_default=True)
 @click.option("--presets", "presets", multiple=True, type=click.Choice(PRESETS), help="Default: both.")
 @click.option("--modes", "modes", multiple=True, type=click.Choice(MODES), help="Default: all four.")
@@ -133,8 +136,7 @@ def command(out_dir, frames, fps, scale, seeds, particles, layers, presets, mode
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    from tqdm import tqdm
-
+    from pfmocap._progress import progress_bar
     from pfmocap.io.session import load_session
     from pfmocap.observe.segment import segment_session
     from pfmocap.synth import generate
@@ -148,8 +150,8 @@ def command(out_dir, frames, fps, scale, seeds, particles, layers, presets, mode
         sd = out_dir / "sessions" / p
         if not (sd / "session.toml").exists():
             click.echo(f"synthesizing {p} ({frames} frames at {fps:g} Hz, scale {scale:g}) -> {sd}")
-            generate(sd, synth_preset(p, frames=frames, fps=fps, scale=scale), progress=True)
-        segment_session(load_session(sd), progress=True)
+            generate(sd, synth_preset(p, frames=frames, fps=fps, scale=scale), progress=False)
+        segment_session(load_session(sd), progress=False)
         sessions[p] = sd
     tasks = [(sessions[p], out_dir / "runs" / f"{p}_{m}_s{s}", p, m, s, particles, layers, 1)
              for s in range(seeds) for p in presets for m in modes]
@@ -169,7 +171,7 @@ def command(out_dir, frames, fps, scale, seeds, particles, layers, presets, mode
 
     with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
         futures = [ex.submit(_worker, t) for t in tasks]
-        for fut in tqdm(as_completed(futures), total=len(tasks), desc="bench layers"):
+        for fut in progress_bar(as_completed(futures), total=len(tasks), desc="bench layers"):
             results.append(fut.result())
             write(final=False)
     click.echo(write(final=True))
