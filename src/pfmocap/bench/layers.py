@@ -118,6 +118,85 @@ def plot(results: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def _mask_picture(image, mask, colour, label=None):
+    """The camera image dimmed, ``mask`` tinted in ``colour`` (BGR)."""
+    out = (0.35 * image).astype(np.uint8)
+    tint = np.zeros_like(image)
+    tint[:] = colour
+    out[mask] = (0.45 * image[mask] + 0.55 * tint[mask]).astype(np.uint8)
+    return out
+
+
+def figures(run_dir: Path, session_dir: Path, compare_dir: Path, out_dir: Path, frame: int | None = None,
+            camera: int | None = None) -> dict:
+    """Pictures like the paper's Fig. 7 and 8 for one frame of a ``full`` run.
+
+    ``run_dir``: a finished ``full`` run (its state.npz holds the appearance model at its end);
+    ``compare_dir``: a run without the colour layers (e.g. ``shape``) of the same session.
+    Frame and camera default to where the foreground holds the most that is not the subject
+    (the second person, the door, the object). Writes ``layers_masks.png`` (I_F, I'_F, I_B,
+    I''_B) and ``layers_tracking.png`` (the model outline of the compared run and of the full
+    run) into ``out_dir``; returns the chosen frame and camera.
+    """
+    import cv2
+
+    from pfmocap.io.pose_csv import read_pose_csv
+    from pfmocap.io.session import load_session
+    from pfmocap.render.pictures import overlay_silhouette, tile_images
+    from pfmocap.tracking.config import TrackConfig
+    from pfmocap.tracking.output import OutputFolder
+    from pfmocap.tracking.tracker import Tracker
+
+    session = load_session(session_dir)
+    cfg = TrackConfig(observation="full")
+    tr = Tracker(session, run_dir, cfg)
+    saved = OutputFolder(run_dir, cfg, {}).read_state()
+    tr._attach_body(saved.size())
+    if not tr.source.appearance.restore(saved.extra):
+        raise click.ClickException(f"{run_dir}: state.npz holds no appearance model (not a full run?)")
+    full = read_pose_csv(Path(run_dir) / "pose.csv")
+    other = read_pose_csv(Path(compare_dir) / "pose.csv")
+    frames = [int(f) for f in full.frames if f in set(int(g) for g in other.frames)]
+    if frame is None or camera is None:
+        best = (-1, frames[0], 0)
+        for f in frames:
+            fg = tr.source.foreground(f)
+            for c, cam in enumerate(session.camera_names):
+                gt = session.read_gt_mask(cam, f)
+                extra = int((fg[c, :gt.shape[0], :gt.shape[1]] & ~gt).sum())
+                if extra > best[0]:
+                    best = (extra, f, c)
+        frame = best[1] if frame is None else frame
+        camera = best[2] if camera is None else camera
+    obs = tr.observation(frame)
+    lay = obs.layered
+    c = camera
+    w, h = session.rig.arrays().size[c]
+    img = np.asarray(session.read_frame(session.camera_names[c], frame))
+    crop = (slice(0, h), slice(0, w))
+    pics = [img.copy(),
+            _mask_picture(img, obs.foreground[c][crop], (255, 160, 0)),
+            _mask_picture(img, lay.human[c][crop], (0, 200, 255)),
+            _mask_picture(img, lay.fg[c][crop], (0, 220, 0)),
+            _mask_picture(img, ~obs.blocking[c][crop], (0, 0, 255)),
+            _mask_picture(img, ~lay.block[c][crop], (0, 0, 255))]
+    labels = ["image", "I_F foreground", "I_H human colours", "I'_F = I_F AND I_H",
+              "NOT I_B (static, blocked)", "NOT I''_B (blocked)"]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    up = lambda im: cv2.resize(im, (2 * w, 2 * h), interpolation=cv2.INTER_NEAREST)  # noqa: E731
+    cv2.imwrite(str(out_dir / "layers_masks.png"), tile_images([up(p) for p in pics], columns=3, labels=labels))
+    track_pics = []
+    for table, name in ((other, Path(compare_dir).name), (full, Path(run_dir).name)):
+        i = int(np.flatnonzero(table.frames == frame)[0])
+        m = tr.body.masks(table.poses[i], tr.cams)[c][crop]
+        track_pics.append(overlay_silhouette(img, m, foreground=obs.foreground[c][crop], color=(0, 255, 0)))
+    cv2.imwrite(str(out_dir / "layers_tracking.png"),
+                tile_images([up(p) for p in track_pics], columns=2,
+                            labels=[f"{Path(compare_dir).name.split('_')[1]}, frame {frame}",
+                                    f"full model, frame {frame}"]))
+    return {"frame": int(frame), "camera": session.camera_names[c]}
+
+
 @click.command("layers")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("bench_layers"),
               show_default=True, help="Output folder (sessions are synthesized into OUT/sessions/).")
@@ -175,4 +254,9 @@ def command(out_dir, frames, fps, scale, seeds, particles, layers, presets, mode
             results.append(fut.result())
             write(final=False)
     click.echo(write(final=True))
+    if "kitchen-busy" in presets and "full" in modes:
+        other = "shape" if "shape" in modes else modes[0]
+        where = figures(out_dir / "runs" / "kitchen-busy_full_s0", sessions["kitchen-busy"],
+                        out_dir / "runs" / f"kitchen-busy_{other}_s0", out_dir / "figures")
+        click.echo(f"figures of frame {where['frame']}, camera {where['camera']} in {out_dir / 'figures'}")
     click.echo(f"\nwrote {out_dir / 'results.md'}, {out_dir / 'results.json'}, {out_dir / 'error_per_frame.png'}")
