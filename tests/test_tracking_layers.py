@@ -226,3 +226,10 @@ def test_bench_layers_summary_is_over_seeds(tmp_path):
     assert "full vs shape: mean error +50 % lower, s/frame x1.50" in table
     plot(runs, tmp_path / "p.png")
     assert (tmp_path / "p.png").stat().st_size > 1000
+
+
+def test_cli_observation_option_reaches_the_config():
+    from pfmocap.cli.track import build_config
+
+    assert build_config(None, observation="full").observation == "full"
+    assert build_config(None, observation=None).observation == "static"

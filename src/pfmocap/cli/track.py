@@ -81,6 +81,9 @@ def _print_config(ctx, _param, value):
               help="Random seed >= 0 (runs are reproducible) [default: 0].")
 @click.option("--masks", type=click.Choice(["segment", "groundtruth"]), default=None,
               help="Foreground masks: background subtraction, or the session's ground truth (ablation).")
+@click.option("--observation", type=click.Choice(["shape", "static", "appearance", "full"]), default=None,
+              help="Observation layers: silhouettes / + static blocking / + colour appearance / + blocking of "
+                   "non-human foreground [default: static].")
 @click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help="TOML file overriding the defaults (see docs/configuration.md).")
 @click.option("--restart", is_flag=True, help="Discard an earlier run in OUT instead of resuming it.")
@@ -95,7 +98,7 @@ def _print_config(ctx, _param, value):
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default=None,
               help="Likelihood engine: numba on the CPU, or CUDA kernels on a GPU (the same errors) "
                    "[default: cpu; engine.device].")
-def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, masks, config_file,
+def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, masks, observation, config_file,
           restart, cache_dir, accept, no_progress, overlay_video, device):
     """Track the person of SESSION_DIR and write OUT.
 
@@ -111,7 +114,8 @@ def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, 
 
     try:
         cfg = build_config(config_file, strategy=strategy, particles=particles, layers=layers, dof=dof,
-                           seed=seed, masks=masks, engine=None if device is None else {"device": device})
+                           seed=seed, masks=masks, observation=observation,
+                           engine=None if device is None else {"device": device})
         if cfg.engine.device == "cuda":
             from pfmocap.tracking.gpu import require_cuda
 
