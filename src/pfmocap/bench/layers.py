@@ -156,7 +156,8 @@ def figures(run_dir: Path, session_dir: Path, compare_dir: Path, out_dir: Path, 
         raise click.ClickException(f"{run_dir}: state.npz holds no appearance model (not a full run?)")
     full = read_pose_csv(Path(run_dir) / "pose.csv")
     other = read_pose_csv(Path(compare_dir) / "pose.csv")
-    frames = [int(f) for f in full.frames if f in set(int(g) for g in other.frames)]
+    seen = {int(g) for g in other.frames}
+    frames = [int(f) for f in full.frames if int(f) in seen]
     if frame is None or camera is None:
         best = (-1, frames[0], 0)
         for f in frames:
@@ -183,7 +184,10 @@ def figures(run_dir: Path, session_dir: Path, compare_dir: Path, out_dir: Path, 
     labels = ["image", "I_F foreground", "I_H human colours", "I'_F = I_F AND I_H",
               "NOT I_B (static, blocked)", "NOT I''_B (blocked)"]
     out_dir.mkdir(parents=True, exist_ok=True)
-    up = lambda im: cv2.resize(im, (2 * w, 2 * h), interpolation=cv2.INTER_NEAREST)  # noqa: E731
+
+    def up(im):
+        return cv2.resize(im, (2 * w, 2 * h), interpolation=cv2.INTER_NEAREST)
+
     cv2.imwrite(str(out_dir / "layers_masks.png"), tile_images([up(p) for p in pics], columns=3, labels=labels))
     track_pics = []
     for table, name in ((other, Path(compare_dir).name), (full, Path(run_dir).name)):
