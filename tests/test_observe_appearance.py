@@ -12,6 +12,7 @@ from pfmocap.observe.appearance import (
     AppearanceConfig,
     AppearanceFrame,
     AppearanceModel,
+    ClusterConfig,
     ColourConfig,
     appearance_errors,
     appearance_errors_reference,
@@ -24,6 +25,7 @@ from pfmocap.observe.appearance import (
     part_lut,
     part_lut_reference,
     to_hls,
+    voxel_index,
 )
 from pfmocap.observe.appearance.colour import hue_bits
 from pfmocap.observe.appearance.likelihood import _pack_bits
@@ -65,7 +67,7 @@ def test_cluster_contains_its_colours_and_not_others():
     for mean_h in (10.0, 128.0, 250.0):  # 250 and 10: hue wraps round the circle
         x = np.stack([(mean_h + rng.normal(0, 4, 400)) % 256, rng.normal(120, 10, 400),
                       rng.normal(150, 12, 400)], axis=1).clip(0, 255).astype(np.uint8)
-        cl = cluster_from_samples(x)
+        cl = cluster_from_samples(x, cfg=ClusterConfig(max_half=255.0))  # the k-sigma box, uncapped
         m = colour_masks()
         from pfmocap.observe.appearance import voxel_index
 
@@ -256,3 +258,32 @@ def test_config_and_input_errors(body):
     with pytest.raises(ShapeError):
         model.learn(np.zeros((2, 4, 4), np.uint8), np.zeros((2, 4, 4), np.int32), np.zeros((2, len(tri)), bool),
                     np.zeros((2, 4, 4), bool), np.zeros((2, 4, 4), bool), initial=True)
+
+
+def test_colour_groups_split_stripes_and_drop_outliers():
+    from pfmocap.observe.appearance.colour import colour_groups
+
+    rng = np.random.default_rng(3)
+    purple = np.clip(rng.normal((190, 90, 150), 3, (300, 3)), 0, 255).astype(np.uint8)
+    skin = np.clip(rng.normal((20, 150, 120), 3, (200, 3)), 0, 255).astype(np.uint8)
+    stray = np.array([[90, 200, 200]] * 10, np.uint8)  # 2 %: background pixels learned by mistake
+    x = np.concatenate([purple, skin, stray])
+    groups = colour_groups(x, cfg=ClusterConfig(part_groups=4, min_group_fraction=0.05))
+    assert [len(g) for g in groups] == [300, 200]
+    assert set(groups[0]) == set(range(300)) and set(groups[1]) == set(range(300, 500))
+    # the group boxes leave the stray colour out and hold far fewer colours than one box of all
+    masks = colour_masks()
+    wide = cluster_from_samples(x, cfg=ClusterConfig(max_half=255.0))
+    boxes = [cluster_from_samples(x[g]) for g in groups]
+    stray_v = voxel_index(stray[:1])
+    assert not any(matches(b, masks, stray_v)[0] for b in boxes)
+    every = np.arange(32768)
+    assert matches(wide, masks, every).sum() > sum(matches(b, masks, every).sum() for b in boxes)
+
+
+def test_cluster_half_width_is_capped():
+    rng = np.random.default_rng(4)
+    x = np.clip(rng.normal((100, 128, 128), 40, (400, 3)), 0, 255).astype(np.uint8)
+    lum_bits = int(cluster_from_samples(x, cfg=ClusterConfig(max_half=16.0))[1]).bit_count()
+    assert lum_bits <= 5  # 2 x 16 grey levels span at most 5 voxels of 8
+    assert int(cluster_from_samples(x, cfg=ClusterConfig(max_half=255.0))[1]).bit_count() > 20

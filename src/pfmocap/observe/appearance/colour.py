@@ -121,18 +121,28 @@ class ClusterConfig:
     k_sigma : half width in standard deviations (the axis-aligned bounding box of the
         k-sigma ellipsoid of the colours' covariance: mean +- k sqrt(diag cov), i.e. from the
         mean and the eigenvalues / eigenvectors, as far as a box can hold it).
-    min_half : smallest half width in grey levels (sensor noise; one voxel = 8).
+    min_half, max_half : smallest / largest half width in grey levels (sensor noise; one voxel
+        = 8; the cap keeps a triangle of mixed colours from matching half the colour space).
+    part_groups, min_group_fraction : a part's pooled colours (for its triangles seen too
+        little) are split into at most ``part_groups`` colour groups (k-means), one box each;
+        groups under ``min_group_fraction`` of the colours are outliers and dropped.
     min_chromatic : fraction of colours that must have a meaningful hue for the cluster to
         restrict hue (else every hue bit is set).
     """
 
     k_sigma: float = 2.5
     min_half: float = 6.0
+    max_half: float = 16.0
     min_chromatic: float = 0.5
+    part_groups: int = 8
+    min_group_fraction: float = 0.03
 
     def __post_init__(self):
         if not self.k_sigma > 0 or self.min_half < 0 or not 0 <= self.min_chromatic <= 1:
             raise ConfigError("appearance.cluster: need k_sigma > 0, min_half >= 0, 0 <= min_chromatic <= 1")
+        if self.max_half < self.min_half or self.part_groups < 1 or not 0 <= self.min_group_fraction < 1:
+            raise ConfigError("appearance.cluster: need max_half >= min_half, part_groups >= 1, "
+                              "0 <= min_group_fraction < 1")
 
 
 def circular_mean_hue(h) -> float:
@@ -180,7 +190,7 @@ def cluster_from_samples(samples, ccfg: ColourConfig = ColourConfig(),
     if len(x) == 0:
         return np.zeros(3, np.uint32)
     mean, cov, chrom = cluster_stats(x, ccfg)
-    half = np.maximum(cfg.k_sigma * np.sqrt(np.maximum(np.diag(cov), 0.0)), cfg.min_half)
+    half = np.clip(cfg.k_sigma * np.sqrt(np.maximum(np.diag(cov), 0.0)), cfg.min_half, cfg.max_half)
     out = np.empty(3, np.uint32)
     out[1] = range_bits(mean[1] - half[1], mean[1] + half[1])
     out[2] = FULL if not np.isfinite(mean[2]) else range_bits(mean[2] - half[2], mean[2] + half[2])
@@ -189,3 +199,58 @@ def cluster_from_samples(samples, ccfg: ColourConfig = ColourConfig(),
     else:
         out[0] = hue_bits(mean[0], half[0])
     return out
+
+
+def _hls_distance2(x, chrom, c, c_chrom) -> np.ndarray:
+    """Squared distances (N, K) of HLS colours x (N, 3) to centres c (K, 3): luminance and
+    saturation differences, and the hue difference round the circle where both have a hue."""
+    dh = np.abs((x[:, None, 0] - c[None, :, 0] + 128.0) % 256.0 - 128.0)
+    dh = np.where(chrom[:, None] & c_chrom[None], dh, 0.0)
+    return dh ** 2 + (x[:, None, 1] - c[None, :, 1]) ** 2 + (x[:, None, 2] - c[None, :, 2]) ** 2
+
+
+def colour_groups(samples, ccfg: ColourConfig = ColourConfig(), cfg: ClusterConfig = ClusterConfig(),
+                  iterations: int = 12) -> list:
+    """Split HLS colours ``samples (N, 3)`` into at most ``cfg.part_groups`` groups (k-means).
+
+    Distances in grey levels: luminance, saturation, and hue round its circle where hue means
+    something (non-extreme luminance and enough saturation, see :class:`ColourConfig`).
+    Deterministic: farthest-point start, a new centre only for colours more than a box's width
+    (``2 max_half``) from every centre so far. Returns index arrays, largest group first;
+    groups under ``cfg.min_group_fraction`` of the colours are dropped (outliers: background
+    pixels, mixed border colours).
+    """
+    x = check_array("samples", samples, (None, 3), "u").astype(float)
+    n = len(x)
+    if n == 0:
+        return []
+    lv, sv = x[:, 1].astype(int) >> 3, x[:, 2].astype(int) >> 3
+    chrom = (lv >= ccfg.lum_low) & (lv <= ccfg.lum_high) & (sv >= ccfg.sat_low)
+    idx = [0]
+    d = _hls_distance2(x, chrom, x[:1], chrom[:1])[:, 0]
+    while len(idx) < cfg.part_groups:
+        i = int(np.argmax(d))
+        if d[i] <= (2 * cfg.max_half) ** 2:  # the rest lies within one (capped) box's width of a centre
+            break
+        idx.append(i)
+        d = np.minimum(d, _hls_distance2(x, chrom, x[i:i + 1], chrom[i:i + 1])[:, 0])
+    c, c_chrom = x[idx].copy(), chrom[idx].copy()
+    lab = np.zeros(n, np.int64)
+    for _ in range(iterations):
+        lab = np.argmin(_hls_distance2(x, chrom, c, c_chrom), axis=1)
+        new = c.copy()
+        for j in range(len(c)):
+            m = lab == j
+            if not m.any():
+                continue
+            new[j, 1:] = x[m, 1:].mean(axis=0)
+            mc = m & chrom
+            c_chrom[j] = bool(mc.any())
+            if mc.any():
+                new[j, 0] = circular_mean_hue(x[mc, 0])
+        if np.allclose(new, c):
+            break
+        c = new
+    groups = [np.flatnonzero(lab == j) for j in range(len(c))]
+    groups = [g for g in groups if len(g) and len(g) >= cfg.min_group_fraction * n]
+    return sorted(groups, key=len, reverse=True)

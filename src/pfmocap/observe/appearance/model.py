@@ -28,6 +28,7 @@ from pfmocap.observe.appearance.colour import (
     ColourConfig,
     cluster_from_samples,
     cluster_stats,
+    colour_groups,
     colour_masks,
     to_hls,
 )
@@ -259,25 +260,40 @@ class AppearanceModel:
         return ok
 
     def rebuild(self) -> None:
-        """Recompute every cluster and the lookup tables from the kept colours."""
+        """Recompute every cluster and the lookup tables from the kept colours.
+
+        A triangle with ``min_samples`` colours has its own cluster. The part's pooled colours
+        are split into colour groups (``colour.colour_groups``: stripes, skin and sleeve of one
+        part stay apart, outliers are dropped), one cluster each; a triangle seen too little
+        takes the group cluster nearest to its own colours (the largest group without any).
+        The part lookup table holds every triangle cluster and every group cluster of the part.
+        """
         cfg = self.config
         T = self.n_triangles
         clusters = np.zeros((T, 3), np.uint32)
+        extra_cl, extra_part = [], []
         n = np.minimum(self.count, cfg.max_samples)
         for q in range(self.n_parts):
             tris = np.flatnonzero(self.tri_part == q)
             if not len(tris):
                 continue
             pooled = self._part_kept(q)
-            part_cluster = (cluster_from_samples(pooled, cfg.colour, cfg.cluster)
-                            if len(pooled) >= cfg.min_samples else np.zeros(3, np.uint32))
+            groups = colour_groups(pooled, cfg.colour, cfg.cluster) if len(pooled) >= cfg.min_samples else []
+            boxes = [cluster_from_samples(pooled[g], cfg.colour, cfg.cluster) for g in groups]
+            means = np.array([pooled[g].astype(float).mean(axis=0) for g in groups]) if groups else None
+            extra_cl += boxes
+            extra_part += [q] * len(boxes)
             for t in tris:
                 if n[t] >= cfg.min_samples:
                     clusters[t] = cluster_from_samples(self.kept(t), cfg.colour, cfg.cluster)
-                else:
-                    clusters[t] = part_cluster
+                elif boxes:
+                    own = self.kept(t)
+                    j = 0 if not len(own) else int(np.argmin(np.abs(means - own.astype(float).mean(axis=0)).sum(axis=1)))
+                    clusters[t] = boxes[j]
         self.clusters = clusters
-        self.part_lut = part_lut(clusters, self.tri_part, self.masks)
+        all_cl = np.concatenate([clusters, np.array(extra_cl, np.uint32).reshape(-1, 3)])
+        all_part = np.concatenate([self.tri_part, np.array(extra_part, np.int64)])
+        self.part_lut = part_lut(all_cl, all_part, self.masks)
         self.human_lut = self.part_lut != 0
         self.version += 1
 
