@@ -223,7 +223,7 @@ def test_bench_layers_summary_is_over_seeds(tmp_path):
     s = summary["kitchen-busy"]
     assert s["shape"]["mean_mm"] == (90.0, 10.0) and s["full"]["mean_mm"] == (45.0, 0.0)
     assert s["shape"]["head_mm"][0] == 180.0 and s["full"]["seconds_per_frame"] == 1.5
-    assert "full vs shape: mean error +50 % lower, s/frame x1.50" in table
+    assert "full vs shape: mean error 50 % lower, lost 0.0 -> 0.0 %, s/frame x1.50" in table
     plot(runs, tmp_path / "p.png")
     assert (tmp_path / "p.png").stat().st_size > 1000
 

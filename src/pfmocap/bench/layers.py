@@ -83,8 +83,10 @@ def summarize(results: list[dict]) -> tuple[str, dict]:
     for preset, modes in summary.items():
         if "shape" in modes and "full" in modes:
             a, b = modes["shape"], modes["full"]
-            lines.append(f"\n{preset}: full vs shape: mean error {100 * (1 - b['mean_mm'][0] / a['mean_mm'][0]):+.0f} % "
-                         f"lower, s/frame x{b['seconds_per_frame'] / a['seconds_per_frame']:.2f}")
+            drop = 100 * (1 - b['mean_mm'][0] / a['mean_mm'][0])
+            lines.append(f"\n{preset}: full vs shape: mean error {abs(drop):.0f} % {'lower' if drop >= 0 else 'higher'}, "
+                         f"lost {a['lost_pct'][0]:.1f} -> {b['lost_pct'][0]:.1f} %, "
+                         f"s/frame x{b['seconds_per_frame'] / a['seconds_per_frame']:.2f}")
     return "\n".join(lines), summary
 
 
