@@ -254,16 +254,22 @@ def _rows(path: Path) -> int:
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGKILL, -signal.SIGKILL)],
                          ids=["SIGINT", "SIGKILL"])
 def test_an_interrupted_run_resumes_byte_identically(base, tmp_path, sig, code):
-    out = tmp_path / "o"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
-    cmd = [sys.executable, "-m", "pfmocap", "track", str(base["s1"]), "-o", str(out), "--config", str(base["cfg"]),
-           "--no-progress"]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 300
-    while _rows(out / "joints.csv") < 2 and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=120)
+    # A frame of the tiny sampler takes milliseconds: on a loaded machine the run may finish
+    # between the poll that sees 2 rows and the signal. That is a race of the harness, not a
+    # resume failure, so such a try is repeated (with a fresh OUT) a few times.
+    for attempt in range(6):
+        out = tmp_path / f"o{attempt}"
+        cmd = [sys.executable, "-m", "pfmocap", "track", str(base["s1"]), "-o", str(out), "--config",
+               str(base["cfg"]), "--no-progress"]
+        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 300
+        while _rows(out / "joints.csv") < 2 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.005)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+        if not (proc.returncode == 0 and _rows(out / "joints.csv") == 5):
+            break
     assert proc.returncode == code, err
     assert "Traceback" not in err
     if sig == signal.SIGINT:
