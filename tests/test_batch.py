@@ -29,8 +29,7 @@ from pfmocap.tracking import TrackConfig
 
 # the Ray tests: four small synthetic sessions, a budget that keeps each frame well under a second
 N_SESSIONS, N_FRAMES = 4, 6
-CONFIG_TOML = """particles = 40
-layers = 2
+CONFIG_TOML = """budget = 80
 masks = "groundtruth"
 [init]
 passes = 1
@@ -114,7 +113,7 @@ def test_a_bad_session_is_a_report_not_an_exception(tmp_path):
     """No init_joints.csv: the task returns a failed report with the one-line error; the log has the rest."""
     sess = make_tiny_session(tmp_path / "s")
     item = BatchItem("s", sess.resolve())
-    rep = track_session(item, tmp_path / "out", TrackConfig(particles=8, layers=1), run_id="r1")
+    rep = track_session(item, tmp_path / "out", TrackConfig(budget=100), run_id="r1")
     assert rep.status == "failed" and not rep.ok
     assert "init_joints.csv" in rep.error and "\n" not in rep.error
     log = (tmp_path / "out" / "s" / "track.log").read_text()
@@ -122,8 +121,8 @@ def test_a_bad_session_is_a_report_not_an_exception(tmp_path):
     rec = read_status(tmp_path / "out", "s")
     assert rec["status"] == "failed" and rec["attempts"] == 1 and rec["pid"] == os.getpid()
     # the same run id counts attempts (a retried task); a new batch run starts at 1 again
-    assert track_session(item, tmp_path / "out", TrackConfig(particles=8, layers=1), run_id="r1").attempts == 2
-    assert track_session(item, tmp_path / "out", TrackConfig(particles=8, layers=1), run_id="r2").attempts == 1
+    assert track_session(item, tmp_path / "out", TrackConfig(budget=100), run_id="r1").attempts == 2
+    assert track_session(item, tmp_path / "out", TrackConfig(budget=100), run_id="r2").attempts == 1
 
 
 def test_a_session_track_refuses_fails_with_the_same_message(tmp_path):
@@ -338,7 +337,7 @@ def test_rerun_skips_finished_resumes_unfinished_reports_failures(ray_local, bat
     item = find_sessions([sessions / "s0"])[0]
     skipped = finished_report(out, item, build_config(cfg), None)
     assert skipped.status == "skipped" and skipped.tracked == 0 and skipped.frames == N_FRAMES
-    assert finished_report(out, item, build_config(cfg, particles=41), None) is None
+    assert finished_report(out, item, build_config(cfg, budget=81), None) is None
     assert np.isfinite(float(rows["s2"]["s_per_frame"]))
 
 

@@ -18,6 +18,26 @@ def test_print_config_is_valid_toml_of_the_defaults():
     assert from_dict(TrackConfig, tomllib.loads(res.output)) == TrackConfig()
 
 
+def test_print_plan_says_what_the_budget_buys(tmp_path):
+    from pfmocap.synth import generate, preset
+
+    generate(tmp_path / "s", preset("test", frames=2))
+    res = CliRunner().invoke(main, ["track", str(tmp_path / "s"), "-o", str(tmp_path / "o"), "--print-plan",
+                                    "--strategy", "ps"])
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    assert lines[0] == "budget 8000 evaluations per frame, reduced DOF (* = --strategy):"
+    # the documented numbers (README, docs/configuration.md): 38 DOF at 8,000 evaluations
+    assert lines[1:] == ["  hierarchical: 571 particles x 14 layers = 7994 of 8000 evaluations per frame",
+                         "* ps: 307 particles x 26 layers = 8000 of 8000 evaluations per frame",
+                         "  apf: 800 particles x 10 layers = 8000 of 8000 evaluations per frame",
+                         "  sir: 800 particles x 10 layers = 8000 of 8000 evaluations per frame"]
+    assert not (tmp_path / "o").exists()
+    res = CliRunner().invoke(main, ["track", str(tmp_path / "s"), "-o", str(tmp_path / "o"), "--print-plan",
+                                    "--budget", "20"])
+    assert res.exit_code == 0 and "* hierarchical: budget 20 is too small" in res.output
+
+
 def test_track_reports_a_bad_session_without_traceback(tmp_path):
     (tmp_path / "s").mkdir()
     res = CliRunner().invoke(main, ["track", str(tmp_path / "s"), "-o", str(tmp_path / "o")])
@@ -32,8 +52,7 @@ def test_track_rejects_bad_frame_range(tmp_path):
 
 def test_demo_runs_the_whole_job(tmp_path):
     out = tmp_path / "demo"
-    res = CliRunner().invoke(main, ["demo", "--out", str(out), "--frames", "3", "--particles", "60",
-                                    "--layers", "3"])
+    res = CliRunner().invoke(main, ["demo", "--out", str(out), "--frames", "3", "--budget", "180"])
     assert res.exit_code == 0, res.output
     ev = json.loads((out / "track" / "eval.json").read_text())
     assert ev["matched_frames"] == 3 and np.isfinite(ev["mean_mm"]) and ev["mean_mm"] > 0

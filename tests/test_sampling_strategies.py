@@ -1,5 +1,7 @@
 """Strategies: interface, determinism, budgets, and tracking a 38-DOF body-like toy problem."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,7 @@ from pfmocap.sampling import (
     ApfConfig,
     HierarchicalConfig,
     ParticleSet,
+    Plan,
     SearchSpace,
     make_strategy,
 )
@@ -42,8 +45,12 @@ def test_make_strategy_by_name_and_config():
     assert set(NAMES) == {"sir", "apf", "ps", "hierarchical"}
     s = make_strategy("apf", {"layers": 5, "variant": "variance"})
     assert s.config == ApfConfig(layers=5, variant="variance") and s.name == "apf"
-    s = make_strategy("hierarchical", HierarchicalConfig(budget=1234), torso_layers=2)
-    assert s.config.budget == 1234 and s.config.torso_layers == 2
+    s = make_strategy("hierarchical", HierarchicalConfig(torso_layers=3), budget=1234, variant="variance")
+    assert s.budget == 1234 and s.config == HierarchicalConfig(torso_layers=3, variant="variance")
+    # the budget is the strategy's argument, never a config field
+    assert all("budget" not in to_dict(cfg_cls()) for _, cfg_cls in STRATEGIES.values())
+    with pytest.raises(ConfigError, match="unknown key"):
+        make_strategy("apf", {"budget": 100})
     # round trip through the TOML-able dict view
     assert make_strategy("hierarchical", to_dict(s.config)).config == s.config
     with pytest.raises(ConfigError, match="unknown sampling strategy"):
@@ -52,20 +59,26 @@ def test_make_strategy_by_name_and_config():
         make_strategy("apf", {"layerz": 3})
     with pytest.raises(ConfigError):
         make_strategy("apf", variant="wiggly")
-    with pytest.raises(ConfigError):
+    with pytest.raises(ConfigError, match="below one particle per layer"):
         make_strategy("apf", budget=5, layers=10)
     with pytest.raises(ConfigError):
         make_strategy("hierarchical", pipelines=("sideways",))
 
 
 @pytest.mark.parametrize("name", NAMES)
-@pytest.mark.parametrize(("key", "value"), [("budget", 0), ("target_ess", 0.0), ("target_ess", 1.5),
-                                            ("beta", -1.0)])
+@pytest.mark.parametrize(("key", "value"), [("target_ess", 0.0), ("target_ess", 1.5), ("beta", -1.0)])
 def test_shared_config_checks_apply_to_every_strategy(name, key, value):
     cfg_cls = STRATEGIES[name][1]
     with pytest.raises(ConfigError, match=f"{cfg_cls.__name__}.{key} must be"):
         make_strategy(name, **{key: value})
-    assert make_strategy(name, beta=None if key == "beta" else 1.0).config.budget == cfg_cls().budget
+    assert make_strategy(name, beta=1.0).config.beta == 1.0
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("budget", [0, -5, 2.5, True])
+def test_budget_must_be_a_positive_integer(name, budget):
+    with pytest.raises(ConfigError, match=f"{name}: budget must be an integer > 0"):
+        make_strategy(name, budget=budget)
 
 
 @pytest.mark.parametrize(("name", "key"), [("apf", "layers"), ("apf", "alpha"), ("ps", "scale"),
@@ -79,8 +92,14 @@ def test_positive_config_fields(name, key):
 def test_strategy_specific_config_checks():
     with pytest.raises(ConfigError, match="torso_layers must be >= 0"):
         make_strategy("hierarchical", torso_layers=-1)
-    with pytest.raises(ConfigError, match="particles must be in"):
-        make_strategy("sir", budget=100, particles=101)
+    with pytest.raises(ConfigError, match="below one particle per round"):
+        make_strategy("sir", budget=100, rounds=101)
+    with pytest.raises(ConfigError, match="rounds must be > 0"):
+        make_strategy("sir", rounds=0)
+    with pytest.raises(ConfigError, match="ps: budget 20 is below one particle per layer"):
+        make_strategy("ps", budget=20).plan(BODY.space)
+    with pytest.raises(ConfigError, match="hierarchical: budget 40 is too small"):
+        make_strategy("hierarchical", budget=40).plan(BODY.space)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -106,6 +125,7 @@ def test_budget_respected_within_one_layer(name, budget):
         assert used == budget
     assert info.budget == budget and len(info.layers) == len(calls)
     assert [layer.particles for layer in info.layers] == calls
+    assert info.plan.evaluations == used and info.plan.budget == budget
     assert np.all(out.poses >= BODY.space.lower) and np.all(out.poses <= BODY.space.upper)
     assert out.weights.sum() == pytest.approx(1.0) and out.errors.shape == (len(out.poses),)
     assert info.best_error == pytest.approx(out.errors.min())
@@ -123,13 +143,46 @@ def test_layer_info_adaptive_ess_and_estimates():
     np.testing.assert_allclose(info.estimate, out.weights @ out.poses)
 
 
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("budget", [300, 2021])
+def test_plan_is_what_a_step_runs(name, budget):
+    """particles per layer and sequential layers: planned from the budget, reported as run."""
+    kw = {"torso_min_spread": 0.0} if name == "hierarchical" else {}  # no early torso stop
+    plan = make_strategy(name, budget=budget, **kw).plan(BODY.space)
+    _, info, calls = _step(name, 0, budget=budget, **kw)
+    assert info.plan == dataclasses.replace(plan, evaluations=sum(calls))
+    assert plan.particles == budget // plan.layers
+    if name == "hierarchical":  # the parallel pipelines of a group share each layer's particles
+        serial = [la for la in info.layers if not la.stage.startswith("limbs")]
+        longest = sum(max(sum(la.stage == f"limbs{g}:{k}" for la in info.layers) for k in
+                          {la.stage.split(":")[1] for la in info.layers if la.stage.startswith(f"limbs{g}:")})
+                      for g in (0, 1))
+        assert len(serial) + longest == plan.layers
+        assert all(la.particles == plan.particles for la in serial)
+    else:  # every layer has plan.particles but the last (the remainder)
+        assert len(calls) == plan.layers and calls[:-1] == [plan.particles] * (plan.layers - 1)
+    assert str(plan) == (f"{name}: {plan.particles} particles x {plan.layers} layers = "
+                         f"{plan.evaluations} of {budget} evaluations per frame")
+
+
+def test_layer_structure_of_each_plan():
+    # apf: its own `layers`; sir: `rounds`; ps: layers_per_partition x partitions (13 with free DOFs)
+    assert make_strategy("apf", budget=1000, layers=4).plan(BODY.space).layers == 4
+    assert make_strategy("sir", budget=1000, rounds=5).plan(BODY.space).particles == 200
+    K = sum(1 for _, idx in BODY.space.partitions if np.any(BODY.space.upper[idx] > BODY.space.lower[idx]))
+    ps = make_strategy("ps", budget=1000, layers_per_partition=3).plan(BODY.space)
+    assert ps.layers == 3 * K and ps.particles == 1000 // (3 * K)
+    assert make_strategy("ps", budget=1000, factorized_motion=False).plan(BODY.space).layers == 2 * K + 1
+
+
 def test_hierarchical_plan_and_pipelines():
     strat = make_strategy("hierarchical", budget=1300)
-    torso, groups, n = strat.plan(BODY.space)
+    torso, groups, n, n_layers = strat.stages(BODY.space)
+    assert strat.plan(BODY.space) == Plan("hierarchical", 1300, n, n_layers, n * n_layers)
     np.testing.assert_array_equal(torso, BODY.space.dofs("root", "upper_torso", "head"))
     assert [sorted(g) for g in groups] == [sorted(["forward", "reverse", "joint", "segments"])] * 2
     # 1 motion layer + 6 torso layers + 4 layers per limb group (2 limbs x 2 segments)
-    assert n == 1300 // 15
+    assert n_layers == 15 and n == 1300 // 15
     assert [(lab, lay) for lab, _, lay in groups[0]["joint"]] == [("l_thigh+l_shank+r_thigh+r_shank", 4)]
     assert [lab for lab, _, _ in groups[1]["reverse"]] == ["r_upper_arm+r_forearm", "l_upper_arm+l_forearm"]
     _, info, _ = _step("hierarchical", 0, budget=1300, torso_min_spread=0.0)
@@ -193,7 +246,7 @@ def test_search_space_from_the_body_skeleton():
     sp = SearchSpace(sk.lower, sk.upper, sk.std_per_frame(25.0), sk.partitions, sk.hierarchy)
     assert sp.hierarchy.torso[0] == sp.partition_names[0]
     strat = make_strategy("hierarchical", budget=900)
-    _, groups, _ = strat.plan(sp)
+    _, groups, _, _ = strat.stages(sp)
     assert len(groups) == len(sp.hierarchy.limb_groups)
     target = np.clip(sk.default + 0.05, sk.lower, sk.upper)
     out, info = strat.step(np.random.default_rng(0), ParticleSet.from_pose(sk.default, 20),
@@ -202,13 +255,18 @@ def test_search_space_from_the_body_skeleton():
 
 
 def test_repeated_sir_and_early_torso_stop_keep_the_budget():
-    _, info, calls = _step("sir", 0, budget=1000, particles=150)
-    assert calls == [150] * 5 + [250] and info.evaluations == 1000
+    _, info, calls = _step("sir", 0, budget=1000, rounds=6)
+    assert calls == [166] * 5 + [170] and info.evaluations == 1000
+    assert (info.plan.particles, info.plan.layers) == (166, 6)
     # a torso threshold that always fires: one torso layer, the rest goes to all-DOF layers
     _, info, calls = _step("hierarchical", 0, budget=1500, torso_min_spread=1e9)
     stages = [layer.stage for layer in info.layers]
     assert stages.count("torso") == 1 and "leftover" in stages
     assert 1500 - max(calls) < sum(calls) <= 1500
+    # the layers as run: motion + 1 torso + 4 + 4 limb layers + the leftover layers
+    planned = make_strategy("hierarchical", budget=1500).plan(BODY.space)
+    assert info.plan.particles == planned.particles == 1500 // 15
+    assert info.plan.layers == 10 + stages.count("leftover") == planned.layers
     d = info.as_dict()
     assert d["evaluations"] == sum(calls) and len(d["estimate"]) == BODY.dim
     with pytest.raises(ValueError):

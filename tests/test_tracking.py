@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pfmocap._config import load_toml
-from pfmocap.errors import OutputError
+from pfmocap.errors import ConfigError, OutputError
 from pfmocap.export.pose_csv import read_pose_csv
 from pfmocap.io.joints import read_joints_csv
 from pfmocap.io.session import load_session
@@ -12,7 +12,7 @@ from pfmocap.tracking import TrackConfig, track
 from pfmocap.tracking.config import InitConfig, OutputConfig
 from pfmocap.tracking.frames import world_to_model
 
-SMALL = {"particles": 120, "layers": 4, "masks": "groundtruth", "init": InitConfig(passes=2),
+SMALL = {"budget": 480, "masks": "groundtruth", "init": InitConfig(passes=2),
          "output": OutputConfig(overlays=False)}
 
 
@@ -77,15 +77,48 @@ def test_resume_equals_uninterrupted_run(session, tmp_path):
 def test_resume_refuses_another_configuration(session, tmp_path):
     track(session, tmp_path / "o", TrackConfig(**SMALL), frames=(0, 2), progress=False)
     with pytest.raises(OutputError, match="different configuration.*--restart"):
-        track(session, tmp_path / "o", TrackConfig(**{**SMALL, "particles": 64}), progress=False)
-    res = track(session, tmp_path / "o", TrackConfig(**{**SMALL, "particles": 64}), frames=(0, 2),
+        track(session, tmp_path / "o", TrackConfig(**{**SMALL, "budget": 256}), progress=False)
+    res = track(session, tmp_path / "o", TrackConfig(**{**SMALL, "budget": 256}), frames=(0, 2),
                 progress=False, restart=True)
     assert res.resumed_from is None and len(res.frames) == 2
 
 
+@pytest.mark.parametrize("strategy", ["hierarchical", "ps"])
+def test_run_records_the_particles_and_layers_used(session, tmp_path, strategy):
+    """One budget; run.toml [plan] and diagnostics.csv say what the strategy made of it."""
+    import csv
+
+    from pfmocap.tracking.tracker import Tracker
+
+    cfg = TrackConfig(**{**SMALL, "strategy": strategy, "budget": 700})
+    tr = Tracker(session, tmp_path / "o", cfg, frames=(0, 3))
+    plan = tr.plan
+    assert plan.budget == 700 and plan.particles == 700 // plan.layers
+    assert plan == cfg.plan(tr.space)
+    tr.run(progress=False)
+    run = load_toml(tmp_path / "o" / "run.toml")
+    assert run["config"]["budget"] == 700 and "budget" not in run["config"][strategy]
+    assert run["plan"] == {"strategy": strategy, "budget": 700, "particles": plan.particles,
+                           "layers": plan.layers, "evaluations": plan.evaluations}
+    rows = list(csv.DictReader(open(tmp_path / "o" / "diagnostics.csv")))
+    assert [int(r["particles"]) for r in rows] == [plan.particles] * 3
+    later = rows[1:]  # the first frame: init.passes steps, their evaluations and layers summed
+    assert all(int(r["evaluations"]) <= 700 and int(r["layers"]) == plan.layers for r in later)
+    assert int(rows[0]["layers"]) == 2 * plan.layers
+    assert 2 * 700 - 2 * plan.particles < int(rows[0]["evaluations"]) <= 2 * 700
+
+
+def test_old_particles_layers_keys_say_what_replaced_them(tmp_path):
+    from pfmocap._config import from_dict
+
+    with pytest.raises(ConfigError, match="'particles' was replaced: budget = particles x layers"):
+        from_dict(TrackConfig, {"particles": 800, "layers": 10}, where="run.toml")
+    assert TrackConfig().budget == 8000 and TrackConfig().build_strategy().budget == 8000
+
+
 def test_locks_on_from_an_offset_start(session, tmp_path):
     """Initial pelvis 0.4 m off (posture right): within a few frames the tracker is back on."""
-    cfg = TrackConfig(particles=200, layers=6, masks="groundtruth", output=OutputConfig(overlays=False))
+    cfg = TrackConfig(budget=1200, masks="groundtruth", output=OutputConfig(overlays=False))
     res = track(session, tmp_path / "o", cfg, progress=False, init_pose_offset=(0.3, -0.25, 0.0))
     gt = session.groundtruth.positions
     pelvis_err = np.linalg.norm(res.joints[:, 0] - gt[res.frames, 0], axis=1)

@@ -76,15 +76,26 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     return value
 
 
+def _check_keys(cls, data: dict, names: set, where: str) -> None:
+    """Unknown keys are an error; a key the class lists in ``RENAMED`` (old name -> what
+    replaced it) says what to write instead."""
+    unknown = sorted(set(data) - names)
+    if not unknown:
+        return
+    renamed = getattr(cls, "RENAMED", {})
+    moved = [f"{k!r} was replaced: {renamed[k]}" for k in unknown if k in renamed]
+    if moved:
+        raise ConfigError(f"{where}: " + "; ".join(moved))
+    raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(names)}")
+
+
 def from_dict(cls: type[T], data: dict, where: str = "config") -> T:
     """Build ``cls`` from a (possibly partial) dict; missing fields keep their defaults."""
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls} is not a dataclass")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(names)}")
+    _check_keys(cls, data, names, where)
     kwargs = {k: _coerce(v, hints[k], f"{where}.{k}") for k, v in data.items()}
     try:
         return cls(**kwargs)
@@ -96,9 +107,7 @@ def override(obj: T, data: dict, where: str = "config") -> T:
     """Return a copy of the dataclass ``obj`` with the (nested) fields in ``data`` replaced."""
     hints = typing.get_type_hints(type(obj))
     names = {f.name for f in dataclasses.fields(obj) if f.init}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(names)}")
+    _check_keys(type(obj), data, names, where)
     changes = {}
     for k, v in data.items():
         cur = getattr(obj, k)

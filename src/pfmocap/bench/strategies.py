@@ -2,8 +2,8 @@
 
 On a synthetic HumanEva-like session (humaneva rig, lab scene, a CMU walk when the shared
 mocap data is present, else the built-in walk; >= 100 frames at 60 Hz), every configuration
-below is tracked with several seeds at the same per-frame budget (particles x layers score
-evaluations):
+below is tracked with several seeds at the same per-frame budget of score evaluations (each
+strategy plans its particles per layer and layers from it; the table shows them):
 
 * reduced DOF: ``sir``, ``apf`` (constant / variance / covariance diffusion), ``ps``, ``hierarchical``
 * full DOF: ``apf`` (covariance), ``ps``, ``hierarchical``
@@ -18,7 +18,8 @@ fraction over frames) is reported as mean +- std over seeds, with the median sec
 frame, the same in renders of the naive cv2 path (one camera, one pose, on the session's first
 frame: timed in each worker right after its run, under the same load) and the seconds per frame of each
 stage (io, prepare, fk, render, sampling; :attr:`pfmocap.tracking.tracker.TrackResult.stage_seconds`).
-Writes ``results.md`` (table), ``results.json`` and ``error_per_frame.png``.
+Writes ``results.md`` (table), ``results.json`` (with each run's per-joint mean errors,
+``per_joint_mm``, and per-joint mean offsets, ``per_joint_offset_mm``) and ``error_per_frame.png``.
 Runs go in parallel worker processes with ``--jobs``, each with ``PFMOCAP_THREADS`` numba
 threads (``pfmocap --threads N``; default one).
 """
@@ -74,14 +75,13 @@ def _slug(name: str) -> str:
     return name.replace(" ", "_").replace("/", "-")
 
 
-def run_config(run: BenchRun, seed: int, particles: int, layers: int):
+def run_config(run: BenchRun, seed: int, budget: int):
     """TrackConfig of one benchmark run."""
     from pfmocap._config import override
     from pfmocap.tracking.config import OutputConfig, TrackConfig
 
-    p = max(8, round(particles * run.budget_factor))
-    cfg = TrackConfig(strategy=run.strategy, dof=run.dof, particles=p, layers=layers, seed=seed,
-                      output=OutputConfig(overlays=False))
+    cfg = TrackConfig(strategy=run.strategy, dof=run.dof, budget=max(100, round(budget * run.budget_factor)),
+                      seed=seed, output=OutputConfig(overlays=False))
     if run.overrides:
         cfg = override(cfg, {run.strategy: dict(run.overrides)}, where=run.name)
     if run.engine:
@@ -110,31 +110,36 @@ def joint_errors(pred, gt) -> dict:
 
 def _worker(args):
     """Track one (run, seed) in a worker process; returns per-frame errors and timing."""
-    session_dir, out_dir, run, seed, particles, layers, threads = args
+    session_dir, out_dir, run, seed, budget, threads = args
     os.environ["PFMOCAP_THREADS"] = str(threads)
     from pfmocap._threads import configure_threads
     from pfmocap.evaluate import humaneva_error
     from pfmocap.io.session import load_session
-    from pfmocap.tracking.tracker import track
+    from pfmocap.tracking.tracker import Tracker
 
     configure_threads(threads)
     session = load_session(session_dir)
-    cfg = run_config(run, seed, particles, layers)
+    cfg = run_config(run, seed, budget)
     t0 = time.perf_counter()
-    res = track(session, out_dir, cfg, progress=False, restart=True)
+    tracker = Tracker(session, out_dir, cfg)
+    res = tracker.run(progress=False, restart=True)
     wall = time.perf_counter() - t0
     naive_s = naive_render_seconds(session)  # in this worker, right after its run: the same load
     gt = session.groundtruth
     ev = humaneva_error(res.joints, gt.positions, pred_frames=res.frames, gt_frames=gt.frames)
     rows = np.searchsorted(gt.frames, res.frames)
+    per_joint = {n: float(v) for n, v in zip(ev.joint_names, ev.per_joint)}
+    offset = {n: float(np.linalg.norm(o)) for n, o in zip(ev.joint_names, ev.joint_offset)}
     return {"name": run.name, "seed": seed, "frames": res.frames.tolist(),
             "per_frame_mm": np.asarray(ev.per_frame).tolist(), "mean_mm": ev.mean,
             "median_mm": ev.median, "offset_corrected_mm": ev.offset_corrected,
             "lost_fraction": ev.lost_fraction, "seconds_per_frame": res.seconds_per_frame,
             "systematic_mm": ev.mean - ev.offset_corrected, "joints_mm": joint_errors(res.joints, gt.positions[rows]),
-            "wall_s": wall, "budget": cfg.budget, "dof": run.dof, "strategy": run.strategy,
+            "wall_s": wall, "budget": cfg.budget, "particles": tracker.plan.particles,
+            "layers": tracker.plan.layers, "dof": run.dof, "strategy": run.strategy,
             "naive_s_per_render": naive_s,
-            "stage_s_per_frame": {k: v / max(1, len(res.frames)) for k, v in res.stage_seconds.items()}}
+            "stage_s_per_frame": {k: v / max(1, len(res.frames)) for k, v in res.stage_seconds.items()},
+            "per_joint_mm": per_joint, "per_joint_offset_mm": offset}
 
 
 def naive_render_seconds(session, poses: int = 4, repeats: int = 3) -> float:
@@ -169,10 +174,10 @@ def summarize(results: list[dict], runs: list[BenchRun], naive_s: float | None =
     """Markdown table (mean +- std over seeds) and a JSON-friendly summary. s/frame in naive
     renders: each run's own ``naive_s_per_render`` (timed in its worker right after it, under
     the same load), else ``naive_s`` (seconds per naive render, :func:`naive_render_seconds`)."""
-    lines = [("| configuration | DOF | budget | mean [mm] | median [mm] | offset-corr. [mm] | systematic [mm] "
-              "| lost [%] "
+    lines = [("| configuration | DOF | budget | particles x layers | mean [mm] | median [mm] | offset-corr. [mm] "
+              "| systematic [mm] | lost [%] "
               "| s/frame | naive renders/frame | s/frame io / prepare / fk / render / sampling | seeds |"),
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     summary = {}
     for run in runs:
         rs = [r for r in results if r["name"] == run.name]
@@ -195,11 +200,13 @@ def summarize(results: list[dict], runs: list[BenchRun], naive_s: float | None =
         s["stage_s_per_frame"] = {k: float(np.median([r.get("stage_s_per_frame", {}).get(k, np.nan) for r in rs]))
                                   for k in STAGES}
         s["budget"] = rs[0]["budget"]
+        s["particles_x_layers"] = f"{rs[0]['particles']} x {rs[0]['layers']}"
         s["dof"] = rs[0]["dof"]
         s["seeds"] = len(rs)
         summary[run.name] = s
         lines.append(
-            f"| {run.name} | {s['dof']} | {s['budget']} | {s['mean_mm'][0]:.1f} ± {s['mean_mm'][1]:.1f} "
+            f"| {run.name} | {s['dof']} | {s['budget']} | {s['particles_x_layers']} "
+            f"| {s['mean_mm'][0]:.1f} ± {s['mean_mm'][1]:.1f} "
             f"| {s['median_mm'][0]:.1f} ± {s['median_mm'][1]:.1f} "
             f"| {s['offset_corrected_mm'][0]:.1f} ± {s['offset_corrected_mm'][1]:.1f} "
             f"| {s['systematic_mm'][0]:.1f} ± {s['systematic_mm'][1]:.1f} "
@@ -236,11 +243,11 @@ def plot(results: list[dict], runs: list[BenchRun], path: Path) -> None:
               show_default=True, help="Output folder.")
 @click.option("--frames", type=int, default=100, show_default=True, help="Frames of the synthesized session.")
 @click.option("--seeds", type=int, default=3, show_default=True, help="Seeds per configuration.")
-@click.option("--particles", type=int, default=800, show_default=True)
-@click.option("--layers", type=int, default=10, show_default=True)
+@click.option("--budget", type=click.IntRange(min=100), default=8000, show_default=True,
+              help="Score evaluations per frame of every configuration (x its budget factor).")
 @click.option("--only", multiple=True, help="Run only these configuration names (repeatable).")
 @click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (PFMOCAP_THREADS threads each, default 1).")
-def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
+def command(session_dir, out_dir, frames, seeds, budget, only, jobs):
     """Compare sampling strategies at equal budgets; write results.md, results.json, a PNG."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -269,7 +276,7 @@ def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
     runs = [r for r in default_runs() if not only or r.name in only]
     # seed-major order: every configuration has one seed before any has two
     threads = int(os.environ.get("PFMOCAP_THREADS") or 1)  # per worker (`pfmocap --threads N`)
-    tasks = [(session_dir, out_dir / "runs" / f"{_slug(r.name)}_s{s}", r, s, particles, layers, threads)
+    tasks = [(session_dir, out_dir / "runs" / f"{_slug(r.name)}_s{s}", r, s, budget, threads)
              for s in range(seeds) for r in runs]
     results = []
     t0 = time.perf_counter()
@@ -278,7 +285,7 @@ def command(session_dir, out_dir, frames, seeds, particles, layers, only, jobs):
         table, summary = summarize(results, runs, naive_s)
         header = (f"# Sampling strategies at equal budgets\n\nsession: {session_dir} "
                   f"({len(session.frame_indices)} frames, {len(session.camera_names)} cameras, "
-                  f"{session.fps:g} fps); budget {particles} x {layers} evaluations per frame; "
+                  f"{session.fps:g} fps); budget {budget} evaluations per frame; "
                   f"{seeds} seeds; wall {time.perf_counter() - t0:.0f} s; {jobs} worker(s) x {threads} thread(s); "
                   f"naive cv2 render {naive_s * 1e3:.2f} ms in the main process before the runs (naive "
                   f"renders/frame: each run's own, timed in its worker after it)"

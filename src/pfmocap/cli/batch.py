@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from pfmocap._gates import GATES
-from pfmocap.cli.track import build_config, parse_frames
+from pfmocap.cli.track import budget_option, build_config, parse_frames
 
 
 class _Bars:
@@ -63,8 +63,7 @@ class _Bars:
               help="Sessions at the same time [default: cores / threads].")
 @click.option("--strategy", type=click.Choice(["sir", "apf", "ps", "hierarchical"]), default=None,
               help="Sampling strategy [default: hierarchical].")
-@click.option("--particles", type=int, default=None, help="Particles per layer [default: 800].")
-@click.option("--layers", type=int, default=None, help="Layers per frame [default: 10].")
+@budget_option
 @click.option("--dof", type=click.Choice(["full", "reduced"]), default=None, help="Body model [default: reduced].")
 @click.option("--frames", "frames", default=None, callback=lambda _c, _p, v: parse_frames(v),
               help="Frame range A:B (B exclusive) of every session.")
@@ -81,7 +80,7 @@ class _Bars:
 @click.option("--max-retries", type=click.IntRange(min=0), default=None,
               help="Retries of a session whose worker died [default: 3].")
 @click.option("--no-progress", is_flag=True, help="No progress bars (one line per finished session).")
-def batch(sessions, out_root, address, workers, strategy, particles, layers, dof, frames, seed, masks,
+def batch(sessions, out_root, address, workers, strategy, budget, dof, frames, seed, masks,
           config_file, accept, cache_dir, max_retries, no_progress):
     """Track many sessions (folders, folders of sessions) into OUT_ROOT, one Ray task each.
 
@@ -97,8 +96,7 @@ def batch(sessions, out_root, address, workers, strategy, particles, layers, dof
 
     bars = _Bars(not no_progress)
     try:
-        cfg = build_config(config_file, strategy=strategy, particles=particles, layers=layers, dof=dof,
-                           seed=seed, masks=masks)
+        cfg = build_config(config_file, strategy=strategy, budget=budget, dof=dof, seed=seed, masks=masks)
         items = find_sessions(sessions, import_root=out_root / "_sessions")
         opts = {"workers": workers, "address": address}
         if max_retries is not None:

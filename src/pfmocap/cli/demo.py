@@ -13,6 +13,8 @@ from pathlib import Path
 
 import click
 
+from pfmocap.cli.track import budget_option
+
 
 @click.command()
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("demo_out"),
@@ -20,10 +22,9 @@ import click
 @click.option("--scene", type=click.Choice(["lab", "kitchen"]), default="kitchen", show_default=True,
               help="Synthetic scene (kitchen: a table hides the legs, a cupboard door swings).")
 @click.option("--frames", type=int, default=40, show_default=True, help="Frames to synthesize and track.")
-@click.option("--particles", type=int, default=None, help="Particles per layer (default: the tracker's).")
-@click.option("--layers", type=int, default=None, help="Layers per frame (default: the tracker's).")
+@budget_option
 @click.option("--seed", type=int, default=0, show_default=True)
-def demo(out_dir, scene, frames, particles, layers, seed):
+def demo(out_dir, scene, frames, budget, seed):
     """Synthesize -> segment -> track -> evaluate the embedded default scene."""
     from pfmocap.cli.track import build_config
     from pfmocap.evaluate import humaneva_error
@@ -50,7 +51,7 @@ def demo(out_dir, scene, frames, particles, layers, seed):
         iou = f", IoU vs ground truth {s.iou:.3f}" if s.iou is not None else ""
         click.echo(f"      {s.camera}: foreground {100 * s.foreground_fraction:.1f} %{iou}")
     click.echo("[3/4] tracking")
-    cfg = build_config(None, particles=particles, layers=layers, seed=seed)
+    cfg = build_config(None, budget=budget, seed=seed)
     res = track(session, track_dir, cfg, restart=True)
     click.echo("[4/4] evaluating")
     gt = session.groundtruth

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from pfmocap._gates import GATES
+from pfmocap.errors import PfmocapError
 
 
 def parse_frames(text: str | None):
@@ -37,6 +38,34 @@ def prepare_out(out_dir: Path) -> Path:
     return out_dir
 
 
+#: ``--budget``, shared by track, batch and demo
+BUDGET_HELP = ("Score evaluations per frame, the one number strategies are compared by: the strategy "
+               "plans its particles per layer and its layers from it and its [strategy] table "
+               "(see --print-plan) [default: 8000].")
+
+
+def budget_option(f):
+    return click.option("--budget", type=click.IntRange(min=1), default=None, help=BUDGET_HELP)(f)
+
+
+def plan_lines(cfg, fps: float = 60.0) -> list[str]:
+    """Every strategy's plan at ``cfg``'s budget and DOF (the chosen one marked)."""
+    import dataclasses
+
+    from pfmocap.body.skeleton import make_skeleton
+    from pfmocap.tracking.tracker import search_space
+
+    space = search_space(make_skeleton(cfg.dof), fps)
+    lines = []
+    for name in ("hierarchical", "ps", "apf", "sir"):
+        try:
+            text = str(dataclasses.replace(cfg, strategy=name).plan(space))
+        except PfmocapError as exc:
+            text = str(exc)  # names the strategy
+        lines.append(("* " if name == cfg.strategy else "  ") + text)
+    return lines
+
+
 def build_config(config_file, **overrides):
     """Defaults <- TOML file <- command-line options (those given)."""
     from pfmocap._config import load_config, override
@@ -56,7 +85,8 @@ def _print_config(ctx, _param, value):
     from pfmocap.tracking.config import TrackConfig
 
     click.echo("# pfmocap track: every default (copy, edit, pass with --config FILE.toml)")
-    click.echo("# the strategy tables' `budget` is replaced by particles x layers")
+    click.echo("# budget: score evaluations per frame; the chosen strategy plans its particles and layers")
+    click.echo("# from it and its table (see `pfmocap track SESSION -o OUT --print-plan`)")
     click.echo(tomli_w.dumps(to_dict(TrackConfig())))
     ctx.exit()
 
@@ -70,9 +100,7 @@ def _print_config(ctx, _param, value):
                    "A compatible earlier run there is resumed.")
 @click.option("--strategy", type=click.Choice(["sir", "apf", "ps", "hierarchical"]), default=None,
               help="Sampling strategy [default: hierarchical].")
-@click.option("--particles", type=int, default=None, help="Particles per layer [default: 800].")
-@click.option("--layers", type=int, default=None,
-              help="Layers: the per-frame budget is particles x layers evaluations [default: 10].")
+@budget_option
 @click.option("--dof", type=click.Choice(["full", "reduced"]), default=None,
               help="Body model: reduced (38 DOF) or full (51 DOF) [default: reduced].")
 @click.option("--frames", "frames", default=None, callback=lambda _c, _p, v: parse_frames(v),
@@ -98,8 +126,10 @@ def _print_config(ctx, _param, value):
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default=None,
               help="Likelihood engine: numba on the CPU, or CUDA kernels on a GPU (the same errors) "
                    "[default: cpu; engine.device].")
-def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, masks, observation, config_file,
-          restart, cache_dir, accept, no_progress, overlay_video, device):
+@click.option("--print-plan", is_flag=True,
+              help="Print the particles x layers every strategy plans from this budget and exit.")
+def track(session_dir, out_dir, strategy, budget, dof, frames, seed, masks, observation, config_file,
+          restart, cache_dir, accept, no_progress, overlay_video, device, print_plan):
     """Track the person of SESSION_DIR and write OUT.
 
     Initializes body size and pose from init_joints.csv, then estimates every frame with the
@@ -107,13 +137,12 @@ def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, 
     occluders.toml are ignored). Frames are appended as they are estimated: an interrupted
     run keeps them and a rerun with the same OUT resumes.
     """
-    from pfmocap.errors import PfmocapError
     from pfmocap.io.session import load_session
     from pfmocap.tracking.preflight import preflight
     from pfmocap.tracking.tracker import track as run_track
 
     try:
-        cfg = build_config(config_file, strategy=strategy, particles=particles, layers=layers, dof=dof,
+        cfg = build_config(config_file, strategy=strategy, budget=budget, dof=dof,
                            seed=seed, masks=masks, observation=observation,
                            engine=None if device is None else {"device": device})
         if cfg.engine.device == "cuda":
@@ -121,8 +150,14 @@ def track(session_dir, out_dir, strategy, particles, layers, dof, frames, seed, 
 
             require_cuda()
         session = load_session(session_dir, cache_dir=cache_dir)
+        lines = plan_lines(cfg, session.fps)
+        if print_plan:
+            click.echo(f"budget {cfg.budget} evaluations per frame, {cfg.dof} DOF (* = --strategy):")
+            click.echo("\n".join(lines))
+            return
         preflight(session, cfg, frames=frames, accept=accept)
         prepare_out(out_dir)
+        click.echo(next(line[2:] for line in lines if line.startswith("*")))
         handler = logging.FileHandler(out_dir / "track.log")
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
         logging.getLogger("pfmocap").addHandler(handler)

@@ -1,7 +1,8 @@
 """Particle-filter sampling strategies over ``(P, D)`` poses and a score function.
 
 Knows nothing of bodies or cameras. See :mod:`pfmocap.sampling.strategies` for the
-strategies (``sir``, ``apf``, ``ps``, ``hierarchical``) and their budget split.
+strategies (``sir``, ``apf``, ``ps``, ``hierarchical``): each takes a budget of score
+evaluations per frame and plans its particles and layers from it (``strategy.plan(space)``).
 """
 
 from pfmocap.sampling.diffusion import diffuse, diffuse_cov, reflect_into
@@ -20,12 +21,14 @@ from pfmocap.sampling.state import (
                                          LayerInfo,
                                          ParticleSet,
                                          PipelineInfo,
+                                         Plan,
                                          ScoreError,
                                          ScoreFn,
                                          SearchSpace,
                                          StepInfo,
 )
 from pfmocap.sampling.strategies import (
+                                         DEFAULT_BUDGET,
                                          STRATEGIES,
                                          Apf,
                                          ApfConfig,
@@ -47,8 +50,9 @@ from pfmocap.sampling.weights import (
 )
 
 __all__ = [
-    "RESAMPLERS", "STRATEGIES", "Apf", "ApfConfig", "BudgetError", "CountingScore", "Hierarchical",
-    "HierarchicalConfig", "Hierarchy", "LayerInfo", "LayerWeights", "ParticleSet", "PipelineInfo", "Ps",
+    "DEFAULT_BUDGET", "RESAMPLERS", "STRATEGIES", "Apf", "ApfConfig", "BudgetError", "CountingScore",
+    "Hierarchical", "HierarchicalConfig", "Hierarchy", "LayerInfo", "LayerWeights", "ParticleSet",
+    "PipelineInfo", "Plan", "Ps",
     "PsConfig", "ScoreError", "ScoreFn", "SearchSpace", "Sir", "SirConfig", "StepInfo", "adaptive_beta",
     "diffuse", "diffuse_cov", "effective_sample_size", "get_resampler", "make_strategy", "multinomial",
     "normalized_errors", "reflect_into", "residual", "stratified", "systematic", "weigh",

@@ -253,12 +253,35 @@ class PipelineInfo:
     weight_share: float  # fraction of the merged set's weight on this pipeline's particles
 
 
+@dataclass(frozen=True)
+class Plan:
+    """How a strategy spends a per-frame budget of score evaluations.
+
+    ``layers`` sequential weighting layers of ``particles`` particles each (the last layer of
+    ``sir`` / ``apf`` / ``ps`` takes the remainder of ``budget // layers``; in ``hierarchical``
+    the parallel limb pipelines of a layer share its ``particles``), ``evaluations`` in all
+    (<= ``budget``). A strategy's ``plan(space)`` is what it intends; ``StepInfo.plan`` what a
+    step ran (the hierarchical torso stage may stop early and its leftover layers differ).
+    """
+
+    strategy: str
+    budget: int
+    particles: int
+    layers: int
+    evaluations: int
+
+    def __str__(self) -> str:
+        return (f"{self.strategy}: {self.particles} particles x {self.layers} layers = "
+                f"{self.evaluations} of {self.budget} evaluations per frame")
+
+
 @dataclass(frozen=True, eq=False)
 class StepInfo:
     """What one frame's step did.
 
     ``estimate`` (D,) is the frame's pose estimate (weighted mean or best, per config);
-    ``best_pose`` (D,) the lowest-error particle seen in the final set.
+    ``best_pose`` (D,) the lowest-error particle seen in the final set. ``plan``: the
+    particles per layer and sequential layers this step ran (``evaluations`` as used).
     """
 
     strategy: str
@@ -269,6 +292,7 @@ class StepInfo:
     best_error: float
     layers: tuple[LayerInfo, ...] = ()
     pipelines: tuple[PipelineInfo, ...] = ()
+    plan: Plan | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "estimate", readonly(self.estimate, float))

@@ -3,24 +3,29 @@
 Every strategy starts from the previous frame's posterior ``state`` (a weighted
 :class:`ParticleSet`), resamples it and propagates it with the motion model (every free DOF
 diffused by ``space.sigma``; no learned prior), then spends the rest of its per-frame
-evaluation ``budget`` in its own way. Budgets are counted in score evaluations (one pose
-scored = 1), so strategies compare at equal cost. ``sir``, ``apf`` and ``ps`` use the budget
-exactly (the last layer takes the remainder of ``budget // layers``); ``hierarchical`` leaves
-less than one layer unused. ``StepInfo.evaluations`` reports what was used.
+evaluation budget in its own way. The budget, counted in score evaluations (one pose scored =
+1), is the one number strategies are compared by: it is the strategy's own argument
+(``make_strategy(name, config, budget=8000)``), not a field of its config, and every strategy
+*plans* its particles per layer and its layers from it and its config's layer structure
+(:meth:`plan` -> :class:`~pfmocap.sampling.state.Plan`). ``sir``, ``apf`` and ``ps`` use the
+budget exactly (the last layer takes the remainder of ``budget // layers``); ``hierarchical``
+leaves less than one layer unused. ``StepInfo.evaluations`` and ``StepInfo.plan`` report
+what a step ran.
 
 Weights always follow the paper: ``(1 - NORM(e)) ** beta`` with beta chosen per layer so the
 effective sample size is ``target_ess * P`` (or a fixed ``beta``). The returned state is the
 final *weighted* set (with its errors); the frame estimate is its weighted mean
 (``estimate = "mean"``) or its lowest-error particle (``"best"``).
 
-* ``sir``: one big particle set of ``budget`` particles (or ``budget // particles`` repeated
-  SIR rounds of ``particles``, each diffusing by ``sigma`` again).
+* ``sir``: ``rounds`` SIR rounds of ``budget // rounds`` particles (``rounds = 1``: one big set
+  of ``budget`` particles; each further round resamples and diffuses by ``sigma`` again).
 * ``apf``: annealed particle filter, ``layers`` layers of ``budget // layers`` particles; layer 0
   is the motion model, layers 1.. diffuse all DOFs by the ``constant`` (``sigma * alpha ** m``) /
   ``variance`` / ``covariance`` noise model (see :mod:`pfmocap.sampling.diffusion`).
 * ``ps``: partitioned sampling: for each of the K partitions in order,
   ``layers_per_partition`` layers that diffuse only that partition's DOFs;
-  ``P = budget // (K * layers_per_partition)``.
+  ``P = budget // (K * layers_per_partition)`` (one more layer without factorized motion);
+  e.g. 307 particles x 26 layers at 8,000 evaluations for the 13 partitions of 38 DOF.
 * ``hierarchical`` (Bandouch & Beetz): a motion-model layer on the torso, then annealing of the
   torso DOFs for up to ``torso_layers`` layers (stopping early when the spread, the mean
   per-DOF std over sigma, falls below ``torso_min_spread``), then for each limb group several
@@ -30,8 +35,8 @@ final *weighted* set (with its errors); the frame estimate is its weighted mean
   costs the same); the pipelines' final sets are concatenated, reweighted on the same score
   (their errors are comparable: one score function) and resampled, so the fittest particles of
   all pipelines survive. ``P = budget // (1 + torso_layers + sum over groups of the longest
-  pipeline)``; budget left by an early torso stop goes to final all-DOF layers
-  (``spend_leftover``).
+  pipeline)``, e.g. 571 particles x 14 layers at 8,000 evaluations (38 DOF, 3 torso layers);
+  budget left by an early torso stop goes to final all-DOF layers (``spend_leftover``).
 
 Factorized motion (``ps``, ``hierarchical``, ``factorized_motion = True``): as in MacCormick &
 Isard's partitioned sampling, the motion model is applied partition by partition, each
@@ -61,6 +66,7 @@ from pfmocap.sampling.state import (
     LayerInfo,
     ParticleSet,
     PipelineInfo,
+    Plan,
     ScoreFn,
     SearchSpace,
     StepInfo,
@@ -86,14 +92,14 @@ _PIPELINES = ("forward", "reverse", "joint", "segments")
 class _StrategyConfig:
     """Validation shared by the strategy configs (they declare their own fields, in TOML order).
 
-    Checks ``budget > 0``, ``target_ess`` in (0, 1], ``beta >= 0`` or None, every field named in
-    ``_POSITIVE`` > 0, then the config's own :meth:`_check`.
+    A config holds a strategy's layer structure and noise, never its budget (the strategy's
+    own argument). Checks ``target_ess`` in (0, 1], ``beta >= 0`` or None, every field named
+    in ``_POSITIVE`` > 0, then the config's own :meth:`_check`.
     """
 
     _POSITIVE: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self):
-        _positive(self, "budget")
         if not 0.0 < self.target_ess <= 1.0:
             raise ConfigError(f"{type(self).__name__}.target_ess must be in (0, 1], got {self.target_ess}")
         if self.beta is not None and not self.beta >= 0:
@@ -107,18 +113,15 @@ class _StrategyConfig:
 
 @dataclass(frozen=True)
 class SirConfig(_StrategyConfig):
-    """Plain sampling-importance-resampling. ``particles = 0`` means one set of ``budget``."""
+    """Plain sampling-importance-resampling: ``rounds`` rounds of ``budget // rounds`` particles."""
 
-    budget: int = 8000
-    particles: int = 0
+    rounds: int = 1
     target_ess: float = 0.2
     beta: float | None = None
     resampler: Resampler = "systematic"
     estimate: Estimate = "mean"
 
-    def _check(self):
-        if self.particles < 0 or self.particles > self.budget:
-            raise ConfigError("SirConfig.particles must be in [0, budget]")
+    _POSITIVE = ("rounds",)
 
 
 @dataclass(frozen=True)
@@ -130,7 +133,6 @@ class ApfConfig(_StrategyConfig):
     ``floor``: lowest noise std as a fraction of ``sigma`` for those two.
     """
 
-    budget: int = 8000
     layers: int = 10
     variant: Variant = "constant"
     alpha: float = 0.9
@@ -143,16 +145,11 @@ class ApfConfig(_StrategyConfig):
 
     _POSITIVE = ("layers", "alpha", "scale")
 
-    def _check(self):
-        if self.budget < self.layers:
-            raise ConfigError("ApfConfig.budget must be at least one particle per layer")
-
 
 @dataclass(frozen=True)
 class PsConfig(_StrategyConfig):
     """Partitioned sampling with ``layers_per_partition`` annealing layers per partition."""
 
-    budget: int = 8000
     layers_per_partition: int = 2
     factorized_motion: bool = True
     variant: Variant = "constant"
@@ -177,7 +174,6 @@ class HierarchicalConfig(_StrategyConfig):
     one-limb group) run once. Particles are split evenly between a group's pipelines.
     """
 
-    budget: int = 8000
     torso_layers: int = 6
     torso_min_spread: float = 0.05
     layers_per_segment: int = 1
@@ -207,7 +203,7 @@ class HierarchicalConfig(_StrategyConfig):
 class _Run:
     """Book-keeping of one step: rng, counted score, layer log."""
 
-    def __init__(self, name, rng, state, score_fn, space, cfg):
+    def __init__(self, name, rng, state, score_fn, space, cfg, budget):
         if not isinstance(space, SearchSpace):
             raise TypeError("space must be a pfmocap.sampling.SearchSpace")
         if not isinstance(state, ParticleSet):
@@ -215,7 +211,8 @@ class _Run:
         if state.dim != space.dim:
             raise ShapeError(f"state has D={state.dim} DOFs but the search space has D={space.dim}")
         self.name, self.rng, self.state, self.space, self.cfg = name, rng, state, space, cfg
-        self.score = CountingScore(score_fn, space.dim, cfg.budget)
+        self.budget = budget
+        self.score = CountingScore(score_fn, space.dim, budget)
         self.resample = get_resampler(cfg.resampler)
         self.layers: list[LayerInfo] = []
         self.free = space.free_dofs()
@@ -265,13 +262,25 @@ class _Run:
                 break
         return poses, weights, e
 
-    def finish(self, poses, weights, errors, pipelines=()):
+    def finish(self, poses, weights, errors, particles, layers, pipelines=()):
+        """The step's output; ``particles`` per layer and ``layers`` sequential layers as run."""
         out = ParticleSet(poses, weights, errors)
         best = out.best()
         est = out.mean() if self.cfg.estimate == "mean" else best
-        info = StepInfo(self.name, self.score.used, self.cfg.budget, est, best,
-                        float(np.min(primary_errors(errors))), tuple(self.layers), tuple(pipelines))
+        plan = Plan(self.name, self.budget, int(particles), int(layers), self.score.used)
+        info = StepInfo(self.name, self.score.used, self.budget, est, best,
+                        float(np.min(primary_errors(errors))), tuple(self.layers), tuple(pipelines), plan)
         return out, info
+
+
+#: Score evaluations per frame when none is given (the tracker's default too).
+DEFAULT_BUDGET = 8000
+
+
+def _check_budget(strategy, budget):
+    if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 1:
+        raise ConfigError(f"{strategy.name}: budget must be an integer > 0 (evaluations per frame), "
+                          f"got {budget!r}")
 
 
 def _coerce_config(cls, config):
@@ -289,20 +298,31 @@ class Sir:
     """Sampling-importance-resampling (see module docstring)."""
 
     config: SirConfig = SirConfig()
+    budget: int = DEFAULT_BUDGET
     name = "sir"
+
+    def __post_init__(self):
+        _check_budget(self, self.budget)
+        if self.budget < self.config.rounds:
+            raise ConfigError(f"sir: budget {self.budget} is below one particle per round "
+                              f"({self.config.rounds} rounds)")
+
+    def plan(self, space: SearchSpace | None = None) -> Plan:
+        """``rounds`` layers of ``budget // rounds`` particles (the last takes the remainder)."""
+        r = self.config.rounds
+        return Plan(self.name, self.budget, self.budget // r, r, self.budget)
 
     def step(self, rng: np.random.Generator, state: ParticleSet, score_fn: ScoreFn,
              space: SearchSpace) -> tuple[ParticleSet, StepInfo]:
-        c = self.config
-        run = _Run(self.name, rng, state, score_fn, space, c)
-        n = c.particles or c.budget
-        rounds = c.budget // n
-        poses, e, lw = run.propagate(n if rounds > 1 else c.budget)
+        plan = self.plan(space)
+        run = _Run(self.name, rng, state, score_fn, space, self.config, self.budget)
+        n, rounds = plan.particles, plan.layers
+        poses, e, lw = run.propagate(n if rounds > 1 else self.budget)
         for r in range(1, rounds):
-            idx = run.resample(lw.weights, n if r < rounds - 1 else c.budget - run.score.used, rng)
+            idx = run.resample(lw.weights, n if r < rounds - 1 else self.budget - run.score.used, rng)
             poses = diffuse(rng, poses[idx], space.sigma[run.free], run.free, space.lower, space.upper)
             e, lw = run.evaluate(poses, "sir", "all", run.free)
-        return run.finish(poses, lw.weights, e)
+        return run.finish(poses, lw.weights, e, n, rounds)
 
 
 @dataclass(frozen=True)
@@ -310,19 +330,32 @@ class Apf:
     """Annealed particle filter with the constant / variance / covariance noise models."""
 
     config: ApfConfig = ApfConfig()
+    budget: int = DEFAULT_BUDGET
     name = "apf"
+
+    def __post_init__(self):
+        _check_budget(self, self.budget)
+        if self.budget < self.config.layers:
+            raise ConfigError(f"apf: budget {self.budget} is below one particle per layer "
+                              f"({self.config.layers} layers)")
+
+    def plan(self, space: SearchSpace | None = None) -> Plan:
+        """``layers`` layers of ``budget // layers`` particles (the last takes the remainder)."""
+        L = self.config.layers
+        return Plan(self.name, self.budget, self.budget // L, L, self.budget)
 
     def step(self, rng: np.random.Generator, state: ParticleSet, score_fn: ScoreFn,
              space: SearchSpace) -> tuple[ParticleSet, StepInfo]:
         c = self.config
-        run = _Run(self.name, rng, state, score_fn, space, c)
-        n = c.budget // c.layers
-        poses, e, lw = run.propagate(n if c.layers > 1 else c.budget)
+        plan = self.plan(space)
+        run = _Run(self.name, rng, state, score_fn, space, c, self.budget)
+        n, L = plan.particles, plan.layers
+        poses, e, lw = run.propagate(n if L > 1 else self.budget)
         w = lw.weights
-        if c.layers > 1:
-            poses, w, e = run.anneal(poses, w, n, run.free, c.layers - 1, "anneal", "all",
-                                     n_last=c.budget - n * (c.layers - 1))
-        return run.finish(poses, w, e)
+        if L > 1:
+            poses, w, e = run.anneal(poses, w, n, run.free, L - 1, "anneal", "all",
+                                     n_last=self.budget - n * (L - 1))
+        return run.finish(poses, w, e, n, L)
 
 
 @dataclass(frozen=True)
@@ -330,20 +363,35 @@ class Ps:
     """Partitioned sampling (MacCormick & Isard) with a few annealing layers per partition."""
 
     config: PsConfig = PsConfig()
+    budget: int = DEFAULT_BUDGET
     name = "ps"
+
+    def __post_init__(self):
+        _check_budget(self, self.budget)
+
+    @staticmethod
+    def _partitions(space: SearchSpace):
+        parts = [(nm, idx[space.upper[idx] > space.lower[idx]]) for nm, idx in space.partitions]
+        return [(nm, idx) for nm, idx in parts if idx.size]
+
+    def plan(self, space: SearchSpace) -> Plan:
+        """``layers_per_partition`` layers per partition with free DOFs (+ 1 motion layer
+        without factorized motion) of ``budget // layers`` particles (the last: the remainder)."""
+        c = self.config
+        n_layers = (0 if c.factorized_motion else 1) + len(self._partitions(space)) * c.layers_per_partition
+        n = self.budget // n_layers
+        if n < 1:
+            raise ConfigError(f"ps: budget {self.budget} is below one particle per layer ({n_layers} layers)")
+        return Plan(self.name, self.budget, n, n_layers, self.budget)
 
     def step(self, rng: np.random.Generator, state: ParticleSet, score_fn: ScoreFn,
              space: SearchSpace) -> tuple[ParticleSet, StepInfo]:
         c = self.config
-        run = _Run(self.name, rng, state, score_fn, space, c)
-        parts = [(nm, idx[space.upper[idx] > space.lower[idx]]) for nm, idx in space.partitions]
-        parts = [(nm, idx) for nm, idx in parts if idx.size]
+        plan = self.plan(space)
+        run = _Run(self.name, rng, state, score_fn, space, c, self.budget)
+        parts = self._partitions(space)
         fact = c.factorized_motion
-        n_layers = (0 if fact else 1) + len(parts) * c.layers_per_partition
-        n = c.budget // n_layers
-        if n < 1:
-            raise ConfigError(f"PsConfig.budget {c.budget} is below one particle per layer "
-                              f"({n_layers} layers)")
+        n_layers, n = plan.layers, plan.particles
         if fact:
             # partitions diffuse their own DOFs; DOFs outside every partition move now, unscored
             idx = run.resample(state.weights, n, rng)
@@ -357,8 +405,8 @@ class Ps:
             last = k == len(parts) - 1
             poses, w, e = run.anneal(poses, w, n, idx, c.layers_per_partition, "partition", nm,
                                      motion_first=fact,
-                                     n_last=n + c.budget - n * n_layers if last else None)
-        return run.finish(poses, w, e)
+                                     n_last=n + self.budget - n * n_layers if last else None)
+        return run.finish(poses, w, e, n, n_layers)
 
 
 def _limb_pipelines(group, kinds):
@@ -385,10 +433,20 @@ class Hierarchical:
     """Hierarchical sampling of Bandouch & Beetz: torso annealing, then parallel limb pipelines."""
 
     config: HierarchicalConfig = HierarchicalConfig()
+    budget: int = DEFAULT_BUDGET
     name = "hierarchical"
 
-    def plan(self, space: SearchSpace):
-        """The stage plan: (torso dofs, [per group: {pipeline: [(label, dofs, layers)]}], P)."""
+    def __post_init__(self):
+        _check_budget(self, self.budget)
+
+    def plan(self, space: SearchSpace) -> Plan:
+        """``1 + torso_layers + (per limb group, its longest pipeline's layers)`` sequential
+        layers of ``budget // layers`` particles (a group's pipelines share them)."""
+        _, _, n, n_layers = self.stages(space)
+        return Plan(self.name, self.budget, n, n_layers, n * n_layers)
+
+    def stages(self, space: SearchSpace):
+        """The stage plan: (torso dofs, [per group: {pipeline: [(label, dofs, layers)]}], P, layers)."""
         c = self.config
         h = space.hierarchy
         if h is None:
@@ -419,17 +477,17 @@ class Hierarchical:
                 groups.append(pipes)
                 longest += max(sum(s[2] for s in v) for v in pipes.values())
         n_layers = 1 + (c.torso_layers if torso.size else 0) + longest
-        n = c.budget // n_layers
+        n = self.budget // n_layers
         if n < max([1] + [len(p) for p in groups]):
-            raise ConfigError(f"HierarchicalConfig.budget {c.budget} is too small for {n_layers} layers "
+            raise ConfigError(f"hierarchical: budget {self.budget} is too small for {n_layers} layers "
                               "and one particle per pipeline")
-        return torso, groups, n
+        return torso, groups, n, n_layers
 
     def step(self, rng: np.random.Generator, state: ParticleSet, score_fn: ScoreFn,
              space: SearchSpace) -> tuple[ParticleSet, StepInfo]:
         c = self.config
-        torso, groups, n = self.plan(space)
-        run = _Run(self.name, rng, state, score_fn, space, c)
+        torso, groups, n, _ = self.stages(space)
+        run = _Run(self.name, rng, state, score_fn, space, c, self.budget)
         fact = c.factorized_motion
         poses, e, lw = run.propagate(n, torso if fact else None)
         w = lw.weights
@@ -437,11 +495,13 @@ class Hierarchical:
             poses, w, e2 = run.anneal(poses, w, n, torso, c.torso_layers, "torso", "torso",
                                       min_spread=c.torso_min_spread, variant=c.torso_variant)
             e = e2 if e2 is not None else e
+        n_seq = len(run.layers)  # motion + torso layers run (an early stop runs fewer)
         infos = []
         for gi, pipes in enumerate(groups):
             k = len(pipes)
             counts = [n // k + (1 if i < n % k else 0) for i in range(k)]
             sets = []
+            n_seq += max(sum(s[2] for s in steps) for steps in pipes.values())
             for (kind, steps), m in zip(pipes.items(), counts):
                 used0 = run.score.used
                 p, pw = poses, w
@@ -467,18 +527,21 @@ class Hierarchical:
             if extra > 0:
                 poses, w, e = run.anneal(poses, w, n, run.free, extra, "leftover", "all",
                                          n_last=left - n * (extra - 1))
-        return run.finish(poses, w, e, infos)
+                n_seq += extra
+        return run.finish(poses, w, e, n, n_seq, infos)
 
 
 STRATEGIES = {"sir": (Sir, SirConfig), "apf": (Apf, ApfConfig), "ps": (Ps, PsConfig),
               "hierarchical": (Hierarchical, HierarchicalConfig)}
 
 
-def make_strategy(name: str, config=None, **overrides):
-    """A strategy by name (``sir``, ``apf``, ``ps``, ``hierarchical``).
+def make_strategy(name: str, config=None, budget: int = DEFAULT_BUDGET, **overrides):
+    """A strategy by name (``sir``, ``apf``, ``ps``, ``hierarchical``) with a per-frame budget.
 
     ``config``: its config dataclass, a dict of overrides (TOML table) or None (defaults);
-    keyword ``overrides`` replace single fields, e.g. ``make_strategy("apf", budget=2000)``.
+    ``budget``: score evaluations per frame (the strategy plans its particles and layers from
+    it, see ``.plan(space)``); keyword ``overrides`` replace single config fields, e.g.
+    ``make_strategy("apf", budget=2000, layers=5)``.
     """
     try:
         cls, cfg_cls = STRATEGIES[name]
@@ -487,8 +550,8 @@ def make_strategy(name: str, config=None, **overrides):
     cfg = _coerce_config(cfg_cls, config)
     if overrides:
         cfg = override(cfg, overrides, where=cfg_cls.__name__)
-    return cls(cfg)
+    return cls(cfg, budget)
 
 
-__all__ = ["STRATEGIES", "Apf", "ApfConfig", "Hierarchical", "HierarchicalConfig", "Ps", "PsConfig",
+__all__ = ["DEFAULT_BUDGET", "STRATEGIES", "Apf", "ApfConfig", "Hierarchical", "HierarchicalConfig", "Ps", "PsConfig",
            "Sir", "SirConfig", "make_strategy"]

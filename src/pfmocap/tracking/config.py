@@ -3,8 +3,7 @@
 ``pfmocap track --config FILE.toml`` overrides any subset, e.g.::
 
     strategy = "hierarchical"
-    particles = 800
-    layers = 10
+    budget = 8000            # score evaluations per frame
 
     [likelihood]
     scale = 2
@@ -18,14 +17,21 @@ The resolved tree is written to ``OUT/run.toml`` by every run.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import ClassVar, Literal
 
 from pfmocap.body.shape import N_SIZE_COEFFS
 from pfmocap.errors import ConfigError
 from pfmocap.observe.appearance import AppearanceConfig
 from pfmocap.observe.segment import SegmentConfig
 from pfmocap.observe.silhouette import LikelihoodConfig
-from pfmocap.sampling.strategies import ApfConfig, HierarchicalConfig, PsConfig, SirConfig
+from pfmocap.sampling.strategies import (
+    DEFAULT_BUDGET,
+    ApfConfig,
+    HierarchicalConfig,
+    PsConfig,
+    SirConfig,
+    make_strategy,
+)
 
 
 @dataclass(frozen=True)
@@ -154,26 +160,37 @@ class EngineConfig:
 #: constant noise 42.6 mm, 3 / covariance 36.3 mm mean error (one seed; seeds differ by ~5 mm).
 TRACKER_HIERARCHICAL = HierarchicalConfig(torso_layers=3, torso_variant="covariance", variant="covariance")
 
+#: SIR as the strategy benchmark measured it: 10 rounds (800 particles each at 8,000 evaluations).
+TRACKER_SIR = SirConfig(rounds=10)
+
 
 @dataclass(frozen=True)
 class TrackConfig:
     """Everything that determines a tracking run (with the session and the frame range).
 
     ``dof``: ``reduced`` (38 DOF) or ``full`` (51 DOF). ``strategy``: ``sir``, ``apf``, ``ps``
-    or ``hierarchical``; its own table (``[hierarchical]`` ...) tunes it, while the budget per
-    frame is always ``particles * layers`` evaluations. ``masks``: ``segment`` (background
-    subtraction, the real thing) or ``groundtruth`` (synthetic sessions only, for ablations).
-    ``chunk``: poses scored per call of the likelihood kernel (bounds memory).
+    or ``hierarchical``. ``budget``: score evaluations per frame, the one number strategies are
+    compared by; the chosen strategy plans its particles per layer and its layers from it and
+    its own table (``[hierarchical]`` ...: layer structure and noise, no budget), see
+    :meth:`plan` (the first frame runs ``init.passes`` such steps). ``masks``: ``segment``
+    (background subtraction, the real thing) or ``groundtruth`` (synthetic sessions only, for
+    ablations). ``chunk``: poses scored per call of the likelihood kernel (bounds memory).
     ``observation``: the layers of the observation model, cumulative (paper secs. 3.3-3.4;
     :mod:`pfmocap.tracking.appearance`): ``shape`` (silhouettes, no blocking), ``static``
     (+ the occluders' blocking layer), ``appearance`` (+ the colour term of eq. 2, weights in
     ``[appearance]``), ``full`` (+ the implicit environment model, eqs. 5-7).
     """
 
+    #: keys of older configurations and what replaced them (named by the unknown-key error)
+    RENAMED: ClassVar[dict[str, str]] = {
+        "particles": "budget = particles x layers (evaluations per frame; each strategy plans its "
+                     "particles and layers from it)",
+        "layers": "budget = particles x layers (apf: [apf] layers; sir: [sir] rounds)",
+    }
+
     dof: Literal["full", "reduced"] = "reduced"
     strategy: Literal["sir", "apf", "ps", "hierarchical"] = "hierarchical"
-    particles: int = 800
-    layers: int = 10
+    budget: int = DEFAULT_BUDGET
     seed: int = 0
     masks: Literal["segment", "groundtruth"] = "segment"
     chunk: int = 4096
@@ -184,32 +201,24 @@ class TrackConfig:
     init: InitConfig = field(default_factory=InitConfig)
     size: SizeConfig = field(default_factory=SizeConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
-    sir: SirConfig = field(default_factory=SirConfig)
+    sir: SirConfig = field(default_factory=lambda: TRACKER_SIR)
     apf: ApfConfig = field(default_factory=ApfConfig)
     ps: PsConfig = field(default_factory=PsConfig)
     hierarchical: HierarchicalConfig = field(default_factory=lambda: TRACKER_HIERARCHICAL)
     engine: EngineConfig = field(default_factory=EngineConfig)
 
     def __post_init__(self):
-        if self.particles < 1 or self.layers < 1 or self.chunk < 1:
-            raise ConfigError(f"particles, layers and chunk must be >= 1, got {self.particles}, "
-                              f"{self.layers}, {self.chunk}")
+        if self.budget < 1 or self.chunk < 1:
+            raise ConfigError(f"budget and chunk must be >= 1, got {self.budget}, {self.chunk}")
         if self.seed < 0:
             raise ConfigError(f"seed must be an integer >= 0, got {self.seed}")
+        self.build_strategy()  # a budget the strategy cannot plan with is refused here
 
-    @property
-    def budget(self) -> int:
-        """Score evaluations per frame."""
-        return self.particles * self.layers
+    def build_strategy(self):
+        """The chosen strategy with its table and this run's budget."""
+        return make_strategy(self.strategy, getattr(self, self.strategy), budget=self.budget)
 
-    def strategy_config(self):
-        """The chosen strategy's config with this run's budget (and layers, for apf)."""
-        import dataclasses
-
-        cfg = getattr(self, self.strategy)
-        changes = {"budget": self.budget}
-        if self.strategy == "apf":
-            changes["layers"] = self.layers
-        if self.strategy == "sir":
-            changes["particles"] = min(cfg.particles or self.particles, self.budget)
-        return dataclasses.replace(cfg, **changes)
+    def plan(self, space):
+        """:class:`~pfmocap.sampling.Plan` of the chosen strategy on ``space`` (particles per
+        layer and layers from the budget)."""
+        return self.build_strategy().plan(space)

@@ -105,7 +105,7 @@ class Initializer:
     skeleton : Skeleton
     space : SearchSpace, the tracker's (unwidened) search space
     strategy : a sampling strategy (``step(rng, state, score_fn, space)``)
-    config : TrackConfig (``init``, ``particles``)
+    config : TrackConfig (``init``)
     source : JointsSource
     rng : ``rng(frame, salt) -> numpy.random.Generator``, the tracker's per-frame generators
     subject : dict, ``subject.toml`` (``height_m``, ``sex``), may be empty
@@ -152,11 +152,12 @@ class Initializer:
 
         Returns
         -------
-        (ParticleSet, StepInfo or None)
+        (ParticleSet, StepInfo or None): the last pass's step, its ``evaluations`` and
+        ``plan.layers`` summed over the passes (the frame's cost)
         """
         cfg = self.config.init
         rng = self.rng(frame, 1)
-        P = self.config.particles
+        P = self.strategy.plan(self.space).particles
         poses = np.repeat(np.asarray(pose, float)[None], P, axis=0)
         poses[:, ROOT_TRANSLATION] += rng.normal(scale=cfg.spread_m, size=(P, 3))
         state = ParticleSet.uniform(self.skeleton.clip(poses))
@@ -164,8 +165,14 @@ class Initializer:
         if cfg.anchor_weight > 0 and np.all(np.isfinite(anchor[0])):  # the prior needs the pelvis
             score = PostureAnchor(score, anchor, cfg.anchor_weight, cfg.anchor_free_m)
         info = None
+        evaluations = layers = 0
         for k in range(cfg.passes):
             t = 1.0 - k / max(cfg.passes, 1)
             space = widened(self.space, cfg.root_sigma_m * t, 1.0 + (cfg.rot_sigma_scale - 1.0) * t)
             state, info = self.strategy.step(self.rng(frame, 2 + k), state, score, space)
+            evaluations += info.evaluations
+            layers += info.plan.layers
+        if info is not None:  # the frame's record: what all passes spent, not only the last one
+            info = dataclasses.replace(info, evaluations=evaluations,
+                                       plan=dataclasses.replace(info.plan, evaluations=evaluations, layers=layers))
         return state, info

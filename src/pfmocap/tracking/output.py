@@ -2,7 +2,8 @@
 
 Written frame by frame (see docs/session-format.md): ``joints.csv`` (world frame),
 ``pose.csv`` (model frame), ``diagnostics.csv`` and the particle state ``state.npz``
-(rewritten atomically after every frame). ``run.toml`` holds the resolved configuration and
+(rewritten atomically after every frame). ``run.toml`` holds the resolved configuration (``[config]``), the strategy's
+plan of particles and layers from its budget (``[plan]``) and
 what produced the output (the session's identity and the frame range,
 :mod:`pfmocap.tracking.identity`); a rerun of the same work resumes after the frame of
 ``state.npz`` (rows written after it are dropped) or extends the range without a gap; other
@@ -32,7 +33,7 @@ from pfmocap.tracking.config import TrackConfig
 
 
 def _config_diff(old: dict, new: dict, prefix: str = "") -> str:
-    """The keys that differ between two config dicts, e.g. ``"particles 800 -> 64, init.passes"``."""
+    """The keys that differ between two config dicts, e.g. ``"budget 8000 -> 640, init.passes"``."""
     out = []
     for k in sorted(set(old) | set(new)):
         a, b = old.get(k), new.get(k)
@@ -46,7 +47,9 @@ def _config_diff(old: dict, new: dict, prefix: str = "") -> str:
     return ", ".join(out[:4]) + (f" and {len(out) - 4} more" if len(out) > 4 else "")
 
 
-DIAG_COLUMNS = ("frame", "seconds", "evaluations", "best_error_px", "estimate_error_px")
+#: diagnostics.csv: per frame the seconds, the score evaluations, particles per layer and
+#: sequential layers the step actually ran (the first frame: summed over the init passes)
+DIAG_COLUMNS = ("frame", "seconds", "evaluations", "particles", "layers", "best_error_px", "estimate_error_px")
 ROW_FILES = ("joints", "pose", "diag")  # appended one row per frame
 EXTRA = "extra_"  # prefix of SavedState.extra arrays in state.npz
 
@@ -79,6 +82,7 @@ class OutputFolder:
         of the session's inputs); without ``identity`` (a caller that has no session) the inputs
         are not compared.
     session : the session (to compare the frame files of the earlier run's range on resume)
+    plan : pfmocap.sampling.Plan or None, the ``[plan]`` table (particles, layers, evaluations)
 
     ``open`` takes an exclusive lock on ``OUT/.lock`` for as long as the folder is open (until
     :meth:`close` or the process ends, a SIGKILL included), so a second run into the same OUT
@@ -87,11 +91,12 @@ class OutputFolder:
 
     LOCK = ".lock"
 
-    def __init__(self, out_dir, config: TrackConfig, record: dict, session=None):
+    def __init__(self, out_dir, config: TrackConfig, record: dict, session=None, plan=None):
         self.dir = Path(out_dir)
         self.config = config
         self.record = dict(record)
         self.session = session
+        self.plan = plan
         self._lock = None
         o = self.dir
         self.paths = {"joints": o / "joints.csv", "pose": o / "pose.csv", "diag": o / "diagnostics.csv",
@@ -118,8 +123,12 @@ class OutputFolder:
                 for p in self.paths.values():
                     p.unlink(missing_ok=True)
             last = self._check_earlier()
-            write_toml(self.paths["run"], {"pfmocap": self.record, "config": to_dict(self.config)},
-                       header="pfmocap track: the fully resolved configuration of this output")
+            doc = {"pfmocap": self.record, "config": to_dict(self.config)}
+            if self.plan is not None:
+                doc["plan"] = to_dict(self.plan)
+            write_toml(self.paths["run"], doc,
+                       header="pfmocap track: the fully resolved configuration of this output\n"
+                              "[plan]: particles per layer and layers the strategy plans from config.budget")
             if last is None:
                 for k in ROW_FILES:
                     self.paths[k].unlink(missing_ok=True)

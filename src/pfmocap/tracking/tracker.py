@@ -29,7 +29,6 @@ import numpy as np
 from pfmocap.body.skeleton import make_skeleton
 from pfmocap.errors import ConfigError
 from pfmocap.sampling.state import SearchSpace, primary_errors
-from pfmocap.sampling.strategies import make_strategy
 from pfmocap.tracking.appearance import AppearanceLayer, uses_appearance
 from pfmocap.tracking.config import TrackConfig
 from pfmocap.tracking.frames import FrameCache, ObservationSource, model_cameras, world_to_model
@@ -117,7 +116,9 @@ class Tracker:
         self.cams = model_cameras(session.rig, self.A)
         self.skeleton = make_skeleton(config.dof)
         self.space = search_space(self.skeleton, session.fps)
-        self.strategy = make_strategy(config.strategy, config.strategy_config())
+        self.strategy = config.build_strategy()
+        #: particles per layer and layers the strategy plans from the budget (run.toml [plan])
+        self.plan = self.strategy.plan(self.space)
         self.source = ObservationSource(session, config.masks, config.segment, config.observation)
         self.observations = FrameCache(self.source, config.likelihood.scale)
         self.score_factory = make_score if score_factory is None else score_factory
@@ -162,7 +163,8 @@ class Tracker:
 
     # ----------------------------------------------------------------- main loop
     def run(self, progress: bool = True, restart: bool = False) -> TrackResult:
-        out = OutputFolder(self.out, self.config, self.record(), self.session)
+        out = OutputFolder(self.out, self.config, self.record(), self.session, self.plan)
+        log.info("%s", self.plan)
         saved = out.open(restart)
         try:
             return self._run(out, saved, progress)
@@ -216,9 +218,11 @@ class Tracker:
             times.append(dt)
             self._account(stages, dt, self.observation(frame), score)
             joints_w = self.body.joints(est[None])[0] @ self.A  # A is orthonormal: X_w = A^T X_m
+            ran = info.plan
             out.append(frame, joints_w, est, self.skeleton.dof_names,
-                       {"seconds": f"{dt:.4f}", "evaluations": info.evaluations,
-                        "best_error_px": f"{info.best_error:.1f}", "estimate_error_px": f"{score_est:.1f}"})
+                       {"seconds": f"{dt:.4f}", "evaluations": ran.evaluations, "particles": ran.particles,
+                        "layers": ran.layers, "best_error_px": f"{info.best_error:.1f}",
+                        "estimate_error_px": f"{score_est:.1f}"})
             app = self.source.appearance
             out.write_state(state, frame, meta, None if app is None else app.state())
             bar.set_postfix(err_px=f"{score_est:.0f}", s_per_frame=f"{dt:.2f}")
