@@ -254,7 +254,7 @@ def test_session_breakage_is_refused_alike(case, sess, tmp_path):
     breakage(sess)
     out_dir = tmp_path / "out"
     checked = expect(run("session", "check", sess), 1, snippet)
-    tracked = expect(run("track", sess, "-o", out_dir, "--particles", 20, "--layers", 2, "--no-progress"), 1, snippet)
+    tracked = expect(run("track", sess, "-o", out_dir, "--budget", 100, "--no-progress"), 1, snippet)
     assert _error_line(checked) == _error_line(tracked)
     assert not (out_dir / "joints.csv").exists() and not (out_dir / "run.toml").exists()  # nothing mixed in
 
@@ -298,16 +298,20 @@ TRACK_OPTION_CASES = [
     ("frames-letters", lambda t: ["--frames", "a:b"], 2, "expected integers"),
     ("frames-negative", lambda t: ["--frames", "-1:2"], 2, "frame numbers are >= 0"),
     ("frames-outside", lambda t: ["--frames", "0:999"], 1, "are not inside the session's 0:3"),
-    ("particles-0", lambda t: ["--particles", "0"], 1, "particles, layers and chunk must be >= 1"),
-    ("layers-0", lambda t: ["--layers", "0"], 1, "particles, layers and chunk must be >= 1"),
+    ("budget-0", lambda t: ["--budget", "0"], 2, "--budget"),
+    ("particles-gone", lambda t: ["--particles", "800"], 2, "--particles"),
+    ("config-budget-0", lambda t: ["--config", _cfg(t, "budget = 0\n")], 1, "budget and chunk must be >= 1"),
+    ("config-budget-too-small", lambda t: ["--budget", "10"], 1, "hierarchical: budget 10 is too small"),
+    ("config-old-particles", lambda t: ["--config", _cfg(t, "particles = 800\nlayers = 10\n")], 1,
+     "'layers' was replaced: budget = particles x layers"),
     ("strategy-unknown", lambda t: ["--strategy", "magic"], 2, "--strategy"),
     ("accept-unknown", lambda t: ["--accept", "everything"], 2, "--accept"),
     ("config-passes-0", lambda t: ["--config", _cfg(t, "[init]\npasses = 0\n")], 1, "init.passes must be >= 1"),
     ("config-seed-negative", lambda t: ["--config", _cfg(t, "seed = -1\n")], 1, "seed must be an integer >= 0"),
     ("config-unknown-key", lambda t: ["--config", _cfg(t, "partikles = 3\n")], 1, "unknown key(s) ['partikles']"),
-    ("config-wrong-type", lambda t: ["--config", _cfg(t, 'particles = "many"\n')], 1, "expected an integer"),
-    ("config-not-utf8", lambda t: ["--config", _cfg(t, b"particles = 3\n" + NOT_UTF8)], 1, "c.toml: not UTF-8"),
-    ("config-invalid-toml", lambda t: ["--config", _cfg(t, "particles = \n")], 1, "c.toml: invalid TOML"),
+    ("config-wrong-type", lambda t: ["--config", _cfg(t, 'budget = "many"\n')], 1, "expected an integer"),
+    ("config-not-utf8", lambda t: ["--config", _cfg(t, b"budget = 3\n" + NOT_UTF8)], 1, "c.toml: not UTF-8"),
+    ("config-invalid-toml", lambda t: ["--config", _cfg(t, "budget = \n")], 1, "c.toml: invalid TOML"),
     ("config-missing", lambda t: ["--config", t / "nope.toml"], 2, "nope.toml"),
     ("config-folder", lambda t: ["--config", t], 2, "--config"),
     ("config-segment-bad", lambda t: ["--config", _cfg(t, "[segment]\nthreshold = -1.0\n")], 1,
@@ -418,7 +422,7 @@ def test_read_only_session_segment_names_cache_option(sess):
 
 def test_read_only_session_track_names_cache_option(sess, tmp_path):
     _read_only(sess)
-    expect(run("track", sess, "-o", tmp_path / "o", "--particles", 20, "--layers", 2, "--no-progress",
+    expect(run("track", sess, "-o", tmp_path / "o", "--budget", 100, "--no-progress",
                "--frames", "0:1"), 1, "--cache DIR")
     assert not (tmp_path / "o" / "joints.csv").exists()
 

@@ -100,7 +100,8 @@ def test_run_records_the_particles_and_layers_used(session, tmp_path, strategy):
     assert run["config"]["budget"] == 700 and "budget" not in run["config"][strategy]
     assert run["plan"] == {"strategy": strategy, "budget": 700, "particles": plan.particles,
                            "layers": plan.layers, "evaluations": plan.evaluations}
-    rows = list(csv.DictReader(open(tmp_path / "o" / "diagnostics.csv")))
+    with open(tmp_path / "o" / "diagnostics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
     assert [int(r["particles"]) for r in rows] == [plan.particles] * 3
     later = rows[1:]  # the first frame: init.passes steps, their evaluations and layers summed
     assert all(int(r["evaluations"]) <= 700 and int(r["layers"]) == plan.layers for r in later)

@@ -48,18 +48,23 @@ def budget_option(f):
     return click.option("--budget", type=click.IntRange(min=1), default=None, help=BUDGET_HELP)(f)
 
 
+def plan_of(cfg, fps: float = 60.0):
+    """The chosen strategy's :class:`~pfmocap.sampling.Plan` at ``cfg``'s budget and DOF
+    (ConfigError when the budget is too small for its layers)."""
+    from pfmocap.body.skeleton import make_skeleton
+    from pfmocap.tracking.tracker import search_space
+
+    return cfg.plan(search_space(make_skeleton(cfg.dof), fps))
+
+
 def plan_lines(cfg, fps: float = 60.0) -> list[str]:
     """Every strategy's plan at ``cfg``'s budget and DOF (the chosen one marked)."""
     import dataclasses
 
-    from pfmocap.body.skeleton import make_skeleton
-    from pfmocap.tracking.tracker import search_space
-
-    space = search_space(make_skeleton(cfg.dof), fps)
     lines = []
     for name in ("hierarchical", "ps", "apf", "sir"):
         try:
-            text = str(dataclasses.replace(cfg, strategy=name).plan(space))
+            text = str(plan_of(dataclasses.replace(cfg, strategy=name), fps))
         except PfmocapError as exc:
             text = str(exc)  # names the strategy
         lines.append(("* " if name == cfg.strategy else "  ") + text)
@@ -150,14 +155,14 @@ def track(session_dir, out_dir, strategy, budget, dof, frames, seed, masks, obse
 
             require_cuda()
         session = load_session(session_dir, cache_dir=cache_dir)
-        lines = plan_lines(cfg, session.fps)
         if print_plan:
             click.echo(f"budget {cfg.budget} evaluations per frame, {cfg.dof} DOF (* = --strategy):")
-            click.echo("\n".join(lines))
+            click.echo("\n".join(plan_lines(cfg, session.fps)))
             return
+        plan = plan_of(cfg, session.fps)  # a budget too small for the strategy's layers: refused now
         preflight(session, cfg, frames=frames, accept=accept)
         prepare_out(out_dir)
-        click.echo(next(line[2:] for line in lines if line.startswith("*")))
+        click.echo(str(plan))
         handler = logging.FileHandler(out_dir / "track.log")
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
         logging.getLogger("pfmocap").addHandler(handler)
