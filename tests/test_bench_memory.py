@@ -86,7 +86,7 @@ def test_the_tracker_holds_one_frames_masks_at_a_time(tmp_path, monkeypatch):
         return out
 
     monkeypatch.setattr(ObservationSource, "foreground", counted)
-    cfg = from_dict(TrackConfig, {"particles": 40, "layers": 2, "masks": "groundtruth", "init": {"passes": 1},
+    cfg = from_dict(TrackConfig, {"budget": 80, "masks": "groundtruth", "init": {"passes": 1},
                                  "output": {"overlays": False}})
     res = track(load_session(root), tmp_path / "out", cfg, progress=False)
     assert len(res.frames) == 8 and len(alive) >= 8

@@ -77,11 +77,11 @@ def _same(a: Path, b: Path) -> bool:
 @click.option("--frames", type=int, default=120, show_default=True, help="Frames per synthesized session.")
 @click.option("--scale", type=float, default=4.0, show_default=True, help="Image downscale of the sessions.")
 @click.option("--workers", type=int, default=None, help="Batch workers [default: --sessions].")
-@click.option("--particles", type=int, default=100, show_default=True)
-@click.option("--layers", type=int, default=4, show_default=True)
+@click.option("--budget", type=click.IntRange(min=1), default=400, show_default=True,
+              help="Score evaluations per frame (pfmocap track --budget).")
 @click.option("--masks", type=click.Choice(["segment", "groundtruth"]), default="segment", show_default=True)
 @click.option("--repeat", type=int, default=1, show_default=True, help="Serial + batch pairs (median ratio).")
-def command(out_dir, n_sessions, frames, scale, workers, particles, layers, masks, repeat):
+def command(out_dir, n_sessions, frames, scale, workers, budget, masks, repeat):
     """`pfmocap batch` on W workers vs the same sessions tracked serially, same run: ratio of wall times."""
     from pfmocap.synth import generate, preset
 
@@ -95,7 +95,7 @@ def command(out_dir, n_sessions, frames, scale, workers, particles, layers, mask
             click.echo(f"synthesizing {s} ({frames} frames at 1/{scale:g} resolution, seed {k})")
             generate(s, preset("humaneva-walk", frames=frames, scale=scale, seed=k))
         sessions.append(s)
-    opts = ["--particles", str(particles), "--layers", str(layers), "--masks", masks]
+    opts = ["--budget", str(budget), "--masks", masks]
     env = _env(1)
     log = out_dir / "log.txt"
     log.write_text("")
@@ -133,7 +133,7 @@ def command(out_dir, n_sessions, frames, scale, workers, particles, layers, mask
                      "model_ratio": (outside + max(task_cpu)) / times["serial"][2]})
     ratio = statistics.median(r["ratio"] for r in rows)
     cores = os.cpu_count() or 1
-    lines = [(f"{n_sessions} sessions x {frames} frames ({particles} particles x {layers} layers, masks {masks}), "
+    lines = [(f"{n_sessions} sessions x {frames} frames (budget {budget} evaluations per frame, masks {masks}), "
              f"batch on {workers} worker(s) x 1 thread, machine with {cores} cores"), "",
              ("| repeat | serial s | batch s | batch / serial | load avg serial | load avg batch | serial CPU s | "
              "batch CPU s (workers) | CPU model ratio | identical |"),

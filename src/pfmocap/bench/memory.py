@@ -175,14 +175,14 @@ def report(samples: np.ndarray, from_frame: int) -> tuple[dict, list[str]]:
 @click.option("--unique", type=int, default=0, show_default=True,
               help="Render only this many frames and play them forward and back up to --frames "
                    "(hard links; 0: render every frame).")
-@click.option("--particles", type=int, default=100, show_default=True)
-@click.option("--layers", type=int, default=4, show_default=True)
+@click.option("--budget", type=click.IntRange(min=1), default=400, show_default=True,
+              help="Score evaluations per frame (pfmocap track --budget).")
 @click.option("--masks", type=click.Choice(["segment", "groundtruth"]), default="segment", show_default=True)
 @click.option("--every", type=float, default=1.0, show_default=True, help="Seconds between samples.")
 @click.option("--from-frame", type=int, default=100, show_default=True, help="Growth is measured from this frame.")
 @click.option("--analyze", "analyze_csv", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="Only analyze (and plot next to it) the memory.csv of an earlier run.")
-def command(session_dir, out_dir, frames, scale, unique, particles, layers, masks, every, from_frame, analyze_csv):
+def command(session_dir, out_dir, frames, scale, unique, budget, masks, every, from_frame, analyze_csv):
     """Resident memory of `pfmocap track` over a long session: CSV, plot, growth and slope."""
     if analyze_csv is not None:
         samples = read_samples(analyze_csv)
@@ -207,7 +207,7 @@ def command(session_dir, out_dir, frames, scale, unique, particles, layers, mask
     threads = os.environ.get("PFMOCAP_THREADS", "1")
     env = {**os.environ, "PFMOCAP_THREADS": threads, "OPENBLAS_NUM_THREADS": "1"}
     cmd = [sys.executable, "-c", "from pfmocap.cli import main; main()", "track", str(session_dir), "-o", str(track_out),
-           "--particles", str(particles), "--layers", str(layers), "--masks", masks, "--restart", "--no-progress"]
+           "--budget", str(budget), "--masks", masks, "--restart", "--no-progress"]
     click.echo("running: PFMOCAP_THREADS=" + threads + " pfmocap " + " ".join(cmd[3:]))
     with open(out_dir / "track_stdout.txt", "w") as log:
         proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
@@ -222,7 +222,7 @@ def command(session_dir, out_dir, frames, scale, unique, particles, layers, mask
     write_samples(out_dir / "memory.csv", samples)
     g, lines = report(samples, from_frame)
     click.echo("\n" + "\n".join(lines))
-    title = (f"pfmocap track {session_dir.name}: {particles} particles x {layers} layers, masks {masks}, "
+    title = (f"pfmocap track {session_dir.name}: budget {budget} evaluations per frame, masks {masks}, "
              f"PFMOCAP_THREADS={threads}")
     plot(out_dir / "memory.png", samples, g, title)
     click.echo(f"wrote {out_dir / 'memory.csv'}, {out_dir / 'memory.png'}")
