@@ -554,6 +554,6 @@ def test_static_person_without_plates_by_background_subtraction(sess, tmp_path):
     cfg = tmp_path / "bg.toml"
     cfg.write_text('[segment]\nmethod = "background"\n')
     for args in (("session", "check", sess, "--config", cfg),
-                 ("track", sess, "-o", tmp_path / "o", "--config", cfg, "--particles", 20, "--layers", 2,
+                 ("track", sess, "-o", tmp_path / "o", "--config", cfg, "--budget", 100,
                   "--no-progress")):
         expect(run(*args), 1, "no background plates: a near-static person", 'method = "person"')

@@ -142,7 +142,7 @@ def test_a_session_track_refuses_fails_with_the_same_message(tmp_path):
     assert rep.status == "failed" and "--accept init-residual" in rep.error
     assert " ".join(res.output.split()).endswith(rep.error.split(": ", 1)[1]), (res.output, rep.error)
     assert not (tmp_path / "out" / "s" / "joints.csv").exists()
-    ok = track_session(item, tmp_path / "out2", TrackConfig(particles=40, layers=2, masks="groundtruth"),
+    ok = track_session(item, tmp_path / "out2", TrackConfig(budget=80, masks="groundtruth"),
                        frames=(0, 1), run_id="r", accept=("init-residual",))
     assert ok.status == "done" and ok.frames == 1, ok.error
 
@@ -155,7 +155,7 @@ def test_caches_go_under_the_cache_root_not_into_the_session(tmp_path):
     generate(sess, preset("test", frames=2, backgrounds=1))
     shutil.rmtree(sess / "cache", ignore_errors=True)
     before = sorted(p.relative_to(sess) for p in sess.rglob("*"))
-    rep = track_session(BatchItem("s", sess.resolve()), tmp_path / "out", TrackConfig(particles=40, layers=2),
+    rep = track_session(BatchItem("s", sess.resolve()), tmp_path / "out", TrackConfig(budget=80),
                         frames=(0, 1), run_id="r", cache_root=tmp_path / "cache")
     assert rep.status == "done" and rep.frames == 1, rep.error
     assert sorted(p.relative_to(sess) for p in sess.rglob("*")) == before

@@ -63,8 +63,8 @@ def tracked(tmp_path_factory):
     generate(session, preset("test", scene="lab", motion="walk", frames=N_FRAMES, fps=10.0, seed=2,
                              backgrounds=1))
     out = root / "out"
-    res = CliRunner().invoke(main, ["track", str(session), "-o", str(out), "--particles", "40",
-                                    "--layers", "2", "--no-progress", "--overlay-video"])
+    res = CliRunner().invoke(main, ["track", str(session), "-o", str(out), "--budget", "80",
+                                    "--no-progress", "--overlay-video"])
     assert res.exit_code == 0, res.output
     return session, out, res.output
 
