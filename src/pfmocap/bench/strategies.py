@@ -13,12 +13,14 @@ strategy plans its particles per layer and layers from it; the table shows them)
   false``, today's naive-by-parts baseline), the torso stage on 1/2 and 1/4 masks
   (``engine.torso_scale``)
 
-and the HumanEva error (mean over joints per frame; mean, median, offset-corrected, lost
+(``--preset kitchen-reach --fps 12``: the kitchen reach instead, e.g. with ``--only hierarchical
+--only ps``) and the HumanEva error (mean over joints per frame; mean, median, offset-corrected, lost
 fraction over frames) is reported as mean +- std over seeds, with the median seconds per
 frame, the same in renders of the naive cv2 path (one camera, one pose, on the session's first
-frame: timed in each worker right after its run, under the same load) and the seconds per frame of each
-stage (io, prepare, fk, render, sampling; :attr:`pfmocap.tracking.tracker.TrackResult.stage_seconds`).
-Writes ``results.md`` (table), ``results.json`` (with each run's per-joint mean errors,
+frame: timed in each worker right after its run, under the same load), the seconds per frame of
+each stage (io, prepare, fk, render, sampling; :attr:`pfmocap.tracking.tracker.TrackResult.stage_seconds`),
+and per body part (torso, each arm, each leg: mean error and mean offset) with each seed's
+mean. Writes ``results.md`` (tables), ``results.json`` (with each run's per-joint mean errors,
 ``per_joint_mm``, and per-joint mean offsets, ``per_joint_offset_mm``) and ``error_per_frame.png``.
 Runs go in parallel worker processes with ``--jobs``, each with ``PFMOCAP_THREADS`` numba
 threads (``pfmocap --threads N``; default one).
@@ -142,6 +144,31 @@ def _worker(args):
             "per_joint_mm": per_joint, "per_joint_offset_mm": offset}
 
 
+#: body parts of the per-part table (HumanEva joint names)
+PARTS = {"torso": ("pelvis", "thorax", "head"), "left arm": ("l_shoulder", "l_elbow", "l_wrist"),
+         "right arm": ("r_shoulder", "r_elbow", "r_wrist"), "left leg": ("l_hip", "l_knee", "l_ankle"),
+         "right leg": ("r_hip", "r_knee", "r_ankle")}
+
+
+def part_table(results: list[dict], runs: list[BenchRun]) -> str:
+    """Markdown: per configuration the mean error of each body part (mean over its joints and the
+    seeds; in brackets the mean offset, the systematic part) and each seed's mean error."""
+    lines = ["| configuration | " + " | ".join(PARTS) + " | mean per seed [mm] |",
+             "|---|" + "---|" * len(PARTS) + "---|"]
+    for run in runs:
+        rs = [r for r in results if r["name"] == run.name]
+        if not rs:
+            continue
+        cells = []
+        for joints in PARTS.values():
+            err = np.mean([[r["per_joint_mm"][j] for j in joints] for r in rs])
+            off = np.mean([[r["per_joint_offset_mm"][j] for j in joints] for r in rs])
+            cells.append(f"{err:.1f} ({off:.1f})")
+        seeds = " / ".join(f"{r['mean_mm']:.1f}" for r in sorted(rs, key=lambda r: r["seed"]))
+        lines.append(f"| {run.name} | " + " | ".join(cells) + f" | {seeds} |")
+    return "\n".join(lines)
+
+
 def naive_render_seconds(session, poses: int = 4, repeats: int = 3) -> float:
     """Seconds per render (one pose, one camera) of the naive cv2 path (a filled polygon per
     triangle + XOR) on the session's first frame, with the default body: the unit in which
@@ -238,16 +265,23 @@ def plot(results: list[dict], runs: list[BenchRun], path: Path) -> None:
 
 @click.command("strategies")
 @click.option("--session", "session_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Session to track (default: synthesize the humaneva-walk preset into OUT/session).")
+              help="Session to track (default: synthesize --preset into OUT/session).")
+@click.option("--preset", "preset_name", type=click.Choice(["humaneva-walk", "kitchen-reach"]),
+              default="humaneva-walk", show_default=True,
+              help="Session to synthesize without --session (humaneva-walk: the CMU walk when the shared "
+                   "mocap data is there).")
+@click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Frame rate of the synthesized session [default: the preset's, 60].")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("bench_out"),
               show_default=True, help="Output folder.")
-@click.option("--frames", type=int, default=100, show_default=True, help="Frames of the synthesized session.")
+@click.option("--frames", type=click.IntRange(min=1), default=100, show_default=True,
+              help="Frames of the synthesized session.")
 @click.option("--seeds", type=int, default=3, show_default=True, help="Seeds per configuration.")
 @click.option("--budget", type=click.IntRange(min=100), default=8000, show_default=True,
               help="Score evaluations per frame of every configuration (x its budget factor).")
 @click.option("--only", multiple=True, help="Run only these configuration names (repeatable).")
 @click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (PFMOCAP_THREADS threads each, default 1).")
-def command(session_dir, out_dir, frames, seeds, budget, only, jobs):
+def command(session_dir, preset_name, fps, out_dir, frames, seeds, budget, only, jobs):
     """Compare sampling strategies at equal budgets; write results.md, results.json, a PNG."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -262,10 +296,12 @@ def command(session_dir, out_dir, frames, seeds, budget, only, jobs):
 
         session_dir = out_dir / "session"
         if not (session_dir / "session.toml").exists():
-            cfg = preset("humaneva-walk", frames=frames)
-            if CMU_WALK.is_file():  # a real CMU walk (subject 2) when the shared mocap data is here
+            cfg = preset(preset_name, frames=frames)
+            if fps is not None:
+                cfg = dataclasses.replace(cfg, fps=fps)
+            if preset_name == "humaneva-walk" and CMU_WALK.is_file():  # the real CMU walk (subject 2)
                 cfg = dataclasses.replace(cfg, bvh=str(CMU_WALK), bvh_skip=1)
-            click.echo(f"synthesizing the humaneva-walk session ({frames} frames, motion "
+            click.echo(f"synthesizing the {preset_name} session ({frames} frames at {cfg.fps:g} fps, motion "
                        f"{cfg.bvh or cfg.motion}) -> {session_dir}")
             generate(session_dir, cfg, progress=True)
     session = load_session(session_dir)
@@ -290,6 +326,8 @@ def command(session_dir, out_dir, frames, seeds, budget, only, jobs):
                   f"naive cv2 render {naive_s * 1e3:.2f} ms in the main process before the runs (naive "
                   f"renders/frame: each run's own, timed in its worker after it)"
                   f"{'' if final else f'; PARTIAL: {len(results)} of {len(tasks)} runs'}\n\n")
+        table += "\n\nPer body part: mean error [mm] over its joints and the seeds (mean offset, the " \
+                 "systematic part)\n\n" + part_table(results, runs)
         (out_dir / "results.md").write_text(header + table + "\n")
         (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results,
                                                           "naive_s_per_render": naive_s}, indent=1))
