@@ -24,9 +24,10 @@ from click.testing import CliRunner
 from pfmocap.cli import main
 
 FAST = """strategy = "sir"
-particles = 30
-layers = 2
+budget = 60
 masks = "groundtruth"
+[sir]
+rounds = 2
 [init]
 passes = 1
 [output]
@@ -148,8 +149,8 @@ def test_a_copied_session_resumes(base, part, tmp_path):
 
 def test_another_configuration_is_refused_naming_the_key(base, part):
     before = snapshot(part)
-    expect(track(base, base["s1"], part, "--particles", 31), 1, "different configuration",
-           "particles 30 -> 31", "--restart")
+    expect(track(base, base["s1"], part, "--budget", 62), 1, "different configuration",
+           "budget 60 -> 62", "--restart")
     assert snapshot(part) == before
 
 
