@@ -59,7 +59,7 @@ def test_size_search_finds_the_segments_the_silhouettes_show(model_session, tmp_
 
 def test_a_short_run_keeps_the_joints_size_and_a_long_one_records_its_window(model_session, tmp_path):
     session, _h, _true, _poses = model_session
-    small = {"particles": 60, "layers": 3, "masks": "groundtruth", "init": InitConfig(passes=1),
+    small = {"budget": 180, "masks": "groundtruth", "init": InitConfig(passes=1),
              "output": OutputConfig(overlays=False)}
     cfg = TrackConfig(**small, size=SizeConfig(frames=2, span=4, min_run=10, modes=(SHANK,), sweeps=1,
                                                budget=200, track_budget=200))

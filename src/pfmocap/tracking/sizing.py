@@ -41,9 +41,7 @@ log = logging.getLogger(__name__)
 
 def _strategy_at(config, budget: int):
     """The run's strategy at another budget (``budget`` evaluations per frame)."""
-    layers = config.layers
-    cfg = dataclasses.replace(config, particles=max(1, int(budget) // layers), layers=layers)
-    return make_strategy(cfg.strategy, cfg.strategy_config())
+    return make_strategy(config.strategy, getattr(config, config.strategy), budget=int(budget))
 
 
 class SizeSearch:
