@@ -14,7 +14,7 @@ from pfmocap.tracking.config import InitConfig, OutputConfig
 from pfmocap.tracking.scoring import AppearanceScore, PostureAnchor, SilhouetteScore, make_score
 from pfmocap.tracking.tracker import Tracker
 
-SMALL = {"particles": 60, "layers": 3, "masks": "groundtruth", "init": InitConfig(passes=1),
+SMALL = {"budget": 180, "masks": "groundtruth", "init": InitConfig(passes=1),
          "output": OutputConfig(overlays=False)}
 
 

@@ -29,7 +29,7 @@ HEAD = 2  # head top, in pfmocap.io.joints.JOINT_NAMES order
 
 
 def _worker(args):
-    session_dir, out_dir, preset, mode, seed, particles, layers, threads = args
+    session_dir, out_dir, preset, mode, seed, budget, threads = args
     os.environ["PFMOCAP_THREADS"] = str(threads)
     from pfmocap._threads import configure_threads
     from pfmocap.evaluate import humaneva_error
@@ -39,7 +39,7 @@ def _worker(args):
 
     configure_threads(threads)
     session = load_session(session_dir)
-    cfg = TrackConfig(particles=particles, layers=layers, seed=seed, observation=mode,
+    cfg = TrackConfig(budget=budget, seed=seed, observation=mode,
                       output=OutputConfig(overlays=False))
     t0 = time.perf_counter()
     res = track(session, out_dir, cfg, progress=False, restart=True)
@@ -211,12 +211,12 @@ def figures(run_dir: Path, session_dir: Path, compare_dir: Path, out_dir: Path, 
 @click.option("--fps", type=float, default=10.0, show_default=True)
 @click.option("--scale", type=float, default=2.0, show_default=True, help="Image downscale of the sessions.")
 @click.option("--seeds", type=int, default=3, show_default=True, help="Tracker seeds per configuration.")
-@click.option("--particles", type=int, default=100, show_default=True)
-@click.option("--layers", type=int, default=10, show_default=True)
+@click.option("--budget", type=click.IntRange(min=1), default=1000, show_default=True,
+              help="Score evaluations per frame (pfmocap track --budget).")
 @click.option("--presets", "presets", multiple=True, type=click.Choice(PRESETS), help="Default: both.")
 @click.option("--modes", "modes", multiple=True, type=click.Choice(MODES), help="Default: all four.")
 @click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (one thread each).")
-def command(out_dir, frames, fps, scale, seeds, particles, layers, presets, modes, jobs):
+def command(out_dir, frames, fps, scale, seeds, budget, presets, modes, jobs):
     """Ablation of the observation layers at equal budget; writes results.md, results.json, a PNG."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -238,7 +238,7 @@ def command(out_dir, frames, fps, scale, seeds, particles, layers, presets, mode
             generate(sd, synth_preset(p, frames=frames, fps=fps, scale=scale), progress=False)
         segment_session(load_session(sd), progress=False)
         sessions[p] = sd
-    tasks = [(sessions[p], out_dir / "runs" / f"{p}_{m}_s{s}", p, m, s, particles, layers, 1)
+    tasks = [(sessions[p], out_dir / "runs" / f"{p}_{m}_s{s}", p, m, s, budget, 1)
              for s in range(seeds) for p in presets for m in modes]
     results: list[dict] = []
     t0 = time.perf_counter()
@@ -246,7 +246,7 @@ def command(out_dir, frames, fps, scale, seeds, particles, layers, presets, mode
     def write(final: bool) -> str:
         table, summary = summarize(results)
         header = (f"# Observation layers at equal budget\n\nsessions: {', '.join(presets)} ({frames} frames at "
-                  f"{fps:g} Hz, image scale 1/{scale:g}); budget {particles} x {layers} evaluations per frame; "
+                  f"{fps:g} Hz, image scale 1/{scale:g}); budget {budget} evaluations per frame; "
                   f"{seeds} seeds; wall {time.perf_counter() - t0:.0f} s; {jobs} worker(s) x 1 thread"
                   f"{'' if final else f'; PARTIAL: {len(results)} of {len(tasks)} runs'}\n\n")
         (out_dir / "results.md").write_text(header + table + "\n")
