@@ -200,7 +200,8 @@ def test_full_model_tracks_the_kitchen(session, tmp_path):
         kinds.append(type(score).__name__)
         return score
 
-    tr = Tracker(session, tmp_path / "t", TrackConfig(**{**SMALL, "observation": "full"}), score_factory=factory)
+    tr = Tracker(session, tmp_path / "t", TrackConfig(**{**SMALL, "observation": "full", "budget": 280}),
+                 score_factory=factory)
     res = tr.run(progress=False)
     assert kinds == ["SilhouetteScore"] + ["AppearanceScore"] * 3
     gt = session.groundtruth.positions
