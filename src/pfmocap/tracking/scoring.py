@@ -11,6 +11,7 @@ combine the term here (or pass another factory of the same signature to the trac
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
@@ -169,8 +170,6 @@ class SilhouetteScore:
 
     def per_camera(self, poses: np.ndarray, moving=None) -> np.ndarray:
         """(P, D) poses -> (P, C) int64 errors (``moving``: see the class docstring)."""
-        import time
-
         poses = check_array("poses", poses, (None, self.body.skeleton.n_dofs), "f")
         obs = self.observation_for(moving)
         out = np.empty((poses.shape[0], self.cams.n), np.int64)
@@ -328,6 +327,8 @@ class AppearanceScore:
         self.near = near
         self.calls = 0
         self.evaluations = 0
+        #: seconds in this score: ``fk`` (FK + posed vertices), ``render`` (spans, e_S, c_A)
+        self.seconds = {"fk": 0.0, "render": 0.0}
 
     def terms_per_camera(self, poses: np.ndarray) -> np.ndarray:
         """(P, D) poses -> (P, C, 2) int64 [e_S, c_A] per camera."""
@@ -337,9 +338,13 @@ class AppearanceScore:
         out = np.empty((poses.shape[0], self.cams.n, 2), np.int64)
         kw = {} if self.near is None else {"near": self.near}
         for s in range(0, poses.shape[0], self.chunk):
+            t0 = time.perf_counter()
             wv = self.body.vertices(poses[s:s + self.chunk])
+            t1 = time.perf_counter()
             out[s:s + self.chunk] = appearance_errors(wv, self.body.mesh.part_ranges, self.cams, self.frame,
                                                       topology=self.body.topology, **kw)
+            self.seconds["fk"] += t1 - t0
+            self.seconds["render"] += time.perf_counter() - t1
         self.calls += 1
         self.evaluations += poses.shape[0]
         return out
