@@ -36,8 +36,10 @@ def check_writable_file(path, option: str, suffixes: tuple[str, ...] = ()) -> No
 def evaluate(pred: str, gt: str, as_json: bool, plot: str | None, lost_mm: float) -> None:
     """HumanEva error of PRED against GT.
 
-    PRED and GT are joints.csv files, or folders: OUT (OUT/joints.csv) or SESSION
-    (SESSION/groundtruth/joints.csv). Frames are matched by frame index.
+    PRED and GT are joints.csv files, TRC files (pfmocap's joints.trc or a Pose2Sim
+    keypoints .trc, e.g. its triangulation of the same trial), or folders: OUT (OUT/joints.csv)
+    or SESSION (SESSION/groundtruth/joints.csv). Frames are matched by frame index (TRC:
+    Frame# - 1).
     """
     from pfmocap.evaluate import evaluate_files, format_table
 

@@ -119,6 +119,9 @@ def _print_config(ctx, _param, value):
                    "non-human foreground [default: static].")
 @click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help="TOML file overriding the defaults (see docs/configuration.md).")
+@click.option("--size-from", "size_from", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              default=None, help="A static trial of the same subject (a session, e.g. a T-pose) to measure "
+                                 "the body size on (the person detector's joints over its frames).")
 @click.option("--restart", is_flag=True, help="Discard an earlier run in OUT instead of resuming it.")
 @click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Folder of the session's caches (default SESSION/cache): for a read-only session.")
@@ -134,13 +137,16 @@ def _print_config(ctx, _param, value):
 @click.option("--print-plan", is_flag=True,
               help="Print the particles x layers every strategy plans from this budget and exit.")
 def track(session_dir, out_dir, strategy, budget, dof, frames, seed, masks, observation, config_file,
-          restart, cache_dir, accept, no_progress, overlay_video, device, print_plan):
+          size_from, restart, cache_dir, accept, no_progress, overlay_video, device, print_plan):
     """Track the person of SESSION_DIR and write OUT.
 
-    Initializes body size and pose from init_joints.csv, then estimates every frame with the
-    chosen sampling strategy against the silhouette likelihood (occluder regions of
-    occluders.toml are ignored). Frames are appended as they are estimated: an interrupted
-    run keeps them and a rerun with the same OUT resumes.
+    Initializes body size and pose from init_joints.csv when the session has one, else
+    automatically: the person detector's 2D landmarks of every camera, triangulated with outlier
+    rejection, body size over several frames (or the static trial of --size-from). Then
+    estimates every frame with the chosen sampling strategy against the silhouette likelihood
+    (occluder regions of occluders.toml are ignored), checks each frame's health
+    (diagnostics.csv) and re-initializes a lost frame from its landmarks. Frames are appended
+    as they are estimated: an interrupted run keeps them and a rerun with the same OUT resumes.
     """
     from pfmocap.io.session import load_session
     from pfmocap.tracking.preflight import preflight
@@ -155,6 +161,7 @@ def track(session_dir, out_dir, strategy, budget, dof, frames, seed, masks, obse
 
             require_cuda()
         session = load_session(session_dir, cache_dir=cache_dir)
+        static = load_session(size_from) if size_from is not None else None
         if print_plan:
             click.echo(f"budget {cfg.budget} evaluations per frame, {cfg.dof} DOF (* = --strategy):")
             click.echo("\n".join(plan_lines(cfg, session.fps)))
@@ -167,8 +174,8 @@ def track(session_dir, out_dir, strategy, budget, dof, frames, seed, masks, obse
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
         logging.getLogger("pfmocap").addHandler(handler)
         logging.getLogger("pfmocap").setLevel(min(logging.getLogger("pfmocap").level or 20, 20))
-        result = run_track(session, out_dir, cfg, frames=frames,
-                           progress=not no_progress, restart=restart)
+        result = run_track(session, out_dir, cfg, frames=frames, progress=not no_progress,
+                           restart=restart, size_session=static)
         if overlay_video:
             from pfmocap.tracking.overlays import write_overlay_videos
 

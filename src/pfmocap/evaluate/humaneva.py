@@ -198,11 +198,16 @@ def resolve_joints_path(path: str | Path) -> Path:
 
 
 def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float = LOST_MM) -> EvalResult:
-    """:func:`humaneva_error` of two joints.csv files (or OUT / SESSION folders holding them)."""
+    """:func:`humaneva_error` of two joints.csv files (or OUT / SESSION folders holding them) or
+    TRC files (pfmocap's joints.trc, or Pose2Sim's keypoints: :func:`pfmocap.io.trc.read_trc_joints`)."""
     from pfmocap.io.joints import JOINT_NAMES, read_joints_csv
+    from pfmocap.io.trc import read_trc_joints
+
+    def read(p: Path):
+        return read_trc_joints(p) if p.suffix.lower() == ".trc" else read_joints_csv(p)
 
     pp, gp = resolve_joints_path(pred_path), resolve_joints_path(gt_path)
-    pred, gt = read_joints_csv(pp), read_joints_csv(gp)
+    pred, gt = read(pp), read(gp)
     try:
         return humaneva_error(pred.positions, gt.positions, pred.frames, gt.frames,
                               lost_mm=lost_mm, joint_names=tuple(JOINT_NAMES))

@@ -252,12 +252,28 @@ def trc_to_joints(data: TrcData, axes=("y", "z", "x"), frame_offset: int = 1,
     return JointTable(data.frames - frame_offset, world)
 
 
+def read_trc_joints(path: str | Path, axes=("y", "z", "x"), frame_offset: int = 1) -> JointTable:
+    """The 15 joints of a TRC file: pfmocap's own (markers named like the joints) or Pose2Sim's
+    keypoints (``RHip``, ``Neck``, ... mapped by :data:`POSE2SIM_JOINT_MAP`)."""
+    data = read_trc(path)
+    names = set(data.marker_names)
+    marker_map = None
+    if not set(JOINT_NAMES) <= names:
+        need = {m for ms in POSE2SIM_JOINT_MAP.values() for m in ms}
+        if not need <= names:
+            raise SessionError("TRC markers are neither pfmocap's 15 joints nor Pose2Sim's keypoints "
+                               f"(missing {sorted(need - names)})", Path(path))
+        marker_map = POSE2SIM_JOINT_MAP
+    return trc_to_joints(data, axes=axes, frame_offset=frame_offset, marker_map=marker_map)
+
+
 __all__ = [
     "POSE2SIM_JOINT_MAP",
     "TrcData",
     "axis_matrix",
     "joints_to_trc",
     "read_trc",
+    "read_trc_joints",
     "trc_to_joints",
     "write_trc",
 ]

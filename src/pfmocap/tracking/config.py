@@ -45,6 +45,15 @@ class InitConfig:
     (:class:`pfmocap.tracking.scoring.PostureAnchor`: joints relative to the pelvis more than
     ``anchor_free_m`` from the clicked ones cost ``anchor_weight`` x the foreground area per
     metre beyond); ``anchor_weight = 0`` scores the first frame on silhouettes alone.
+
+    Where the approximate joints come from (``source``): ``auto`` = ``init_joints.csv`` when the
+    session has one, else the person detector; ``file`` = ``init_joints.csv`` only; ``detector``
+    = always the detector (2D landmarks of every camera triangulated with outlier rejection,
+    :class:`pfmocap.tracking.initialize.DetectedJoints`). With the detector the body size is
+    measured on ``size_frames`` frames spread over the tracked range (or on a static trial,
+    ``pfmocap track --size-from``), not on the first frame alone. ``threshold_px``: the
+    triangulation's inlier reprojection threshold; ``min_confidence``: landmarks below this
+    detector visibility are not used.
     """
 
     passes: int = 6
@@ -53,6 +62,10 @@ class InitConfig:
     spread_m: float = 0.05
     anchor_weight: float = 1.0
     anchor_free_m: float = 0.12
+    source: Literal["auto", "file", "detector"] = "auto"
+    size_frames: int = 20
+    threshold_px: float = 20.0
+    min_confidence: float = 0.5
 
     def __post_init__(self):
         if self.passes < 1:
@@ -61,6 +74,41 @@ class InitConfig:
             raise ConfigError("init: root_sigma_m, spread_m must be >= 0, rot_sigma_scale > 0")
         if self.anchor_weight < 0 or self.anchor_free_m < 0:
             raise ConfigError("init: anchor_weight and anchor_free_m must be >= 0")
+        if self.source not in ("auto", "file", "detector"):
+            raise ConfigError(f"init.source must be auto, file or detector, got {self.source!r}")
+        if self.size_frames < 1 or not self.threshold_px > 0 or not 0.0 <= self.min_confidence <= 1.0:
+            raise ConfigError("init: size_frames >= 1, threshold_px > 0, 0 <= min_confidence <= 1")
+
+
+@dataclass(frozen=True)
+class HealthConfig:
+    """Per-frame health of the track, tracking-loss detection and re-initialization.
+
+    Two measures per frame (both in diagnostics.csv, :mod:`pfmocap.tracking.health`):
+    ``silhouette_ratio`` = the estimate's silhouette XOR error / the foreground area, and, when
+    the person detector runs (automatic start, or ``landmarks = "on"``), ``landmark_ratio`` =
+    the median reprojection distance of the estimate's joints to the detected 2D joints /
+    the person's height in the image. A frame is *lost* when ``silhouette_ratio >
+    max_silhouette_ratio`` or ``landmark_ratio > max_landmark_ratio``; with ``reinit`` (and
+    the detector's joints of that frame) the frame is re-initialized from its landmarks (the
+    first frame's fit + widened passes), at most once every ``cooldown`` frames, and the
+    re-initialized estimate is kept when it is healthier.
+
+    ``landmarks``: ``auto`` = the landmark measure when the detector gives the start;
+    ``on`` / ``off`` force it.
+    """
+
+    max_silhouette_ratio: float = 0.8
+    max_landmark_ratio: float = 0.08
+    reinit: bool = True
+    cooldown: int = 5
+    landmarks: Literal["auto", "on", "off"] = "auto"
+
+    def __post_init__(self):
+        if not self.max_silhouette_ratio > 0 or not self.max_landmark_ratio > 0 or self.cooldown < 0:
+            raise ConfigError("health: max_silhouette_ratio, max_landmark_ratio > 0, cooldown >= 0")
+        if self.landmarks not in ("auto", "on", "off"):
+            raise ConfigError(f"health.landmarks must be auto, on or off, got {self.landmarks!r}")
 
 
 #: Size coefficients the silhouettes are searched for by default (:mod:`pfmocap.body.shape`):
@@ -200,6 +248,7 @@ class TrackConfig:
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     init: InitConfig = field(default_factory=InitConfig)
     size: SizeConfig = field(default_factory=SizeConfig)
+    health: HealthConfig = field(default_factory=HealthConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     sir: SirConfig = field(default_factory=lambda: TRACKER_SIR)
     apf: ApfConfig = field(default_factory=ApfConfig)

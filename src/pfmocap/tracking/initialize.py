@@ -10,8 +10,14 @@ Two steps, each usable alone:
    loss calls this step again with a pose (and joints) of the frame where it restarts.
 
 Where the joints come from is a :class:`JointsSource`: ``joints(frame) -> (15, 3)`` in the
-model frame, NaN = unknown. :class:`InitJointsFile` reads ``init_joints.csv``; an automatic
-source (e.g. triangulated 2D landmarks) only has to provide the same method.
+model frame, NaN = unknown. :class:`InitJointsFile` reads ``init_joints.csv``;
+:class:`DetectedJoints` is the automatic start: the person detector's 2D landmarks of every
+camera (:func:`pfmocap.observe.person.detect_session`, cached), triangulated per frame with
+outlier rejection (:func:`pfmocap.body.landmarks.triangulate_joints`: camera subsets, a
+reprojection threshold, left/right exchanges, a view that mostly disagrees dropped) and mapped to
+the 15 joints. It also gives the 2D joints per camera (the health measure, a re-initialization)
+and the joints of many frames (the body size, :func:`pfmocap.body.sizing.estimate_size`).
+:func:`joints_source` picks the source of a session (``init_joints.csv`` when present wins).
 """
 
 from __future__ import annotations
@@ -25,7 +31,9 @@ from typing import Protocol
 import numpy as np
 
 from pfmocap.body.fit import fit_to_joints
+from pfmocap.body.landmarks import MEDIAPIPE_POSE, LandmarkJoints, triangulate_joints
 from pfmocap.body.shape import BodySize
+from pfmocap.body.sizing import estimate_size
 from pfmocap.body.skeleton import ROOT_TRANSLATION
 from pfmocap.errors import SessionError
 from pfmocap.sampling.state import ParticleSet, SearchSpace
@@ -71,6 +79,143 @@ class InitJointsFile:
             raise SessionError("no init_joints.csv: the tracker needs approximate joints of the first "
                                "frame to start (see docs/session-format.md)", self.session.root)
         return init.positions[0] @ self.A.T
+
+
+def _rule_uses(layout) -> np.ndarray:
+    """(15, N) bool: the landmarks each joint of ``layout``'s rule reads."""
+    probe = np.zeros((layout.n, layout.n, 1))
+    probe[np.arange(layout.n), np.arange(layout.n)] = 1.0
+    return (np.abs(layout.to_joints(probe)[..., 0]) > 0).T
+
+
+class DetectedJoints:
+    """The automatic start: joints triangulated from the person detector's 2D landmarks.
+
+    The detector runs once over ``frames`` of every camera on first use (MediaPipe through
+    :func:`pfmocap.observe.person.detect_session`: cached per camera and frame under the
+    session's person cache, shared with the person masks); each frame's triangulation is
+    computed on first request and kept.
+
+    Parameters
+    ----------
+    session : pfmocap.io.session.Session
+    A : (3, 3) world -> model rotation
+    frames : absolute frame indices to detect in one pass (default: all of the session)
+    person : pfmocap.observe.person.PersonConfig (the segmentation's, so the cache is shared)
+    threshold_px, min_confidence : :func:`pfmocap.body.landmarks.triangulate_joints`'s
+    progress : a progress bar over the detector's frames
+    detect : ``detect(frames) -> (uv (C, F, N, 2), visibility (C, F, N))`` in the session's
+        camera order, replacing the MediaPipe detector (another detector, tests)
+    layout : the landmarks' :class:`pfmocap.body.landmarks.LandmarkLayout` (MediaPipe's 33)
+    """
+
+    def __init__(self, session, A: np.ndarray, frames=None, person=None, threshold_px: float = 20.0,
+                 min_confidence: float = 0.5, progress: bool = False, detect=None, layout=MEDIAPIPE_POSE):
+        self.session = session
+        self.A = np.asarray(A, float)
+        self.frames = np.asarray(session.frame_indices if frames is None else frames, np.int64)
+        self.person = person
+        self.threshold_px = float(threshold_px)
+        self.min_confidence = float(min_confidence)
+        self.progress = progress
+        self.layout = layout
+        self._detect = self._mediapipe if detect is None else detect
+        self._lm = None
+        self._pos: dict[int, int] = {}
+        self._tri: dict[int, LandmarkJoints] = {}
+        self._uses = _rule_uses(layout)
+
+    def _mediapipe(self, frames):
+        from pfmocap.observe.person import PersonConfig, detect_session
+
+        lm = detect_session(self.session, self.person or PersonConfig(), frames=frames, progress=self.progress)
+        return lm.landmarks, lm.visibility
+
+    def _landmarks(self, frame: int):
+        """(C, N, 2) pixels and (C, N) visibility of ``frame``."""
+        if self._lm is None:
+            self._lm = self._detect(self.frames)
+            self._pos = {int(f): i for i, f in enumerate(self.frames)}
+        i = self._pos.get(int(frame))
+        if i is None:  # outside the pass: detected alone (and cached)
+            uv, vis = self._detect(np.array([int(frame)]))
+            return uv[:, 0], vis[:, 0]
+        return self._lm[0][:, i], self._lm[1][:, i]
+
+    def triangulated(self, frame: int) -> LandmarkJoints:
+        """The frame's robust triangulation (WORLD frame).
+
+        Raises
+        ------
+        SessionError
+            When fewer than 2 cameras see the subject (the message names them).
+        """
+        frame = int(frame)
+        if frame not in self._tri:
+            uv, vis = self._landmarks(frame)
+            self._tri[frame] = triangulate_joints(self.session.rig, uv, vis, self.layout,
+                                                  threshold_px=self.threshold_px,
+                                                  min_confidence=self.min_confidence, frame=frame)
+        return self._tri[frame]
+
+    def joints(self, frame: int) -> np.ndarray:
+        """(15, 3) joints of ``frame`` in the MODEL frame (NaN = unknown)."""
+        return np.asarray(self.triangulated(frame).joints) @ self.A.T
+
+    def joints_many(self, frames) -> np.ndarray:
+        """(F, 15, 3) model-frame joints of several frames; a frame seen by < 2 cameras is NaN
+        (logged). Raises SessionError when no frame has joints."""
+        out = np.full((len(frames), 15, 3), np.nan)
+        failed = []
+        for k, f in enumerate(frames):
+            try:
+                out[k] = self.joints(int(f))
+            except SessionError as exc:
+                failed.append(int(f))
+                last = exc
+        if failed:
+            log.info("%d of %d frames without triangulated joints (e.g. frame %d)", len(failed), len(frames),
+                     failed[0])
+        if len(failed) == len(frames):
+            raise last
+        return out
+
+    def joints_2d(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """The detector's 15 joints in every camera's image.
+
+        Returns
+        -------
+        uv : (C, 15, 2) float pixels (distorted, as detected), NaN = not detected
+        confidence : (C, 15) float, the smallest visibility of a joint's landmarks
+        """
+        uv, vis = self._landmarks(frame)
+        j2 = self.layout.to_joints(uv)
+        conf = np.where(self._uses[None], np.asarray(vis, float)[:, None, :], np.inf).min(axis=-1)
+        conf = np.where(np.all(np.isfinite(j2), axis=-1), conf, 0.0)
+        return j2, conf
+
+
+def joints_source(session, A: np.ndarray, config: TrackConfig, frames=None, progress: bool = False):
+    """The session's :class:`JointsSource` by ``config.init.source``: ``init_joints.csv`` when
+    the session has one (``auto``, ``file``), else the person detector (:class:`DetectedJoints`)."""
+    kind = config.init.source
+    has_file = session.init_joints is not None and len(session.init_joints.frames) > 0
+    if kind == "file" or (kind == "auto" and has_file):
+        return InitJointsFile(session, A)
+    log.info("automatic start: joints from the person detector's landmarks in %d cameras",
+             len(session.camera_names))
+    segment = getattr(config, "segment", None)
+    return DetectedJoints(session, A, frames=frames, person=getattr(segment, "person", None),
+                          threshold_px=config.init.threshold_px, min_confidence=config.init.min_confidence,
+                          progress=progress)
+
+
+def spread_frames(frames, n: int) -> np.ndarray:
+    """``n`` frames spread evenly over ``frames`` (all of them when there are fewer)."""
+    frames = np.asarray(frames, np.int64)
+    if len(frames) <= n:
+        return frames
+    return frames[np.unique(np.round(np.linspace(0, len(frames) - 1, n)).astype(int))]
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,20 +269,42 @@ class Initializer:
         self.subject = subject or {}
         self.pose_offset = None if pose_offset is None else np.asarray(pose_offset, float)
 
-    def body(self, frame: int) -> BodyStart:
-        """Body size and first pose (model frame) fitted to the joints of ``frame``."""
+    def body(self, frame: int, size_joints: np.ndarray | None = None) -> BodyStart:
+        """Body size and first pose (model frame) fitted to the joints of ``frame``.
+
+        Parameters
+        ----------
+        frame : int
+        size_joints : (F, 15, 3) joints of several frames (any frame of reference), optional:
+            the size is then measured on them (:func:`pfmocap.body.sizing.estimate_size`) and
+            only the pose fitted to ``frame``'s joints; else size and pose from ``frame`` alone.
+        """
         height = self.subject.get("height_m")
         sex = self.subject.get("sex")
         noise = float(getattr(self.source, "noise_m", 0.01))
-        fit = fit_to_joints(self.skeleton, self.source.joints(frame), height_m=height, sex=sex, noise_m=noise)
+        joints = self.source.joints(frame)
+        if size_joints is not None:
+            est = estimate_size(self.skeleton, size_joints, height_m=height, sex=sex)
+            fit = fit_to_joints(self.skeleton, joints, height_m=est.reference_height, sex=sex,
+                                size_coeffs=est.coeffs, noise_m=noise)
+        else:
+            fit = fit_to_joints(self.skeleton, joints, height_m=height, sex=sex, noise_m=noise)
         pose = fit.pose.copy()
         if self.pose_offset is not None:
             pose[ROOT_TRANSLATION] += self.pose_offset
-        log.info("initial fit: height %.3f m, joint residual median %.1f mm", fit.size.height,
+        log.info("initial fit: height %.3f m (%s), joint residual median %.1f mm", fit.size.height,
+                 "first frame" if size_joints is None else f"size from {len(size_joints)} frames",
                  1e3 * np.nanmedian(fit.residual_m))
         meta = {"coeffs": fit.coeffs.tolist(), "reference_height": fit.reference_height,
                 "sex": sex or ""}
         return BodyStart(fit.size, pose, meta)
+
+    def refit(self, meta: dict, joints: np.ndarray) -> np.ndarray:
+        """The pose alone (model frame) fitted to ``joints`` with the body size of the track (a
+        re-initialization)."""
+        fit = fit_to_joints(self.skeleton, joints, height_m=meta["reference_height"],
+                            sex=meta["sex"] or None, size_coeffs=meta["coeffs"])
+        return fit.pose
 
     def state(self, pose: np.ndarray, frame: int, score, joints: np.ndarray | None = None):
         """Particles around ``pose``, refined on ``frame`` by the widened passes.

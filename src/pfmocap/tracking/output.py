@@ -30,6 +30,7 @@ from pfmocap.io.pose_csv import PoseTable, read_pose_csv, write_pose_csv
 from pfmocap.io.trc import joints_to_trc, write_trc
 from pfmocap.sampling.state import ParticleSet
 from pfmocap.tracking.config import TrackConfig
+from pfmocap.tracking.health import HEALTH_COLUMNS
 
 
 def _config_diff(old: dict, new: dict, prefix: str = "") -> str:
@@ -49,7 +50,8 @@ def _config_diff(old: dict, new: dict, prefix: str = "") -> str:
 
 #: diagnostics.csv: per frame the seconds, the score evaluations, particles per layer and
 #: sequential layers the step actually ran (the first frame: summed over the init passes)
-DIAG_COLUMNS = ("frame", "seconds", "evaluations", "particles", "layers", "best_error_px", "estimate_error_px")
+DIAG_COLUMNS = ("frame", "seconds", "evaluations", "particles", "layers", "best_error_px", "estimate_error_px",
+                *HEALTH_COLUMNS)
 ROW_FILES = ("joints", "pose", "diag")  # appended one row per frame
 EXTRA = "extra_"  # prefix of SavedState.extra arrays in state.npz
 

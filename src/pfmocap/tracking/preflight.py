@@ -3,8 +3,10 @@
 :func:`preflight` takes a loaded session (``load_session`` already validated the folder
 contract) and the tracking config and refuses what would give silent garbage:
 
-- hard problems (no override): no ``init_joints.csv``, fewer than 4 known joints in its first
-  row (the body fit needs 4), a frame range outside the session;
+- hard problems (no override): fewer than 4 known joints in the first row of ``init_joints.csv``
+  (the body fit needs 4); without ``init_joints.csv`` (the automatic start, ``init.source``) a
+  first frame where the person detector sees the subject in fewer than 2 cameras (named); a
+  frame range outside the session;
 - plausibility gates, each with an explicit override (``--accept GATE``) where a user may
   mean it:
 
@@ -22,6 +24,7 @@ file or camera and the ``--accept`` that overrides it.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 
@@ -151,11 +154,20 @@ def preflight(session, config, frames=None, accept=(), foreground: bool = True) 
                                "background subtraction compares colours")
 
     # ---- initialization -------------------------------------------------------------------
-    try:
-        f0, row = init_row(session)
-    except SessionError as exc:
-        problems.append(str(exc))
-        row = None
+    row = None
+    has_file = session.init_joints is not None and len(session.init_joints.frames) > 0
+    if config.init.source == "detector" or (config.init.source == "auto" and not has_file):
+        try:  # the automatic start: the detector must see the subject in >= 2 cameras
+            views = automatic_start_views(session, config, first)
+            report.notes.append(f"automatic start: subject detected in cameras {', '.join(views)} of frame {first}")
+        except SessionError as exc:
+            problems.append(f"no init_joints.csv and the automatic start failed: {exc}" if not has_file
+                            else f"automatic start failed: {exc}")
+    else:
+        try:
+            f0, row = init_row(session)
+        except SessionError as exc:
+            problems.append(str(exc))
     if row is not None:
         known = int(np.all(np.isfinite(row), axis=1).sum())
         if known < MIN_INIT_JOINTS:
@@ -193,6 +205,20 @@ def preflight(session, config, frames=None, accept=(), foreground: bool = True) 
         raise SessionError(f"cannot track ({len(problems)} problems):\n" + "\n".join(f"  - {q}" for q in problems),
                            session.root)
     return report
+
+
+def automatic_start_views(session, config, frame: int) -> list[str]:
+    """Cameras whose detection of ``frame`` enters the automatic start's triangulation (the
+    person detector runs on that frame and caches it); SessionError naming the cameras when
+    fewer than 2 see the subject."""
+    from pfmocap.tracking.frames import world_to_model
+    from pfmocap.tracking.initialize import joints_source
+
+    src = joints_source(session, world_to_model(session.up),
+                        dataclasses.replace(config, init=dataclasses.replace(config.init, source="detector")),
+                        frames=[frame])
+    tri = src.triangulated(frame)
+    return [n for n, v in zip(session.camera_names, tri.views) if v]
 
 
 def init_residual(session, config, row: np.ndarray) -> float:

@@ -32,9 +32,18 @@ from pfmocap.sampling.state import SearchSpace, primary_errors
 from pfmocap.tracking.appearance import AppearanceLayer, uses_appearance
 from pfmocap.tracking.config import TrackConfig
 from pfmocap.tracking.frames import FrameCache, ObservationSource, model_cameras, world_to_model
-from pfmocap.tracking.initialize import Initializer, InitJointsFile, JointsSource
+from pfmocap.tracking.health import Health, assess, landmark_residual, silhouette_ratio
+from pfmocap.tracking.initialize import (
+    DetectedJoints,
+    Initializer,
+    JointsSource,
+    spread_frames,
+)
+from pfmocap.tracking.initialize import (
+    joints_source as default_joints_source,
+)
 from pfmocap.tracking.output import DIAG_COLUMNS, OutputFolder
-from pfmocap.tracking.scoring import BodyModel, ScoreFactory, make_score
+from pfmocap.tracking.scoring import BodyModel, ScoreFactory, SilhouetteScore, make_score
 from pfmocap.tracking.sizing import refine_start
 
 __all__ = ["DIAG_COLUMNS", "TrackResult", "Tracker", "search_space", "track"]
@@ -100,13 +109,16 @@ class Tracker:
     config : TrackConfig
     frames : (start, stop) absolute frame range (stop exclusive), or None for all
     init_pose_offset : (3,) metres added to the initial root position (convergence tests)
-    joints_source : JointsSource for the initialization (default: init_joints.csv)
+    joints_source : JointsSource for the initialization (default by ``config.init.source``:
+        init_joints.csv when the session has one, else the person detector)
     score_factory : ``factory(body, cams, obs, config) -> score_fn`` (default :func:`make_score`)
+    size_session : a static trial (Session, same subject) to measure the body size on (its
+        detector joints over all its frames), optional
     """
 
     def __init__(self, session, out_dir, config: TrackConfig | None = None, frames=None,
                  init_pose_offset=None, joints_source: JointsSource | None = None,
-                 score_factory: ScoreFactory | None = None):
+                 score_factory: ScoreFactory | None = None, size_session=None):
         config = TrackConfig() if config is None else config
         self.session = session
         self.out = Path(out_dir)
@@ -122,10 +134,69 @@ class Tracker:
         self.source = ObservationSource(session, config.masks, config.segment, config.observation)
         self.observations = FrameCache(self.source, config.likelihood.scale)
         self.score_factory = make_score if score_factory is None else score_factory
-        self.initializer = Initializer(self.skeleton, self.space, self.strategy, config,
-                                       joints_source or InitJointsFile(session, self.A), self._rng,
+        source = joints_source if joints_source is not None else default_joints_source(
+            session, self.A, config, frames=self.frames)
+        self.initializer = Initializer(self.skeleton, self.space, self.strategy, config, source, self._rng,
                                        session.subject, init_pose_offset)
+        self.size_session = size_session
+        self.detections = self._detections(source)
         self.body: BodyModel | None = None
+
+    def _detections(self, source) -> DetectedJoints | None:
+        """The detector's joints for the health measure and re-initialization (or None)."""
+        mode = self.config.health.landmarks
+        if mode == "off":
+            return None
+        if isinstance(source, DetectedJoints):
+            return source
+        if mode == "on":
+            cfg = self.config
+            return DetectedJoints(self.session, self.A, frames=self.frames,
+                                  person=getattr(cfg.segment, "person", None),
+                                  threshold_px=cfg.init.threshold_px, min_confidence=cfg.init.min_confidence)
+        return None
+
+    def size_joints(self):
+        """Joints of the frames the body size is measured on: the static trial's when given,
+        else ``init.size_frames`` frames of the range when the detector gives the start, else
+        None (size from the first frame's joints)."""
+        if self.size_session is not None:
+            s = self.size_session
+            static = DetectedJoints(s, world_to_model(s.up), person=getattr(self.config.segment, "person", None),
+                                    threshold_px=self.config.init.threshold_px,
+                                    min_confidence=self.config.init.min_confidence)
+            log.info("body size from the static trial %s (%d frames)", s.root, len(s.frame_indices))
+            return static.joints_many(s.frame_indices)
+        source = self.initializer.source
+        if isinstance(source, DetectedJoints):
+            return source.joints_many(spread_frames(self.frames, self.config.init.size_frames))
+        return None
+
+    def health(self, frame: int, est, joints_world) -> Health:
+        """The frame's :class:`~pfmocap.tracking.health.Health` of the estimate ``est``."""
+        obs = self.observation(frame).silhouette
+        sil = SilhouetteScore(self.body, self.cams, obs, self.config.chunk, near=self.config.likelihood.near)
+        ratio = silhouette_ratio(float(sil(est[None])[0]), float(np.sum(obs.count_fb)))
+        px = rel = float("nan")
+        if self.detections is not None:
+            uv, conf = self.detections.joints_2d(frame)
+            px, rel = landmark_residual(self.session.rig, joints_world, uv, conf, self.config.init.min_confidence)
+        return assess(ratio, px, rel, self.config.health)
+
+    def reinitialize(self, frame: int, score, meta: dict):
+        """A fresh start on ``frame`` from the detector's joints: (state, info) or None when the
+        frame has no triangulated joints."""
+        from pfmocap.errors import SessionError
+
+        if self.detections is None:
+            return None
+        try:
+            joints = self.detections.joints(frame)
+            pose = self.initializer.refit(meta, joints)
+        except SessionError as exc:
+            log.info("frame %d: no re-initialization (%s)", frame, exc)
+            return None
+        return self.initializer.state(pose, frame, score, joints)
 
     # ----------------------------------------------------------------- per frame
     def observation(self, frame: int):
@@ -177,8 +248,12 @@ class Tracker:
         from pfmocap.tracking.identity import run_identity
 
         rng = (int(self.frames[0]), int(self.frames[-1]) + 1)
-        return {"session": str(Path(self.session.root).resolve()), "frames": list(rng),
-                "identity": run_identity(self.session, rng, self.config.masks)}
+        record = {"session": str(Path(self.session.root).resolve()), "frames": list(rng),
+                  "identity": run_identity(self.session, rng, self.config.masks),
+                  "start": type(self.initializer.source).__name__}
+        if self.size_session is not None:
+            record["size_from"] = str(Path(self.size_session.root).resolve())
+        return record
 
     def _run(self, out: OutputFolder, saved, progress: bool) -> TrackResult:
         from pfmocap._progress import progress_bar
@@ -196,12 +271,16 @@ class Tracker:
             resumed_from = int(todo[0]) if todo else None
             log.info("resuming %s after frame %d (%d frames left)", self.out, saved.frame, len(todo))
         else:
-            start = refine_start(self, self.initializer.body(int(todo[0])), todo)
+            if isinstance(self.initializer.source, DetectedJoints):
+                self.initializer.source.progress = progress
+            start = refine_start(self, self.initializer.body(int(todo[0]), self.size_joints()), todo)
             meta = start.meta
             self._attach_body(start.size)
 
         times = []
         stages = dict.fromkeys(STAGES, 0.0)
+        last_reinit = -10**9
+        hc = self.config.health
         bar = progress_bar(todo, progress, desc="track", unit="frame")
         for frame in bar:
             t0 = time.perf_counter()
@@ -212,20 +291,44 @@ class Tracker:
             else:
                 state, info = self.strategy.step(self._rng(frame), state, score, self.space)
             est = info.estimate
+            evaluations = info.evaluations
+            joints_w = self.body.joints(est[None])[0] @ self.A  # A is orthonormal: X_w = A^T X_m
+            health = self.health(frame, est, joints_w)
+            status = "ok"
+            if health.lost:
+                status = "lost"
+                again = None
+                if hc.reinit and frame - last_reinit >= hc.cooldown:
+                    again = self.reinitialize(frame, score, meta)
+                    last_reinit = frame
+                if again is not None:
+                    est2 = again[1].estimate
+                    evaluations += again[1].evaluations
+                    joints2 = self.body.joints(est2[None])[0] @ self.A
+                    health2 = self.health(frame, est2, joints2)
+                    if health2.badness(hc) < health.badness(hc):
+                        state, info, est, joints_w = again[0], again[1], est2, joints2
+                        log.warning("frame %d: track lost (%s); re-initialized from the frame's landmarks "
+                                    "(%s)", frame, _health_text(health), _health_text(health2))
+                        health, status = health2, "reinit"
+                    else:
+                        log.warning("frame %d: track lost (%s); a re-initialization was not better (%s)",
+                                    frame, _health_text(health), _health_text(health2))
+                else:
+                    log.warning("frame %d: track lost (%s)", frame, _health_text(health))
             score_est = float(primary_errors(score(est[None]))[0])
             self.learn_appearance(frame, est, initial=first)
             dt = time.perf_counter() - t0
             times.append(dt)
             self._account(stages, dt, self.observation(frame), score)
-            joints_w = self.body.joints(est[None])[0] @ self.A  # A is orthonormal: X_w = A^T X_m
             ran = info.plan
             out.append(frame, joints_w, est, self.skeleton.dof_names,
-                       {"seconds": f"{dt:.4f}", "evaluations": ran.evaluations, "particles": ran.particles,
+                       {"seconds": f"{dt:.4f}", "evaluations": evaluations, "particles": ran.particles,
                         "layers": ran.layers, "best_error_px": f"{info.best_error:.1f}",
-                        "estimate_error_px": f"{score_est:.1f}"})
+                        "estimate_error_px": f"{score_est:.1f}", **health.row(status)})
             app = self.source.appearance
             out.write_state(state, frame, meta, None if app is None else app.state())
-            bar.set_postfix(err_px=f"{score_est:.0f}", s_per_frame=f"{dt:.2f}")
+            bar.set_postfix(err_px=f"{score_est:.0f}", s_per_frame=f"{dt:.2f}", status=status)
         bar.close()
 
         table, joints = out.finish(self.skeleton, self.body.size, self.session.fps, self.A)
@@ -256,7 +359,13 @@ class Tracker:
         stages["sampling"] += max(0.0, dt - spent)
 
 
+def _health_text(h: Health) -> str:
+    return f"silhouette ratio {h.silhouette_ratio:.2f}, landmarks {h.landmark_px:.0f} px / {h.landmark_ratio:.3f}"
+
+
 def track(session, out_dir, config: TrackConfig | None = None, frames=None, progress: bool = True,
-          restart: bool = False, init_pose_offset=None) -> TrackResult:
-    """Track ``session`` into ``out_dir`` (resuming a compatible earlier run there)."""
-    return Tracker(session, out_dir, config, frames, init_pose_offset).run(progress, restart)
+          restart: bool = False, init_pose_offset=None, size_session=None) -> TrackResult:
+    """Track ``session`` into ``out_dir`` (resuming a compatible earlier run there); body size
+    from the static trial ``size_session`` when given."""
+    return Tracker(session, out_dir, config, frames, init_pose_offset,
+                   size_session=size_session).run(progress, restart)

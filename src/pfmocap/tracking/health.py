@@ -1,0 +1,108 @@
+"""Per-frame health of a track: is the estimate still on the person?
+
+Two measures, each cheap next to a frame's sampling (:class:`Health`, written to
+diagnostics.csv by the tracker):
+
+- ``silhouette_ratio``: the estimate's silhouette error (XOR of model and foreground, pixels
+  that count) divided by the foreground area ``|F & B|``. About 0.2-0.4 when the model covers the
+  person (masks are never exact); near or above 1 when the model has left the person (the whole
+  foreground is missed and the model adds its own area).
+- ``landmark_ratio``: the median distance between the estimate's joints projected into each
+  camera and the person detector's 2D joints there (confident joints only; not the head,
+  whose detector joint is extrapolated), divided by the person's height in that image (the
+  extent of the detected joints): resolution and distance independent. ``landmark_px``: the same
+  median in pixels. NaN without detections.
+
+:func:`assess` decides *lost* from :class:`pfmocap.tracking.config.HealthConfig`'s thresholds;
+the tracker then re-initializes from that frame's landmarks (see
+:mod:`pfmocap.tracking.tracker`). A keypoint term of the likelihood would use the same 2D joints
+(:meth:`pfmocap.tracking.initialize.DetectedJoints.joints_2d`) as one more error term.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pfmocap.io.joints import JOINT_NAMES
+
+__all__ = ["HEALTH_COLUMNS", "Health", "assess", "landmark_residual", "silhouette_ratio"]
+
+#: diagnostics.csv columns written from a :class:`Health`.
+HEALTH_COLUMNS = ("silhouette_ratio", "landmark_px", "landmark_ratio", "status")
+
+_SKIP = np.array([n == "head" for n in JOINT_NAMES])
+
+
+@dataclass(frozen=True)
+class Health:
+    """One frame's health.
+
+    Attributes
+    ----------
+    silhouette_ratio : float, silhouette error / foreground area
+    landmark_px : float, median 2D joint distance (pixels), NaN without detections
+    landmark_ratio : float, the same relative to the person's image height, NaN without
+    lost : bool, a threshold exceeded
+    """
+
+    silhouette_ratio: float
+    landmark_px: float
+    landmark_ratio: float
+    lost: bool
+
+    def badness(self, config) -> float:
+        """The larger of the two measures relative to their thresholds (> 1: lost)."""
+        a = self.silhouette_ratio / config.max_silhouette_ratio
+        b = self.landmark_ratio / config.max_landmark_ratio if np.isfinite(self.landmark_ratio) else 0.0
+        return float(max(a, b))
+
+    def row(self, status: str) -> dict:
+        """The diagnostics.csv cells of :data:`HEALTH_COLUMNS`."""
+        return {"silhouette_ratio": f"{self.silhouette_ratio:.4f}", "landmark_px": f"{self.landmark_px:.1f}",
+                "landmark_ratio": f"{self.landmark_ratio:.4f}", "status": status}
+
+
+def silhouette_ratio(error: float, foreground_area: float) -> float:
+    """Silhouette error relative to the foreground area (inf when there is no foreground)."""
+    return float(error) / float(foreground_area) if foreground_area > 0 else float("inf")
+
+
+def landmark_residual(rig, joints_world: np.ndarray, uv: np.ndarray, confidence: np.ndarray,
+                      min_confidence: float = 0.5) -> tuple[float, float]:
+    """Median reprojection distance of joints to detected 2D joints, in pixels and relative.
+
+    Parameters
+    ----------
+    rig : CameraRig (C cameras), world frame
+    joints_world : (15, 3) float
+    uv : (C, 15, 2) detected 2D joints (distorted pixels), NaN = not detected
+    confidence : (C, 15) float
+    min_confidence : joints below are not compared
+
+    Returns
+    -------
+    (median pixels, median of pixels / the view's person height); NaN when nothing compares
+    """
+    px, rel = [], []
+    for c, cam in enumerate(rig):
+        ok = (np.asarray(confidence[c]) >= min_confidence) & np.all(np.isfinite(uv[c]), axis=1) & ~_SKIP
+        if ok.sum() < 4:
+            continue
+        proj = cam.project(np.asarray(joints_world, float))
+        d = np.linalg.norm(proj[ok] - uv[c][ok], axis=1)
+        height = float(np.ptp(uv[c][ok, 1]))
+        px.append(d)
+        if height > 0:
+            rel.append(d / height)
+    if not px:
+        return float("nan"), float("nan")
+    return float(np.median(np.concatenate(px))), float(np.median(np.concatenate(rel))) if rel else float("nan")
+
+
+def assess(silhouette: float, landmark_px: float, landmark_ratio: float, config) -> Health:
+    """A :class:`Health` with ``lost`` decided by ``config`` (a HealthConfig)."""
+    lost = silhouette > config.max_silhouette_ratio or (
+        np.isfinite(landmark_ratio) and landmark_ratio > config.max_landmark_ratio)
+    return Health(float(silhouette), float(landmark_px), float(landmark_ratio), bool(lost))

@@ -1,0 +1,296 @@
+"""Automatic start (no init_joints.csv), body size over frames, per-frame health, loss recovery.
+
+The synthetic tests (164 x 123 px cameras: 1 px ~ 2-3 cm) replace the MediaPipe detector by a "detector" that projects the ground-truth
+joints into every camera (``HUMANEVA_JOINTS`` layout) with pixel noise and outliers (a view on
+the wrong person, a left/right exchange), so they test the triangulation, sizing and health
+logic against known joints; the real detector runs in the tests on the shared recording.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pfmocap.body.landmarks import HUMANEVA_JOINTS
+from pfmocap.errors import SessionError
+from pfmocap.evaluate import humaneva_error
+from pfmocap.io.joints import read_joints_csv
+from pfmocap.io.session import load_session
+from pfmocap.tracking import TrackConfig
+from pfmocap.tracking.config import HealthConfig, InitConfig, OutputConfig
+from pfmocap.tracking.frames import world_to_model
+from pfmocap.tracking.health import assess, landmark_residual, silhouette_ratio
+from pfmocap.tracking.initialize import DetectedJoints, InitJointsFile, joints_source, spread_frames
+from pfmocap.tracking.tracker import Tracker
+
+SMALL = {"particles": 120, "layers": 4, "masks": "groundtruth", "init": InitConfig(passes=2),
+         "output": OutputConfig(overlays=False)}
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    from pfmocap.synth import generate, preset
+
+    root = tmp_path_factory.mktemp("autostart") / "s"
+    generate(root, preset("test", scene="lab", motion="walk", frames=6, fps=30.0, seed=3, backgrounds=1))
+    return load_session(root)
+
+
+class FakeDetector:
+    """Ground-truth joints projected into every camera, noisy, with chosen outliers."""
+
+    def __init__(self, session, noise_px=0.3, wrong_view=None, swap_view=None, seen=None, seed=0):
+        self.session = session
+        self.noise_px = noise_px
+        self.wrong_view = wrong_view  # (camera index, frame): the whole view on something else
+        self.swap_view = swap_view  # (camera index, frame): left and right exchanged
+        self.seen = seen  # camera indices that see the subject (default all)
+        self.rng = np.random.default_rng(seed)
+        self.calls = []
+
+    def __call__(self, frames):
+        self.calls.append(list(frames))
+        gt = self.session.groundtruth
+        C = len(self.session.rig)
+        uv = np.full((C, len(frames), 15, 2), np.nan)
+        vis = np.zeros((C, len(frames), 15))
+        for c, cam in enumerate(self.session.rig):
+            if self.seen is not None and c not in self.seen:
+                continue
+            for k, f in enumerate(frames):
+                p = cam.project(gt.positions[int(f)]) + self.rng.normal(0, self.noise_px, (15, 2))
+                if self.wrong_view == (c, int(f)):
+                    p = p + self.rng.choice([-1, 1], 2) * self.rng.uniform(20, 40, 2) + self.rng.normal(0, 8, (15, 2))
+                if self.swap_view == (c, int(f)):
+                    p = p[_SWAP]
+                uv[c, k] = p
+                vis[c, k] = 0.9
+        return uv, vis
+
+
+_SWAP = [0, 1, 2, 6, 7, 8, 3, 4, 5, 12, 13, 14, 9, 10, 11]
+
+
+def detected(session, **kw):
+    return DetectedJoints(session, world_to_model(session.up), detect=FakeDetector(session, **kw),
+                          layout=HUMANEVA_JOINTS)
+
+
+def without_init_joints(session):
+    return dataclasses.replace(session, init_joints=None)
+
+
+# ----------------------------------------------------------------------------- the source
+def test_init_joints_file_wins_when_present(session):
+    A = world_to_model(session.up)
+    assert isinstance(joints_source(session, A, TrackConfig()), InitJointsFile)
+    assert isinstance(joints_source(without_init_joints(session), A, TrackConfig()), DetectedJoints)
+    forced = TrackConfig(init=InitConfig(source="detector"))
+    assert isinstance(joints_source(session, A, forced), DetectedJoints)
+    with pytest.raises(SessionError, match="init_joints.csv"):
+        joints_source(without_init_joints(session), A, TrackConfig(init=InitConfig(source="file"))).joints(0)
+
+
+def test_detected_joints_reject_a_wrong_view_and_repair_a_swap(session):
+    gt = session.groundtruth.positions
+    d = detected(session, wrong_view=(1, 2), swap_view=(0, 3))
+    J = np.stack([d.joints(f) for f in range(6)])  # model frame = world for a z-up session
+    err = np.linalg.norm(J - gt[:6], axis=2)
+    assert np.nanmax(err) < 0.03, err.max(axis=1)  # 0.3 px noise at 164 x 123 px: ~1 cm
+    assert not d.triangulated(2).views[1]  # the view on something else is dropped whole
+    assert d.triangulated(2).views.sum() == len(session.rig) - 1
+    assert len(d._detect.calls) == 1  # one detector pass over all frames
+    uv, conf = d.joints_2d(4)
+    assert uv.shape == (len(session.rig), 15, 2) and conf.shape == (len(session.rig), 15)
+    np.testing.assert_allclose(conf, 0.9)
+
+
+def test_fewer_than_two_cameras_is_an_error_naming_them(session, tmp_path):
+    names = session.camera_names
+    src = detected(session, seen={0})
+    with pytest.raises(SessionError, match=rf"1 camera\(s\) \['{names[0]}'\].*{names[1]}"):
+        Tracker(without_init_joints(session), tmp_path / "o", TrackConfig(**SMALL), joints_source=src).run(
+            progress=False)
+
+
+def test_body_size_from_several_frames(session, tmp_path):
+    src = detected(session, noise_px=0.5)
+    tr = Tracker(without_init_joints(session), tmp_path / "o", TrackConfig(**{**SMALL, "init": InitConfig(
+        passes=2, size_frames=4)}), joints_source=src)
+    J = tr.size_joints()
+    assert J.shape == (4, 15, 3)
+    np.testing.assert_array_equal(spread_frames(np.arange(6), 4), [0, 2, 3, 5])
+    start = tr.initializer.body(0, J)
+    # the subject's true size: its model joints at the true pose are the ground truth
+    from pfmocap.body.sizing import segment_lengths
+
+    gt = session.groundtruth.positions
+    fitted = segment_lengths(_model_joints(tr, start))[0]
+    true = np.median(segment_lengths(gt), axis=0)
+    assert np.abs(fitted - true)[:8].max() < 0.03, (fitted - true).round(3)  # limbs within 3 cm
+
+
+def _model_joints(tr, start):
+    from pfmocap.tracking.scoring import BodyModel
+
+    body = BodyModel.build(tr.skeleton, start.size)
+    return body.joints(start.pose[None])
+
+
+def test_automatic_start_tracks_as_well_as_the_given_joints(session, tmp_path):
+    cfg = TrackConfig(**SMALL)
+    gt = session.groundtruth
+    given = Tracker(session, tmp_path / "file", cfg).run(progress=False)
+    auto_tr = Tracker(without_init_joints(session), tmp_path / "auto", cfg, joints_source=detected(session))
+    auto = auto_tr.run(progress=False)
+    e_file = humaneva_error(given.joints, gt.positions, given.frames, gt.frames).mean
+    e_auto = humaneva_error(auto.joints, gt.positions, auto.frames, gt.frames).mean
+    assert e_auto < e_file + 10.0, (e_auto, e_file)
+    import tomllib
+
+    run = tomllib.loads((tmp_path / "auto" / "run.toml").read_text())
+    assert run["pfmocap"]["start"] == "DetectedJoints"
+    diag = (tmp_path / "auto" / "diagnostics.csv").read_text().splitlines()
+    head = diag[0].split(",")
+    for col in ("silhouette_ratio", "landmark_px", "landmark_ratio", "status"):
+        assert col in head
+    rows = [dict(zip(head, r.split(","))) for r in diag[1:]]
+    assert all(r["status"] == "ok" for r in rows), rows
+    assert all(float(r["landmark_ratio"]) < 0.05 for r in rows), rows
+    assert all(0.0 < float(r["silhouette_ratio"]) < 0.6 for r in rows), rows
+
+
+# ----------------------------------------------------------------------------- health
+def test_landmark_residual_in_pixels_and_relative(session):
+    gt = session.groundtruth.positions[0]
+    C = len(session.rig)
+    uv = np.stack([cam.project(gt) for cam in session.rig])
+    conf = np.ones((C, 15))
+    px, rel = landmark_residual(session.rig, gt, uv, conf)
+    assert px == pytest.approx(0.0, abs=1e-6) and rel == pytest.approx(0.0, abs=1e-9)
+    shifted = uv + np.array([6.0, 8.0])  # 10 px everywhere
+    px, rel = landmark_residual(session.rig, gt, shifted, conf)
+    heights = [np.ptp(u[1:, 1]) for u in uv]  # the head is not compared
+    assert px == pytest.approx(10.0)
+    assert min(10.0 / h for h in heights) - 1e-9 <= rel <= max(10.0 / h for h in heights) + 1e-9
+    px, rel = landmark_residual(session.rig, gt, uv, np.zeros((C, 15)))  # nothing confident
+    assert np.isnan(px) and np.isnan(rel)
+
+
+def test_assess_thresholds():
+    cfg = HealthConfig(max_silhouette_ratio=0.5, max_landmark_ratio=0.1)
+    assert not assess(0.3, 5.0, 0.02, cfg).lost
+    assert assess(0.6, 5.0, 0.02, cfg).lost
+    assert assess(0.3, 50.0, 0.2, cfg).lost
+    assert not assess(0.3, np.nan, np.nan, cfg).lost  # no detections: silhouettes alone
+    assert silhouette_ratio(50, 100) == 0.5 and silhouette_ratio(5, 0) == np.inf
+    assert assess(0.6, 5.0, 0.02, cfg).badness(cfg) == pytest.approx(1.2)
+
+
+class Teleport:
+    """A strategy that moves every particle 1 m away before its ``n``-th step: a lost track."""
+
+    def __init__(self, inner, n):
+        self.inner, self.n, self.calls = inner, n, 0
+
+    def step(self, rng, state, score, space):
+        self.calls += 1
+        if self.calls == self.n:
+            poses = state.poses.copy()
+            poses[:, :3] += (1.0, 0.6, 0.0)
+            state = dataclasses.replace(state, poses=poses)
+        return self.inner.step(rng, state, score, space)
+
+
+def test_a_lost_frame_is_detected_reinitialized_and_marked(session, tmp_path):
+    cfg = TrackConfig(**SMALL)
+    tr = Tracker(without_init_joints(session), tmp_path / "o", cfg, joints_source=detected(session))
+    tr.strategy = Teleport(tr.strategy, 3)  # frames 1, 2, 3: the third loop step is frame 3
+    res = tr.run(progress=False)
+    head, *rows = (tmp_path / "o" / "diagnostics.csv").read_text().splitlines()
+    rows = {int(r.split(",")[0]): dict(zip(head.split(","), r.split(","))) for r in rows}
+    assert rows[3]["status"] == "reinit", rows[3]
+    assert [rows[f]["status"] for f in (0, 1, 2, 4, 5)] == ["ok"] * 5
+    assert int(rows[3]["evaluations"]) > int(rows[2]["evaluations"])  # the extra passes are counted
+    gt = session.groundtruth.positions
+    pelvis = np.linalg.norm(res.joints[:, 0] - gt[res.frames, 0], axis=1)
+    assert pelvis.max() < 0.1, pelvis  # recovered on the lost frame itself
+    # without re-initialization the same frame is only marked lost
+    off = TrackConfig(**{**SMALL, "health": HealthConfig(reinit=False)})
+    tr = Tracker(without_init_joints(session), tmp_path / "n", off, joints_source=detected(session))
+    tr.strategy = Teleport(tr.strategy, 3)
+    tr.run(progress=False)
+    j = read_joints_csv(tmp_path / "n" / "joints.csv")
+    assert np.linalg.norm(j.positions[3, 0] - gt[3, 0]) > 0.3
+    head, *rows = (tmp_path / "n" / "diagnostics.csv").read_text().splitlines()
+    assert rows[3].split(",")[head.split(",").index("status")] == "lost"
+
+
+# ----------------------------------------------------------------------------- the real recording
+@pytest.fixture(scope="module")
+def demo_sessions(tmp_path_factory):
+    """The Pose2Sim demo imported (videos linked): {"balancing": Session, "static": Session}."""
+    from conftest import shared_path
+
+    from pfmocap.io.pose2sim import import_pose2sim
+
+    demo = shared_path("pose2sim_demo")
+    out = import_pose2sim(demo, tmp_path_factory.mktemp("demo") / "sessions")
+    return {p.name: load_session(p) for p in out}
+
+
+def _reference(name):
+    from conftest import shared_path
+
+    from pfmocap.io.trc import read_trc_joints
+
+    return read_trc_joints(shared_path("pose2sim_demo", "reference", f"{name}_pose2sim_keypoints.trc"))
+
+
+def test_real_recording_automatic_joints(demo_sessions):
+    """MediaPipe in 4 cameras, triangulated: Pose2Sim's own triangulation (another detector,
+    1-3 cm noise) within a few cm on the first frames."""
+    from pfmocap.io.joints import JOINT_NAMES
+
+    s = demo_sessions["balancing"]
+    ref = _reference("balancing")
+    d = DetectedJoints(s, world_to_model(s.up), frames=[0, 1])
+    same = [j for j, n in enumerate(JOINT_NAMES) if n not in ("head", "thorax", "pelvis", "l_hip", "r_hip")]
+    for f in (0, 1):
+        tri = d.triangulated(f)
+        assert tri.views.sum() >= 3, tri.views
+        err = np.linalg.norm(d.joints(f)[same] - ref.positions[f, same], axis=1)  # z-up: model = world
+        assert np.median(err) < 0.06 and err.max() < 0.15, (f, err.round(3))
+
+
+def test_real_recording_size_from_the_static_trial(demo_sessions, tmp_path):
+    """The T-pose trial's limb lengths agree with Pose2Sim's triangulation of it."""
+    from pfmocap.body.sizing import estimate_size, segment_lengths
+    from pfmocap.body.skeleton import make_skeleton
+
+    static = demo_sessions["static"]
+    d = DetectedJoints(static, world_to_model(static.up), frames=[0, 5, 10])
+    est = estimate_size(make_skeleton("reduced"), d.joints_many([0, 5, 10]))
+    ref = np.nanmedian(segment_lengths(_reference("static").positions), axis=0)
+    limbs = np.abs(est.model_lengths - ref)[:8]  # thighs, shanks, upper arms, forearms
+    assert limbs.max() < 0.04, limbs.round(3)
+    assert 1.55 < est.size.height < 1.85
+
+
+def test_eval_reads_a_pose2sim_trc(tmp_path):
+    from conftest import shared_path
+
+    from pfmocap.evaluate import evaluate_files
+    from pfmocap.io.joints import write_joints_csv
+
+    trc = shared_path("pose2sim_demo", "reference", "balancing_pose2sim_keypoints.trc")
+    ref = _reference("balancing")
+    assert ref.positions.shape == (100, 15, 3) and ref.frames[0] == 0
+    moved = ref.positions + np.array([0.03, 0.0, 0.04])  # 50 mm everywhere
+    write_joints_csv(tmp_path / "joints.csv", ref.frames, moved)
+    res = evaluate_files(tmp_path, trc)
+    assert res.mean == pytest.approx(50.0, abs=1e-3) and res.offset_corrected == pytest.approx(0.0, abs=1e-3)
+    bad = tmp_path / "bad.trc"
+    bad.write_text(trc.read_text().replace("RHip", "Hip_R"))
+    with pytest.raises(SessionError, match="Pose2Sim"):
+        evaluate_files(tmp_path, bad)
