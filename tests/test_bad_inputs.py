@@ -229,7 +229,7 @@ SESSION_CASES = [
      "groundtruth/joints.csv: the joints of frame"),
     ("init-joints-all-empty", lambda s: _init_known(s, 0), "has 0 known joint(s)"),
     ("init-joints-3-known", lambda s: _init_known(s, 3), "has 3 known joint(s)"),
-    ("init-joints-missing", lambda s: (s / "init_joints.csv").unlink(), "no init_joints.csv"),
+    # no init_joints.csv is not a breakage: the automatic start (tests/test_tracking_autostart.py)
     ("init-joints-bad-header", lambda s: _edit(s / "init_joints.csv", "pelvis_x", "hip_x"), "line 1: bad header"),
     ("init-joints-not-utf8", lambda s: (s / "init_joints.csv").write_bytes(NOT_UTF8), "init_joints.csv: cannot read"),
     ("init-joints-residual", _init_shuffled, "median joint residual"),

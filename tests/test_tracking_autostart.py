@@ -294,3 +294,25 @@ def test_eval_reads_a_pose2sim_trc(tmp_path):
     bad.write_text(trc.read_text().replace("RHip", "Hip_R"))
     with pytest.raises(SessionError, match="Pose2Sim"):
         evaluate_files(tmp_path, bad)
+
+
+def test_preflight_without_init_joints(session):
+    """No init_joints.csv: the automatic start needs the subject in >= 2 cameras (named), and
+    ``init.source = "file"`` refuses as before."""
+    from pfmocap.tracking import preflight as pf
+
+    bare = without_init_joints(session)
+    with pytest.raises(SessionError, match="no init_joints.csv"):
+        pf.preflight(bare, TrackConfig(init=InitConfig(source="file")), foreground=False)
+
+    def fake_views(s, config, frame):
+        return detected(s, seen={2}).triangulated(frame)
+
+    orig = pf.automatic_start_views
+    try:
+        pf.automatic_start_views = fake_views
+        with pytest.raises(SessionError, match=r"automatic start failed: frame 0: the subject is detected in "
+                                               rf"1 camera\(s\) \['{session.camera_names[2]}'\]"):
+            pf.preflight(bare, TrackConfig(), foreground=False)
+    finally:
+        pf.automatic_start_views = orig
