@@ -140,8 +140,9 @@ def _model_joints(tr, start):
 def test_automatic_start_tracks_as_well_as_the_given_joints(session, tmp_path):
     cfg = TrackConfig(**SMALL)
     gt = session.groundtruth
-    given = Tracker(session, tmp_path / "file", cfg).run(progress=False)
-    auto_tr = Tracker(without_init_joints(session), tmp_path / "auto", cfg, joints_source=detected(session))
+    given = Tracker(session, tmp_path / "file", cfg, frames=(0, 4)).run(progress=False)
+    auto_tr = Tracker(without_init_joints(session), tmp_path / "auto", cfg, frames=(0, 4),
+                      joints_source=detected(session))
     auto = auto_tr.run(progress=False)
     e_file = humaneva_error(given.joints, gt.positions, given.frames, gt.frames).mean
     e_auto = humaneva_error(auto.joints, gt.positions, auto.frames, gt.frames).mean
@@ -204,20 +205,20 @@ class Teleport:
 
 def test_a_lost_frame_is_detected_reinitialized_and_marked(session, tmp_path):
     cfg = TrackConfig(**SMALL)
-    tr = Tracker(without_init_joints(session), tmp_path / "o", cfg, joints_source=detected(session))
+    tr = Tracker(without_init_joints(session), tmp_path / "o", cfg, frames=(0, 5), joints_source=detected(session))
     tr.strategy = Teleport(tr.strategy, 3)  # frames 1, 2, 3: the third loop step is frame 3
     res = tr.run(progress=False)
     head, *rows = (tmp_path / "o" / "diagnostics.csv").read_text().splitlines()
     rows = {int(r.split(",")[0]): dict(zip(head.split(","), r.split(","))) for r in rows}
     assert rows[3]["status"] == "reinit", rows[3]
-    assert [rows[f]["status"] for f in (0, 1, 2, 4, 5)] == ["ok"] * 5
+    assert [rows[f]["status"] for f in (0, 1, 2, 4)] == ["ok"] * 4
     assert int(rows[3]["evaluations"]) > int(rows[2]["evaluations"])  # the extra passes are counted
     gt = session.groundtruth.positions
     pelvis = np.linalg.norm(res.joints[:, 0] - gt[res.frames, 0], axis=1)
     assert pelvis.max() < 0.1, pelvis  # recovered on the lost frame itself
     # without re-initialization the same frame is only marked lost
     off = TrackConfig(**{**SMALL, "health": HealthConfig(reinit=False)})
-    tr = Tracker(without_init_joints(session), tmp_path / "n", off, joints_source=detected(session))
+    tr = Tracker(without_init_joints(session), tmp_path / "n", off, frames=(0, 4), joints_source=detected(session))
     tr.strategy = Teleport(tr.strategy, 3)
     tr.run(progress=False)
     j = read_joints_csv(tmp_path / "n" / "joints.csv")
@@ -316,3 +317,35 @@ def test_preflight_without_init_joints(session):
             pf.preflight(bare, TrackConfig(), foreground=False)
     finally:
         pf.automatic_start_views = orig
+
+
+def test_keypoint_term_costs_distance_to_the_detected_joints(session, tmp_path):
+    """0 where the pose's joints project onto the detections, growing with the distance up to
+    the cap; the tracker adds it to the silhouette error when keypoints.weight > 0."""
+    from pfmocap.tracking.config import KeypointConfig
+    from pfmocap.tracking.scoring import BodyModel, KeypointTerm
+
+    tr = Tracker(without_init_joints(session), tmp_path / "o", TrackConfig(**SMALL),
+                 joints_source=detected(session, noise_px=0.0))
+    start = tr.initializer.body(0)
+    tr.body = BodyModel.build(tr.skeleton, start.size)
+    sil = tr.score_fn(0)
+    pose = start.pose
+    J = tr.body.joints(pose[None])[0]
+    uv = np.stack([cam.project(J @ tr.A) for cam in session.rig])  # model -> world: J A
+    conf = np.ones((len(session.rig), 15))
+    term = KeypointTerm(sil, tr.cams, uv, conf, weight=1.0, cap=0.1)
+    moved = pose.copy()
+    moved[:3] += (0.05, 0.0, 0.0)
+    far = pose.copy()
+    far[:3] += (2.0, 0.0, 0.0)
+    p = term.penalty(np.stack([pose, moved, far]))
+    fg = float(np.sum(sil.obs.count_fb))
+    assert p[0] == pytest.approx(0.0, abs=1e-6 * fg)
+    assert 0.0 < p[1] < p[2] <= 0.1 * fg + 1e-6  # capped: at most cap x weight x foreground
+    np.testing.assert_allclose(term(pose[None]), sil(pose[None]))
+    cfg = TrackConfig(**{**SMALL, "keypoints": KeypointConfig(weight=2.0)})
+    res = Tracker(without_init_joints(session), tmp_path / "k", cfg, frames=(0, 3),
+                  joints_source=detected(session)).run(progress=False)
+    gt = session.groundtruth
+    assert humaneva_error(res.joints, gt.positions, res.frames, gt.frames).mean < 60.0

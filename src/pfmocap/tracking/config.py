@@ -158,6 +158,24 @@ class SizeConfig:
 
 
 @dataclass(frozen=True)
+class KeypointConfig:
+    """The keypoint term of the likelihood (:class:`pfmocap.tracking.scoring.KeypointTerm`).
+
+    ``weight``: cost of the mean 2D joint distance (relative to the person's image height) as
+    a multiple of the foreground area (0: silhouettes alone). ``cap``: per-joint distance cap
+    (relative), what a wrong detection can cost at most. Needs the person detector (the
+    automatic start, or ``health.landmarks = "on"``).
+    """
+
+    weight: float = 0.0
+    cap: float = 0.1
+
+    def __post_init__(self):
+        if self.weight < 0 or not self.cap > 0:
+            raise ConfigError("keypoints: weight >= 0 and cap > 0")
+
+
+@dataclass(frozen=True)
 class OutputConfig:
     """What the tracker writes beside joints.csv / pose.csv / motion.bvh / run.toml.
 
@@ -249,6 +267,7 @@ class TrackConfig:
     init: InitConfig = field(default_factory=InitConfig)
     size: SizeConfig = field(default_factory=SizeConfig)
     health: HealthConfig = field(default_factory=HealthConfig)
+    keypoints: KeypointConfig = field(default_factory=KeypointConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     sir: SirConfig = field(default_factory=lambda: TRACKER_SIR)
     apf: ApfConfig = field(default_factory=ApfConfig)

@@ -65,6 +65,7 @@ class ObservationSource:
             raise SessionError("masks = 'groundtruth' but the session has no groundtruth/masks",
                                session.root)
         self.segmenter = Segmenter(session, segment or SegmentConfig()) if masks == "segment" else None
+        self.detections = None  # a DetectedJoints (set by the tracker): the keypoints of a frame
         sizes = np.array([session.image_size(c) for c in session.camera_names])
         regions = [(r.camera, r.polygon) for r in session.occluders]
         self.blocking = BlockingLayer.static(session.camera_names, sizes, regions)
@@ -187,6 +188,13 @@ class FrameObservation:
             obs.bits  # noqa: B018  (the bit rows, once per frame and scale)
             self.seconds["prepare"] += time.perf_counter() - t0
         return obs
+
+    @property
+    def keypoints(self):
+        """The detector's 2D joints of the frame, ``(uv (C, 15, 2), confidence (C, 15))``, or
+        None without a detector (the keypoint term of the likelihood)."""
+        det = self.source.detections
+        return None if det is None else det.joints_2d(self.frame)
 
     @property
     def images(self) -> list:

@@ -362,8 +362,75 @@ class AppearanceScore:
         return out
 
 
+class KeypointTerm:
+    """``score_fn`` with a keypoint term: silhouette error + distance to the detector's 2D joints.
+
+    The same 2D joints as the health measure (:meth:`pfmocap.tracking.initialize.DetectedJoints.
+    joints_2d`): each pose's 15 joints are projected into every camera; per camera and
+    confident joint (not the head, whose detector joint is extrapolated) the distance divided by
+    the person's height in that image, truncated at ``cap`` (a wrong detection costs at most
+    that), averaged; the mean costs ``weight`` x |F & B| (the frame's foreground pixels that
+    count), so it is in the silhouette error's unit. ``weight = 0`` is the silhouettes alone.
+
+    Parameters
+    ----------
+    score : SilhouetteScore
+    cams : CameraArrays, model frame
+    uv : (C, 15, 2) detected joints (pixels), conf : (C, 15) their confidence
+    weight, cap, min_confidence : float
+    """
+
+    def __init__(self, score: SilhouetteScore, cams: CameraArrays, uv: np.ndarray, conf: np.ndarray,
+                 weight: float, cap: float = 0.1, min_confidence: float = 0.5):
+        from pfmocap.io.joints import JOINT_NAMES
+
+        self.score = score
+        self.body = score.body
+        self.obs = score.obs
+        self.cams = cams
+        uv = check_array("uv", uv, (cams.n, 15, 2), "f")
+        conf = check_array("conf", conf, (cams.n, 15), "f")
+        ok = (conf >= min_confidence) & np.all(np.isfinite(uv), axis=2)
+        ok &= np.array([n != "head" for n in JOINT_NAMES])[None]
+        h = np.array([np.ptp(uv[c, ok[c], 1]) if ok[c].sum() >= 4 else 0.0 for c in range(cams.n)])
+        ok &= (h > 0)[:, None]
+        self.ok = ok
+        self.uv = np.where(ok[..., None], uv, 0.0)
+        self.inv_h = np.where(h > 0, 1.0 / np.maximum(h, 1e-9), 0.0)
+        self.cap = float(cap)
+        self.px = float(weight) * float(np.sum(score.obs.count_fb))
+
+    def penalty(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P,) keypoint cost in pixels."""
+        from pfmocap.render.project import project_points
+
+        if not self.ok.any():
+            return np.zeros(len(poses))
+        J = self.body.joints(poses)
+        proj, _ = project_points(J, self.cams)  # (P, C, 15, 2)
+        d = np.linalg.norm(proj - self.uv[None], axis=3) * self.inv_h[None, :, None]
+        d = np.minimum(np.nan_to_num(d, nan=self.cap), self.cap)
+        return self.px * (d * self.ok[None]).sum(axis=(1, 2)) / self.ok.sum()
+
+    accepts_moving = True
+
+    @property
+    def seconds(self) -> dict:
+        """The silhouette score's stage seconds (``fk``, ``render``)."""
+        return self.score.seconds
+
+    def observation_for(self, moving):
+        return self.score.observation_for(moving)
+
+    def __call__(self, poses: np.ndarray, moving=None) -> np.ndarray:
+        """(P, D) poses -> (P,) float errors (pixels; ``moving``: the sampler's hint, passed on;
+        on a coarse observation the term is scaled like its pixel counts)."""
+        s = self.score.observation_for(moving).scale / self.score.obs.scale
+        return self.score(poses, moving) + self.penalty(poses) / (s * s)
+
+
 def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
-               config: TrackConfig) -> SilhouetteScore | AppearanceScore:
+               config: TrackConfig):
     """The score of one frame: ``score_fn(poses (P, D)) -> errors (P,)`` (the tracker's likelihood).
 
     With an appearance layer (``config.observation`` ``appearance`` or ``full``) and a learned
@@ -378,7 +445,10 @@ def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
     obs : FrameObservation, the frame's observation (built once per frame)
     config : TrackConfig (``chunk``, ``likelihood``, ``appearance``; ``engine``: incremental
         rendering, the coarse torso layers at ``engine.torso_scale``, the device — the
-        silhouette score only: the two-term appearance score renders every pose in full)
+        silhouette score only: the two-term appearance score renders every pose in full); ``keypoints``)
+
+    With ``keypoints.weight > 0`` and the frame's detector joints (``obs.keypoints``), the
+    silhouette error gets the keypoint term (:class:`KeypointTerm`; not with the appearance score).
     """
     near = config.likelihood.near
     frame = obs.appearance
@@ -387,8 +457,14 @@ def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
         return AppearanceScore(body, cams, frame, a.alpha, a.beta, config.chunk, near=near)
     eng = config.engine
     coarse = obs.silhouette_at(eng.torso_scale) if eng.torso_scale > config.likelihood.scale else None
-    return SilhouetteScore(body, cams, obs.silhouette, config.chunk, near=near,
-                           engine=eng, coarse_obs=coarse, torso_dofs=torso_dofs(body.skeleton))
+    sil = SilhouetteScore(body, cams, obs.silhouette, config.chunk, near=near,
+                          engine=eng, coarse_obs=coarse, torso_dofs=torso_dofs(body.skeleton))
+    kp = config.keypoints
+    if kp.weight > 0:
+        found = obs.keypoints
+        if found is not None:
+            return KeypointTerm(sil, cams, found[0], found[1], kp.weight, kp.cap, config.init.min_confidence)
+    return sil
 
 
 #: ``factory(body, cams, obs, config) -> score_fn``: what ``Tracker(score_factory=...)`` accepts.

@@ -140,6 +140,7 @@ class Tracker:
                                        session.subject, init_pose_offset)
         self.size_session = size_session
         self.detections = self._detections(source)
+        self.source.detections = self.detections
         self.body: BodyModel | None = None
 
     def _detections(self, source) -> DetectedJoints | None:
@@ -149,7 +150,7 @@ class Tracker:
             return None
         if isinstance(source, DetectedJoints):
             return source
-        if mode == "on":
+        if mode == "on" or self.config.keypoints.weight > 0:
             cfg = self.config
             return DetectedJoints(self.session, self.A, frames=self.frames,
                                   person=getattr(cfg.segment, "person", None),
