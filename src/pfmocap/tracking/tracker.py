@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from pfmocap.body.skeleton import make_skeleton
-from pfmocap.errors import ConfigError
+from pfmocap.errors import ConfigError, SessionError
 from pfmocap.sampling.state import SearchSpace, primary_errors
 from pfmocap.tracking.appearance import AppearanceLayer, uses_appearance
 from pfmocap.tracking.config import TrackConfig
@@ -187,8 +187,6 @@ class Tracker:
     def reinitialize(self, frame: int, score, meta: dict):
         """A fresh start on ``frame`` from the detector's joints: (state, info) or None when the
         frame has no triangulated joints."""
-        from pfmocap.errors import SessionError
-
         if self.detections is None:
             return None
         try:
@@ -274,7 +272,14 @@ class Tracker:
         else:
             if isinstance(self.initializer.source, DetectedJoints):
                 self.initializer.source.progress = progress
-            start = refine_start(self, self.initializer.body(int(todo[0]), self.size_joints()), todo)
+            try:
+                start = self.initializer.body(int(todo[0]), self.size_joints())
+            except SessionError as exc:
+                if isinstance(self.initializer.source, DetectedJoints) and self.session.init_joints is None:
+                    raise SessionError(f"no init_joints.csv and the automatic start failed: {exc}",
+                                       self.session.root) from exc
+                raise
+            start = refine_start(self, start, todo)
             meta = start.meta
             self._attach_body(start.size)
 
