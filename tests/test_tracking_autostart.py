@@ -274,7 +274,8 @@ def test_real_recording_size_from_the_static_trial(demo_sessions, tmp_path):
     est = estimate_size(make_skeleton("reduced"), d.joints_many([0, 5, 10]))
     ref = np.nanmedian(segment_lengths(_reference("static").positions), axis=0)
     limbs = np.abs(est.model_lengths - ref)[:8]  # thighs, shanks, upper arms, forearms
-    assert limbs.max() < 0.04, limbs.round(3)
+    # another detector's joint definitions (wrists, hips) differ by a few cm from MediaPipe's
+    assert limbs.max() < 0.05, limbs.round(3)
     assert 1.55 < est.size.height < 1.85
 
 
