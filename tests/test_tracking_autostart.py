@@ -23,7 +23,7 @@ from pfmocap.tracking.health import assess, landmark_residual, silhouette_ratio
 from pfmocap.tracking.initialize import DetectedJoints, InitJointsFile, joints_source, spread_frames
 from pfmocap.tracking.tracker import Tracker
 
-SMALL = {"particles": 120, "layers": 4, "masks": "groundtruth", "init": InitConfig(passes=2),
+SMALL = {"budget": 480, "masks": "groundtruth", "init": InitConfig(passes=2),
          "output": OutputConfig(overlays=False)}
 
 
