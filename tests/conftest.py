@@ -74,3 +74,24 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip(f"shared data folder {SHARED_DATA} is absent")
     return SHARED_DATA.resolve()
+
+
+def run_cli(*args, **kw):
+    """Run ``pfmocap ARGS`` in-process (click's CliRunner); arguments are str()-ed."""
+    from click.testing import CliRunner
+
+    from pfmocap.cli import main
+
+    return CliRunner().invoke(main, [str(a) for a in args], **kw)
+
+
+def expect(res, code: int, *snippets: str) -> str:
+    """Exit ``code``, every snippet in the output, no traceback, no escaped exception."""
+    out = res.output
+    assert res.exit_code == code, f"exit {res.exit_code}, expected {code}:\n{out}"
+    for s in snippets:
+        assert s in out, f"{s!r} not in:\n{out}"
+    assert "Traceback" not in out
+    assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
+    return out
+

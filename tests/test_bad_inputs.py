@@ -15,26 +15,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from click.testing import CliRunner
-
-from pfmocap.cli import main
+from conftest import expect
+from conftest import run_cli as run
 
 NOT_UTF8 = b"# \xff\xfe not utf-8\n"
 
 
-def run(*args, **kw):
-    return CliRunner().invoke(main, [str(a) for a in args], **kw)
-
-
-def expect(res, code: int, *snippets: str):
-    """Exit ``code``, every snippet in the output, no traceback, no escaped exception."""
-    out = res.output
-    assert res.exit_code == code, f"exit {res.exit_code}, expected {code}:\n{out}"
-    for s in snippets:
-        assert s in out, f"{s!r} not in:\n{out}"
-    assert "Traceback" not in out
-    assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
-    return out
 
 
 # ---- the session ---------------------------------------------------------------------------

@@ -19,9 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-
-from pfmocap.cli import main
+from conftest import expect
+from conftest import run_cli as run
 
 FAST = """strategy = "sir"
 budget = 60
@@ -37,18 +36,6 @@ overlays = false
 SAME = ("joints.csv", "pose.csv", "motion.bvh", "joints.trc", "run.toml", "state.npz")
 
 
-def run(*args):
-    return CliRunner().invoke(main, [str(a) for a in args])
-
-
-def expect(res, code: int, *snippets: str) -> str:
-    out = res.output
-    assert res.exit_code == code, f"exit {res.exit_code}, expected {code}:\n{out}"
-    for s in snippets:
-        assert s in out, f"{s!r} not in:\n{out}"
-    assert "Traceback" not in out
-    assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
-    return out
 
 
 def snapshot(out: Path) -> dict[str, bytes]:
