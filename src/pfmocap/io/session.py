@@ -679,7 +679,7 @@ def load_session(path: str | Path, cache_dir: str | Path | None = None) -> Sessi
         root, "occluders.toml", lambda p: _read_occluders(p, names, problems), (), problems,
         "no blocking layer (every pixel counts)")
     init_joints = _read_optional(root, "init_joints.csv", joints, None, problems,
-                                 "pfmocap track needs it to start (approximate joints of the first frame)")
+                                 "pfmocap track starts from the person detector's triangulated landmarks")
     subject: dict = _read_optional(root, "subject.toml", lambda p: _read_subject(p, problems), {},
                                    problems, "body size from default proportions")
     groundtruth = _read_optional(root, "groundtruth/joints.csv", joints, None, problems,
