@@ -206,7 +206,7 @@ def _session_from_demo(tmp_path, n_frames, cams=("cam01", "cam03")):
         c = rig[f"cam_{cam[-2:]}"]
         out.append(c.replace(name=cam, size=(imgs[0].shape[1], imgs[0].shape[0])))
     write_calibration_toml(root / "calibration.toml", CameraRig(tuple(out)))
-    assert cv2.imread(str(root / "frames" / cams[0] / "000000.png")).shape == imgs[0].shape
+    assert cv2.imread(str(root / "frames" / cams[-1] / "000000.png")).shape == imgs[0].shape  # imgs: the last camera's
     return load_session(root)
 
 

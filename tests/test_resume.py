@@ -250,7 +250,13 @@ def test_an_interrupted_run_resumes_byte_identically(base, tmp_path, sig, code):
         out = tmp_path / f"o{attempt}"
         cmd = [sys.executable, "-m", "pfmocap", "track", str(base["s1"]), "-o", str(out), "--config",
                str(base["cfg"]), "--no-progress"]
-        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # SIGINT as Ctrl-C delivers it: a child inherits an ignored SIGINT (a test before this one,
+        # e.g. Ray's, may leave it ignored in pytest), and Python then installs no handler.
+        held = signal.signal(signal.SIGINT, signal.default_int_handler)  # exec resets a handler, not an ignore
+        try:
+            proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        finally:
+            signal.signal(signal.SIGINT, held)
         deadline = time.monotonic() + 300
         while _rows(out / "joints.csv") < 2 and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.005)
