@@ -14,9 +14,9 @@ from pfmocap.render._geometry import canonical, edge_slope, edge_x, pixel_span, 
 from pfmocap.render.project import DEFAULT_NEAR, as_camera_arrays, check_part_ranges, project_mesh
 
 
-def _fill_polygon_edges(mask: np.ndarray, pts: np.ndarray) -> None:
-    """OR into ``mask (H, W)`` the closed convex polygon / triangle with vertices ``pts (n, 2)``."""
-    H, W = mask.shape
+def polygon_row_spans(pts: np.ndarray, H: int, W: int):
+    """Yield ``(row, first, last)`` pixel spans (first <= last) of the closed convex polygon /
+    triangle with vertices ``pts (n, 2)`` in an ``H x W`` image, by the coverage rule above."""
     n = len(pts)
     ys = pts[:, 1]
     r0, r1 = row_range(float(ys.min()), float(ys.max()), H)
@@ -40,7 +40,14 @@ def _fill_polygon_edges(mask: np.ndarray, pts: np.ndarray) -> None:
         if xl <= xr:
             a, b = pixel_span(xl, xr, W)
             if a <= b:
-                mask[r, a:b + 1] = True
+                yield r, a, b
+
+
+def _fill_polygon_edges(mask: np.ndarray, pts: np.ndarray) -> None:
+    """OR into ``mask (H, W)`` the closed convex polygon / triangle with vertices ``pts (n, 2)``."""
+    H, W = mask.shape
+    for r, a, b in polygon_row_spans(pts, H, W):
+        mask[r, a:b + 1] = True
 
 
 def rasterize_triangles(uv, triangles, size) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 from pfmocap.errors import ShapeError, check_array
 from pfmocap.render import _geometry as g
 from pfmocap.render.project import DEFAULT_NEAR, as_camera_arrays, check_part_ranges, project_mesh
-from pfmocap.render.reference import triangle_parts
+from pfmocap.render.reference import polygon_row_spans, triangle_parts
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,24 +108,8 @@ def render_triangle_ids_reference(world_vertices, part_ranges, triangles, cams,
             area2 = g.triangle_area2(pu[0], pv[0], pu[1], pv[1], pu[2], pv[2])
             if not (area2 > 0.0 or area2 < 0.0):
                 continue
-            r0, r1 = g.row_range(min(pv), max(pv), H)
-            edges = [g.canonical(pu[i], pv[i], pu[(i + 1) % 3], pv[(i + 1) % 3]) for i in range(3)]
-            slopes = [g.edge_slope(*e) if e[1] != e[3] else 0.0 for e in edges]
-            for r in range(r0, r1 + 1):
+            for r, pa, pb in polygon_row_spans(np.array([pu, pv]).T, H, W):
                 y = float(r)
-                xl, xr = np.inf, -np.inf
-                for (ax, ay, bx, by), kk in zip(edges, slopes):
-                    if ay <= y <= by:
-                        if y == ay:
-                            xl, xr = min(xl, ax), max(xr, ax)
-                        if y == by:
-                            xl, xr = min(xl, bx), max(xr, bx)
-                        if y != ay and y != by:
-                            x = g.edge_x(ax, ay, bx, by, kk, y)
-                            xl, xr = min(xl, x), max(xr, x)
-                if not xl <= xr:
-                    continue
-                pa, pb = g.pixel_span(xl, xr, W)
                 for x in range(pa, pb + 1):
                     d = g.inverse_depth(pu[0], pv[0], float(iz[a]), pu[1], pv[1], float(iz[b]),
                                         pu[2], pv[2], float(iz[cc]), area2, float(x), y)
