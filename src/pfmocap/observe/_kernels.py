@@ -111,6 +111,21 @@ def _count_bits(rmin, rmax, bits, rowbits, wlo, whi):
     return pb, pfb
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def part_row_extents(ux, uy, z, s, e, near, tri, t0, t1, edges, et0, et1, eflip, edir, e0, e1, H, sign, prod, ext):
+    """Rows (r0, r1) of part vertices ``s:e``'s fold-edge spans (extents into ``ext``); (H, -1),
+    i.e. nothing, when a vertex is not in front of the near plane."""
+    ymin = np.inf
+    ymax = -np.inf
+    for v in range(s, e):
+        if not (z[v] > near):
+            return H, -1
+        yv = uy[v]
+        ymin = min(ymin, yv)
+        ymax = max(ymax, yv)
+    return fold_edge_extents(ux, uy, tri, t0, t1, edges, et0, et1, eflip, edir, e0, e1, ymin, ymax, H, sign, prod, ext)
+
+
 @njit(cache=True, error_model="numpy")
 def _one_render_edges(xyz, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
                       K, dist, R, t, W, H, near, bits, uvz, sign, prod, ext, rowbits, wlo, whi):
@@ -127,20 +142,8 @@ def _one_render_edges(xyz, part_ranges, tri, part_tris, edges, et0, et1, eflip, 
         e = part_ranges[q, 1]
         if e <= s:
             continue
-        ok = True
-        ymin = np.inf
-        ymax = -np.inf
-        for v in range(s, e):
-            if not (z[v] > near):
-                ok = False
-                break
-            yv = uy[v]
-            ymin = min(ymin, yv)
-            ymax = max(ymax, yv)
-        if not ok:
-            continue
-        r0, r1 = fold_edge_extents(ux, uy, tri, part_tris[q, 0], part_tris[q, 1], edges, et0, et1, eflip, edir,
-                                   part_edges[q, 0], part_edges[q, 1], ymin, ymax, H, sign, prod, ext)
+        r0, r1 = part_row_extents(ux, uy, z, s, e, near, tri, part_tris[q, 0], part_tris[q, 1], edges, et0, et1,
+                                  eflip, edir, part_edges[q, 0], part_edges[q, 1], H, sign, prod, ext)
         if r0 <= r1:
             _or_extents(r0, r1, ext, W, rowbits, wlo, whi)
             rmin = min(rmin, r0)
@@ -405,20 +408,8 @@ def _render_parts_into(xyz, parts, part_ranges, tri, part_tris, edges, et0, et1,
         if e <= s:
             continue
         project_into(xyz[0, s:e], xyz[1, s:e], xyz[2, s:e], K, dist, R, t, ux[s:e], uy[s:e], z[s:e])
-        ok = True
-        ymin = np.inf
-        ymax = -np.inf
-        for v in range(s, e):
-            if not (z[v] > near):
-                ok = False
-                break
-            yv = uy[v]
-            ymin = min(ymin, yv)
-            ymax = max(ymax, yv)
-        if not ok:
-            continue
-        r0, r1 = fold_edge_extents(ux, uy, tri, part_tris[q, 0], part_tris[q, 1], edges, et0, et1, eflip, edir,
-                                   part_edges[q, 0], part_edges[q, 1], ymin, ymax, H, sign, prod, ext)
+        r0, r1 = part_row_extents(ux, uy, z, s, e, near, tri, part_tris[q, 0], part_tris[q, 1], edges, et0, et1,
+                                  eflip, edir, part_edges[q, 0], part_edges[q, 1], H, sign, prod, ext)
         if r0 <= r1:
             _or_extents(r0, r1, ext, W, rowbits, wlo, whi)
             rmin = min(rmin, r0)

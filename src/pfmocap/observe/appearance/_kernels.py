@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from pfmocap.observe._kernels import popcount
-from pfmocap.render._kernels import _pixel_span, fold_edge_extents, project_into, split_xyz
+from pfmocap.observe._kernels import part_row_extents, popcount
+from pfmocap.render._kernels import _pixel_span, project_into, split_xyz
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -128,20 +128,8 @@ def _one_render(xyz, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, 
         e = part_ranges[q, 1]
         if e <= s:
             continue
-        ok = True
-        ymin = np.inf
-        ymax = -np.inf
-        for v in range(s, e):
-            if not (z[v] > near):
-                ok = False
-                break
-            yv = uy[v]
-            ymin = min(ymin, yv)
-            ymax = max(ymax, yv)
-        if not ok:
-            continue
-        r0, r1 = fold_edge_extents(ux, uy, tri, part_tris[q, 0], part_tris[q, 1], edges, et0, et1, eflip, edir,
-                                   part_edges[q, 0], part_edges[q, 1], ymin, ymax, H, sign, prod, ext)
+        r0, r1 = part_row_extents(ux, uy, z, s, e, near, tri, part_tris[q, 0], part_tris[q, 1], edges, et0, et1,
+                                  eflip, edir, part_edges[q, 0], part_edges[q, 1], H, sign, prod, ext)
         if r0 <= r1:
             _or_extents_match(r0, r1, ext, W, mbits[q], rowbits, abits, wlo, whi)
             rmin = min(rmin, r0)
