@@ -13,12 +13,11 @@ import numpy as np
 import pytest
 from conftest import SHARED_DATA
 
+from pfmocap.body.landmarks import HEAD_TOP_RATIO, MEDIAPIPE_POSE
 from pfmocap.errors import ConfigError, PfmocapError, ShapeError
 from pfmocap.io.joints import JOINT_NAMES
 from pfmocap.observe import person
 from pfmocap.observe.person import (
-    JOINT_FROM_LANDMARKS,
-    JOINT_WELL_DEFINED,
     LANDMARK_NAMES,
     PersonConfig,
     PersonDetector,
@@ -38,9 +37,10 @@ _SAME_POINT = [j for j, n in enumerate(JOINT_NAMES) if n not in ("head", "thorax
 
 
 # ------------------------------------------------------------------ no data needed
-def test_joint_mapping_is_a_mean_of_named_landmarks():
-    assert JOINT_FROM_LANDMARKS.shape == (15, 33)
-    np.testing.assert_allclose(JOINT_FROM_LANDMARKS.sum(axis=1), 1.0)
+def test_joint_mapping_is_the_trackers_rule():
+    """One MediaPipe landmark -> joint rule: the detector's joints are the tracker's
+    (body.landmarks.MEDIAPIPE_POSE), named landmarks, midpoints and the head-top extrapolation."""
+    assert LANDMARK_NAMES == MEDIAPIPE_POSE.names
     rng = np.random.default_rng(0)
     lm = rng.normal(size=(4, 33, 3))
     vis = rng.uniform(size=(4, 33))
@@ -51,8 +51,12 @@ def test_joint_mapping_is_a_mean_of_named_landmarks():
     np.testing.assert_allclose(conf[:, pel], np.minimum(vis[:, L["left_hip"]], vis[:, L["right_hip"]]))
     lw = JOINT_NAMES.index("l_wrist")  # the subject's left: MediaPipe's "left_*"
     np.testing.assert_array_equal(j[:, lw], lm[:, L["left_wrist"]])
-    assert not JOINT_WELL_DEFINED[JOINT_NAMES.index("head")]
-    assert JOINT_WELL_DEFINED.sum() == 14
+    np.testing.assert_array_equal(j, MEDIAPIPE_POSE.to_joints(lm))
+    ear = 0.5 * (lm[:, L["left_ear"]] + lm[:, L["right_ear"]])
+    sh = 0.5 * (lm[:, L["left_shoulder"]] + lm[:, L["right_shoulder"]])
+    np.testing.assert_allclose(j[:, JOINT_NAMES.index("head")], ear + HEAD_TOP_RATIO * (ear - sh))
+    np.testing.assert_allclose(conf[:, JOINT_NAMES.index("head")],
+                               vis[:, [L[n] for n in ("left_ear", "right_ear", "left_shoulder", "right_shoulder")]].min(axis=1))
 
 
 def test_joint_mapping_nan_and_shapes():

@@ -44,7 +44,7 @@ from pfmocap.cameras.triangulation import RobustTriangulation, triangulate_robus
 from pfmocap.errors import SessionError, check_array
 from pfmocap.io.joints import JOINT_NAMES
 
-__all__ = ["HEAD_TOP_RATIO", "HUMANEVA_JOINTS", "MEDIAPIPE_POSE", "LandmarkJoints", "LandmarkLayout",
+__all__ = ["HEAD_TOP_RATIO", "HUMANEVA_JOINTS", "MEDIAPIPE_NAMES", "MEDIAPIPE_POSE", "LandmarkJoints", "LandmarkLayout",
            "landmark_layout", "seen_views", "triangulate_joints"]
 
 #: vertex - ear = HEAD_TOP_RATIO x (ear - shoulder midpoint), see the module docstring.
@@ -52,6 +52,7 @@ HEAD_TOP_RATIO = 0.6
 
 log = logging.getLogger(__name__)
 
+#: The 33 BlazePose landmarks in MediaPipe's order (left / right are the subject's).
 MEDIAPIPE_NAMES: tuple[str, ...] = (
     "nose", "left_eye_inner", "left_eye", "left_eye_outer", "right_eye_inner", "right_eye",
     "right_eye_outer", "left_ear", "right_ear", "mouth_left", "mouth_right", "left_shoulder",
@@ -105,6 +106,32 @@ class LandmarkLayout:
     def n(self) -> int:
         return len(self.names)
 
+    @property
+    def uses(self) -> np.ndarray:
+        """(15, N) bool: the landmarks each joint's rule reads."""
+        probe = np.zeros((self.n, self.n, 1))
+        probe[np.arange(self.n), np.arange(self.n)] = 1.0
+        return (np.abs(self._rule(probe)[..., 0]) > 0).T
+
+    def joint_confidence(self, visibility, points=None) -> np.ndarray:
+        """Each joint's confidence: the smallest visibility of the landmarks its rule reads.
+
+        Parameters
+        ----------
+        visibility : array (..., N) float
+        points : array (..., N, d), optional: a joint whose rule reads an unknown (NaN)
+            landmark gets confidence 0
+
+        Returns
+        -------
+        array (..., 15) float64
+        """
+        vis = check_array("visibility", visibility, (..., self.n), "fiu").astype(np.float64)
+        conf = np.where(self.uses, vis[..., None, :], np.inf).min(axis=-1)
+        if points is not None:
+            conf = np.where(np.all(np.isfinite(self.to_joints(points)), axis=-1), conf, 0.0)
+        return conf
+
     def to_joints(self, points) -> np.ndarray:
         """Landmark positions -> the 15 joints (3D points or one view's 2D pixels).
 
@@ -151,9 +178,7 @@ def seen_views(confidence: np.ndarray, layout: LandmarkLayout, min_confidence: f
     confidence : (C, N) float, NaN / 0 = not detected
     """
     conf = check_array("confidence", confidence, (None, layout.n), "fiu").astype(np.float64)
-    probe = np.zeros((layout.n, layout.n, 1))
-    probe[np.arange(layout.n), np.arange(layout.n)] = 1.0
-    needed = np.any(np.abs(layout.to_joints(probe)[..., 0]) > 0, axis=1)  # (N,) landmarks the rule reads
+    needed = layout.uses.any(axis=0)  # (N,) landmarks the rule reads
     good = np.nan_to_num(conf, nan=0.0) >= float(min_confidence)
     return (good & needed[None]).sum(axis=1) >= 4
 

@@ -11,8 +11,8 @@ it on the subject when other people walk through the background: use one
 - :func:`detect_session`: every camera and frame of a session, cached per camera and frame under
   :func:`person_cache_dir` (``SESSION/cache/person/<cam>/NNNNNN.npz`` with the landmarks,
   ``NNNNNN.png`` with the mask as 0..255); :func:`read_person_mask` reads one cached mask.
-- :func:`landmarks_to_joints`: the 33 landmarks -> pfmocap's 15 HumanEva joints
-  (:data:`JOINT_FROM_LANDMARKS`), in 2D or 3D.
+- :func:`landmarks_to_joints`: the 33 landmarks -> pfmocap's 15 HumanEva joints by the one
+  MediaPipe rule, :data:`pfmocap.body.landmarks.MEDIAPIPE_POSE`, in 2D or 3D.
 
 Coordinates: pixel (0, 0) is the centre of the top-left pixel (the session-format convention;
 MediaPipe's normalized x = 0 is the left image edge, so ``u = x * W - 0.5``).
@@ -31,57 +31,17 @@ from typing import Self
 
 import numpy as np
 
+from pfmocap.body.landmarks import MEDIAPIPE_POSE
 from pfmocap.errors import ConfigError, PfmocapError, SessionError, check_array
-from pfmocap.io.joints import JOINT_NAMES, N_JOINTS
 
 log = logging.getLogger(__name__)
 
-#: The 33 BlazePose landmarks in MediaPipe's order (left / right are the subject's).
-LANDMARK_NAMES: tuple[str, ...] = (
-    "nose", "left_eye_inner", "left_eye", "left_eye_outer", "right_eye_inner", "right_eye",
-    "right_eye_outer", "left_ear", "right_ear", "mouth_left", "mouth_right",
-    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
-    "left_pinky", "right_pinky", "left_index", "right_index", "left_thumb", "right_thumb",
-    "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
-    "left_heel", "right_heel", "left_foot_index", "right_foot_index",
-)
+#: The 33 BlazePose landmarks in MediaPipe's order (one definition:
+#: :data:`pfmocap.body.landmarks.MEDIAPIPE_NAMES`).
+LANDMARK_NAMES: tuple[str, ...] = MEDIAPIPE_POSE.names
 N_LANDMARKS = len(LANDMARK_NAMES)
 
 _L = {n: i for i, n in enumerate(LANDMARK_NAMES)}
-
-#: Each of the 15 joints (``pfmocap.io.joints.JOINT_NAMES``) as a mean of landmarks.
-#: ``head`` is the midpoint of the ears: the head CENTRE (the session format's ``head`` is the
-#: top of the head, which BlazePose has no landmark for; see :data:`JOINT_WELL_DEFINED`).
-#: BlazePose's hip landmarks sit a few cm above / outside the hip joint centres.
-JOINT_LANDMARKS: dict[str, tuple[str, ...]] = {
-    "pelvis": ("left_hip", "right_hip"),
-    "thorax": ("left_shoulder", "right_shoulder"),
-    "head": ("left_ear", "right_ear"),
-    "l_shoulder": ("left_shoulder",), "l_elbow": ("left_elbow",), "l_wrist": ("left_wrist",),
-    "r_shoulder": ("right_shoulder",), "r_elbow": ("right_elbow",), "r_wrist": ("right_wrist",),
-    "l_hip": ("left_hip",), "l_knee": ("left_knee",), "l_ankle": ("left_ankle",),
-    "r_hip": ("right_hip",), "r_knee": ("right_knee",), "r_ankle": ("right_ankle",),
-}
-
-
-def _weights() -> np.ndarray:
-    W = np.zeros((N_JOINTS, N_LANDMARKS), np.float64)
-    for j, name in enumerate(JOINT_NAMES):
-        src = JOINT_LANDMARKS[name]
-        for s in src:
-            W[j, _L[s]] = 1.0 / len(src)
-    W.setflags(write=False)
-    return W
-
-
-#: (15, 33) float64: joint = JOINT_FROM_LANDMARKS @ landmarks (rows sum to 1).
-JOINT_FROM_LANDMARKS: np.ndarray = _weights()
-
-#: (15,) bool: False where the landmark-derived joint is a different point than the session
-#: format's joint (``head``: head centre instead of head top). ``thorax`` is the shoulder
-#: midpoint, which is the base of the neck up to a few cm.
-JOINT_WELL_DEFINED: np.ndarray = np.array([n != "head" for n in JOINT_NAMES])
-JOINT_WELL_DEFINED.setflags(write=False)
 
 _MODEL_FILES = ("modules/pose_landmark/pose_landmark_full.tflite",
                 "modules/pose_detection/pose_detection.tflite")
@@ -271,7 +231,8 @@ class PersonDetector:
 
 
 def landmarks_to_joints(landmarks, visibility=None):
-    """The 15 HumanEva joints from BlazePose landmarks (2D pixels or 3D points).
+    """The 15 HumanEva joints from BlazePose landmarks (2D pixels or 3D points), by the one
+    MediaPipe rule :data:`pfmocap.body.landmarks.MEDIAPIPE_POSE` (the tracker's).
 
     Parameters
     ----------
@@ -280,25 +241,20 @@ def landmarks_to_joints(landmarks, visibility=None):
 
     Returns
     -------
-    joints : (..., 15, D) float64 (:data:`JOINT_FROM_LANDMARKS` means; NaN if a source is NaN).
+    joints : (..., 15, D) float64 (NaN if a landmark the joint's rule reads is NaN).
     confidence : (..., 15) float64, the smallest visibility of a joint's landmarks (1 without
         ``visibility``; 0 where the joint is NaN).
     """
     lm = np.asarray(landmarks, np.float64)
     if lm.ndim < 2 or lm.shape[-2] != N_LANDMARKS or lm.shape[-1] not in (2, 3):
         check_array("landmarks", lm, (N_LANDMARKS, 2))  # raises the ShapeError
-    used = JOINT_FROM_LANDMARKS > 0
-    # per joint over its own landmarks only (0 * NaN of an unused landmark would spread NaN)
-    joints = np.stack([lm[..., used[j], :].mean(axis=-2) for j in range(N_JOINTS)], axis=-2)
     if visibility is None:
-        conf = np.ones(lm.shape[:-2] + (N_JOINTS,), np.float64)
+        vis = np.ones(lm.shape[:-1], np.float64)
     else:
         vis = np.asarray(visibility, np.float64)
         if vis.shape != lm.shape[:-1]:
             check_array("visibility", vis, lm.shape[:-1])
-        conf = np.where(used, vis[..., None, :], np.inf).min(axis=-1)
-    conf = np.where(np.all(np.isfinite(joints), axis=-1), conf, 0.0)
-    return joints, conf
+    return MEDIAPIPE_POSE.to_joints(lm), MEDIAPIPE_POSE.joint_confidence(vis, lm)
 
 
 # ---------------------------------------------------------------------------------- cache
@@ -552,9 +508,6 @@ def read_person_mask(session, cam: str, frame: int, config: PersonConfig = Perso
 
 
 __all__ = [
-    "JOINT_FROM_LANDMARKS",
-    "JOINT_LANDMARKS",
-    "JOINT_WELL_DEFINED",
     "LANDMARK_NAMES",
     "N_LANDMARKS",
     "PersonConfig",

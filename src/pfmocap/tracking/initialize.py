@@ -81,13 +81,6 @@ class InitJointsFile:
         return init.positions[0] @ self.A.T
 
 
-def _rule_uses(layout) -> np.ndarray:
-    """(15, N) bool: the landmarks each joint of ``layout``'s rule reads."""
-    probe = np.zeros((layout.n, layout.n, 1))
-    probe[np.arange(layout.n), np.arange(layout.n)] = 1.0
-    return (np.abs(layout.to_joints(probe)[..., 0]) > 0).T
-
-
 class DetectedJoints:
     """The automatic start: joints triangulated from the person detector's 2D landmarks.
 
@@ -123,7 +116,6 @@ class DetectedJoints:
         self._lm = None
         self._pos: dict[int, int] = {}
         self._tri: dict[int, LandmarkJoints] = {}
-        self._uses = _rule_uses(layout)
 
     def _mediapipe(self, frames):
         from pfmocap.observe.person import PersonConfig, detect_session
@@ -189,10 +181,7 @@ class DetectedJoints:
         confidence : (C, 15) float, the smallest visibility of a joint's landmarks
         """
         uv, vis = self._landmarks(frame)
-        j2 = self.layout.to_joints(uv)
-        conf = np.where(self._uses[None], np.asarray(vis, float)[:, None, :], np.inf).min(axis=-1)
-        conf = np.where(np.all(np.isfinite(j2), axis=-1), conf, 0.0)
-        return j2, conf
+        return self.layout.to_joints(uv), self.layout.joint_confidence(vis, uv)
 
 
 def joints_source(session, A: np.ndarray, config: TrackConfig, frames=None, progress: bool = False):
