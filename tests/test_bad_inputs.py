@@ -423,6 +423,17 @@ def test_read_only_session_with_cache_dir(sess, tmp_path):
     assert (cache / "masks" / "manifest.json").is_file() and (cache / "unrelated.txt").read_text() == "kept"
 
 
+def test_read_only_session_check_with_cache_dir(sess, tmp_path):
+    """``session check`` takes ``--cache DIR`` as track and segment do: without init_joints.csv
+    its preflight runs the person detector on the first frame and caches the detection."""
+    _read_only(sess)
+    (sess / "init_joints.csv").unlink()
+    expect(run("session", "check", sess), 1, "--cache DIR")
+    cache = tmp_path / "cache"
+    expect(run("session", "check", sess, "--cache", cache), 0, "OK")
+    assert any((cache / "person").rglob("*")), "the first frame's detection is cached in DIR"
+
+
 @pytest.mark.skipif(not hasattr(__import__("os"), "geteuid") or __import__("os").geteuid() == 0,
                     reason="root ignores file permissions (the same path is tested via a file in the way)")
 def test_read_only_session_folder_by_permissions(sess, tmp_path):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from pfmocap._gates import GATES
@@ -14,11 +16,11 @@ def session() -> None:
     """Validate, summarize or create a session folder (layout: docs/session-format.md)."""
 
 
-def _load(path: str):
+def _load(path: str, cache_dir=None):
     from pfmocap.io.session import load_session
 
     try:
-        return load_session(path)
+        return load_session(path, cache_dir=cache_dir)
     except SessionError as exc:
         raise click.ClickException(str(exc)) from None  # the same line as track
 
@@ -60,7 +62,10 @@ def _summary(s) -> list[str]:
               help="Frame range A:B to check, as for `pfmocap track --frames`.")
 @click.option("--accept", "accept", multiple=True, type=click.Choice(GATES),
               help="Override one plausibility gate (repeatable), as for `pfmocap track --accept`.")
-def check(path: str, deep: bool, config_file, frames, accept) -> None:
+@click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Folder of the session's caches (default SESSION/cache), as for `pfmocap track "
+                   "--cache`: for a read-only session.")
+def check(path: str, deep: bool, config_file, frames, accept, cache_dir) -> None:
     """Validate SESSION and print a summary; exit status 1 with the problems if it is invalid.
 
     Runs the same checks as `pfmocap track` before it writes anything (folder contract,
@@ -70,7 +75,7 @@ def check(path: str, deep: bool, config_file, frames, accept) -> None:
     from pfmocap.cli.track import build_config
     from pfmocap.tracking.preflight import preflight
 
-    s = _load(path)
+    s = _load(path, cache_dir)
     with s:
         if deep:
             bad = []
