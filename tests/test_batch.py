@@ -338,6 +338,17 @@ def test_rerun_skips_finished_resumes_unfinished_reports_failures(ray_local, bat
     skipped = finished_report(out, item, build_config(cfg), None)
     assert skipped.status == "skipped" and skipped.tracked == 0 and skipped.frames == N_FRAMES
     assert finished_report(out, item, build_config(cfg, budget=81), None) is None
+    # nor is one of a session whose inputs changed since (re-synthesized in place: same sizes)
+    frame = min((item.session / "frames").rglob("*.png"))
+    original = frame.read_bytes()
+    changed = bytearray(original)
+    changed[len(changed) // 2] ^= 0xFF
+    try:
+        frame.write_bytes(bytes(changed))
+        assert finished_report(out, item, build_config(cfg), None) is None
+    finally:  # the sessions are shared by this module's tests
+        frame.write_bytes(original)
+    assert finished_report(out, item, build_config(cfg), None).status == "skipped"
     assert np.isfinite(float(rows["s2"]["s_per_frame"]))
 
 

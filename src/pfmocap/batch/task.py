@@ -119,8 +119,29 @@ def finished_report(out_root: Path, item: BatchItem, config, frames) -> SessionR
     out = Path(out_root) / item.name
     if not (out / "joints.csv").is_file() or not (out / "motion.bvh").is_file():
         return None
+    if not _same_inputs(out, item, config):
+        log.info("batch: %s: the session's inputs changed since it was tracked: not skipped", item.name)
+        return None
     rep = SessionReport.from_json(rec["report"])
     return SessionReport(**{**rep.__dict__, "status": "skipped", "tracked": 0, "attempts": 0})
+
+
+def _same_inputs(out: Path, item: BatchItem, config) -> bool:
+    """Whether ``OUT/run.toml``'s identity (the digests of the session's inputs over its frames,
+    :mod:`pfmocap.tracking.identity`) matches the session as it is now: a session re-imported or
+    re-synthesized in place after a batch finished it is tracked again, not skipped."""
+    from pfmocap._config import load_toml
+    from pfmocap.errors import PfmocapError
+    from pfmocap.io.session import load_session
+    from pfmocap.tracking.identity import run_identity
+
+    try:
+        recorded = load_toml(out / "run.toml").get("pfmocap", {})
+        frames = tuple(int(v) for v in recorded["frames"])
+        with load_session(item.session) as session:
+            return recorded.get("identity") == run_identity(session, frames, config.masks)
+    except (OSError, ValueError, KeyError, TypeError, PfmocapError):  # unreadable: not finished (tracking says why)
+        return False
 
 
 def one_line(exc: BaseException) -> str:
