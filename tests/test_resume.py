@@ -174,11 +174,15 @@ def test_a_second_run_into_a_locked_output_is_refused(base, part):
 
     held = OutputFolder(part, TrackConfig(), {})
     held._acquire_lock()
+    log_before = (part / "track.log").read_bytes()
     try:
         expect(track(base, base["s1"], part), 1, "another pfmocap run is writing")
+        assert (part / "track.log").read_bytes() == log_before  # the refused run wrote nothing there
     finally:
         held.close()
     expect(track(base, base["s1"], part), 0)
+    log = (part / "track.log").read_text()
+    assert len(log) > len(log_before) and "resuming" in log[len(log_before):]
 
 
 def test_rows_after_the_saved_state_are_dropped_byte_for_byte(base, part):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import Self
 
 import click
 
@@ -69,6 +70,40 @@ def plan_lines(cfg, fps: float = 60.0) -> list[str]:
             text = str(exc)  # names the strategy
         lines.append(("* " if name == cfg.strategy else "  ") + text)
     return lines
+
+
+class _RunLog:
+    """OUT/track.log of this run: records are held in memory until the output folder is this
+    run's (``open``), then written there; a run refused by the folder (locked by another run,
+    other inputs) writes nothing into the other run's log."""
+
+    def __init__(self, path: Path):
+        import logging.handlers
+
+        self.path = Path(path)
+        self.logger = logging.getLogger("pfmocap")
+        self.logger.setLevel(min(self.logger.level or logging.INFO, logging.INFO))
+        self.buffer = logging.handlers.MemoryHandler(capacity=1 << 20, flushLevel=logging.CRITICAL + 1)
+        self.file: logging.Handler | None = None
+        self.logger.addHandler(self.buffer)
+
+    def open(self) -> None:
+        self.file = logging.FileHandler(self.path)
+        self.file.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        self.buffer.setTarget(self.file)
+        self.buffer.flush()
+        self.logger.removeHandler(self.buffer)
+        self.logger.addHandler(self.file)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.logger.removeHandler(self.buffer)
+        self.buffer.close()
+        if self.file is not None:
+            self.logger.removeHandler(self.file)
+            self.file.close()
 
 
 def build_config(config_file, **overrides):
@@ -170,16 +205,13 @@ def track(session_dir, out_dir, strategy, budget, dof, frames, seed, masks, obse
         preflight(session, cfg, frames=frames, accept=accept)
         prepare_out(out_dir)
         click.echo(str(plan))
-        handler = logging.FileHandler(out_dir / "track.log")
-        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-        logging.getLogger("pfmocap").addHandler(handler)
-        logging.getLogger("pfmocap").setLevel(min(logging.getLogger("pfmocap").level or 20, 20))
-        result = run_track(session, out_dir, cfg, frames=frames, progress=not no_progress,
-                           restart=restart, size_session=static)
-        if overlay_video:
-            from pfmocap.tracking.overlays import write_overlay_videos
+        with _RunLog(out_dir / "track.log") as run_log:
+            result = run_track(session, out_dir, cfg, frames=frames, progress=not no_progress,
+                               restart=restart, size_session=static, on_open=run_log.open)
+            if overlay_video:
+                from pfmocap.tracking.overlays import write_overlay_videos
 
-            videos = write_overlay_videos(session, out_dir, progress=not no_progress)
+                videos = write_overlay_videos(session, out_dir, progress=not no_progress)
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from exc
     if result.frames.size == 0:

@@ -232,11 +232,13 @@ class Tracker:
         return start.size, start.pose, start.meta
 
     # ----------------------------------------------------------------- main loop
-    def run(self, progress: bool = True, restart: bool = False) -> TrackResult:
+    def run(self, progress: bool = True, restart: bool = False, on_open=None) -> TrackResult:
         out = OutputFolder(self.out, self.config, self.record(), self.session, self.plan)
         log.info("%s", self.plan)
         saved = out.open(restart)
         try:
+            if on_open is not None:
+                on_open()
             return self._run(out, saved, progress)
         finally:
             out.close()
@@ -370,8 +372,9 @@ def _health_text(h: Health) -> str:
 
 
 def track(session, out_dir, config: TrackConfig | None = None, frames=None, progress: bool = True,
-          restart: bool = False, init_pose_offset=None, size_session=None) -> TrackResult:
+          restart: bool = False, init_pose_offset=None, size_session=None, on_open=None) -> TrackResult:
     """Track ``session`` into ``out_dir`` (resuming a compatible earlier run there); body size
-    from the static trial ``size_session`` when given."""
+    from the static trial ``size_session`` when given; ``on_open()`` is called once the output
+    folder is this run's (locked, resumable or fresh), before anything is tracked."""
     return Tracker(session, out_dir, config, frames, init_pose_offset,
-                   size_session=size_session).run(progress, restart)
+                   size_session=size_session).run(progress, restart, on_open=on_open)
