@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from pfmocap.body.landmarks import HUMANEVA_JOINTS
-from pfmocap.errors import SessionError
+from pfmocap.errors import OutputError, SessionError
 from pfmocap.evaluate import humaneva_error
-from pfmocap.io.joints import read_joints_csv
+from pfmocap.io.joints import JOINT_NAMES, read_joints_csv
 from pfmocap.io.session import load_session
 from pfmocap.tracking import TrackConfig
 from pfmocap.tracking.config import HealthConfig, InitConfig, OutputConfig
@@ -350,3 +350,43 @@ def test_keypoint_term_costs_distance_to_the_detected_joints(session, tmp_path):
                   joints_source=detected(session)).run(progress=False)
     gt = session.groundtruth
     assert humaneva_error(res.joints, gt.positions, res.frames, gt.frames).mean < 60.0
+
+
+def test_eval_compares_pose2sims_neck_with_the_models_neck_top(session, tmp_path):
+    """Pose2Sim's Neck (BODY_25B's upper neck) is compared with the tracked model's neck top
+    (the head bone's origin, read back from OUT), not with its thorax (the neck base)."""
+    from pfmocap.body.skeleton import make_skeleton
+    from pfmocap.evaluate import evaluate_files
+    from pfmocap.io.trc import POSE2SIM_JOINT_MAP, TrcData, axis_matrix, write_trc
+    from pfmocap.tracking.output import OutputFolder, read_neck_top
+
+    cfg = TrackConfig(**SMALL)
+    out = tmp_path / "out"
+    Tracker(session, out, cfg, frames=(0, 2)).run(progress=False)
+    frames, top = read_neck_top(out)
+    joints = read_joints_csv(out / "joints.csv")
+    np.testing.assert_array_equal(frames, joints.frames)
+    thorax = joints.positions[:, JOINT_NAMES.index("thorax")]
+    size = OutputFolder(out, cfg, {}).read_state().size()
+    neck_len = np.linalg.norm(size.offsets[make_skeleton(cfg.dof).bone_index("head")])
+    # the neck top is one neck length from the neck base, above it (an upright walker)
+    np.testing.assert_allclose(np.linalg.norm(top - thorax, axis=1), neck_len, atol=2e-3)
+    assert np.all(top[:, 2] > thorax[:, 2] + 0.5 * neck_len)
+
+    # a Pose2Sim file holding exactly the model's points: Neck = the neck top
+    markers = sorted({m for ms in POSE2SIM_JOINT_MAP.values() for m in ms})
+    world = np.zeros((len(frames), len(markers), 3))
+    for j, name in enumerate(JOINT_NAMES):
+        src = POSE2SIM_JOINT_MAP[name]
+        if len(src) == 1:
+            world[:, markers.index(src[0])] = top if src[0] == "Neck" else joints.positions[:, j]
+    trc = tmp_path / "ref.trc"
+    write_trc(trc, TrcData(tuple(markers), frames + 1, frames / 30.0, world @ axis_matrix(("y", "z", "x")).T,
+                           30.0))
+    res = evaluate_files(out, trc)
+    assert res.mean == pytest.approx(0.0, abs=1.0) and "neck_top" in res.joint_names and "Neck" in res.note
+    old = evaluate_files(out, trc, neck="thorax")
+    assert old.joint_names == tuple(JOINT_NAMES) and old.note == ""
+    assert old.mean == pytest.approx(1e3 * neck_len / 15, abs=1.0)
+    with pytest.raises(OutputError, match="not a pfmocap track output"):
+        read_neck_top(tmp_path)

@@ -21,6 +21,7 @@ __all__ = [
     "forward_kinematics_numpy",
     "forward_kinematics_reference",
     "joint_positions",
+    "neck_top",
 ]
 
 #: Bone whose origin is each joint (pelvis: midpoint of the thighs; head: head top point).
@@ -214,6 +215,25 @@ def joint_positions(skeleton: Skeleton, size: BodySize, transforms: np.ndarray) 
     h = skeleton.bone_index("head")
     out[:, 2] = T[:, h, :3, 3] + size.head_top * T[:, h, :3, 2]
     return out
+
+
+def neck_top(skeleton: Skeleton, transforms: np.ndarray) -> np.ndarray:
+    """The top of the neck: the head bone's origin (the head-neck joint, the upper end of the
+    cervical spine, nominally 0.065 H above the neck base). It is the point 2D keypoint sets
+    call the *upper neck* (MPII, OpenPose BODY_25B's ``UpperNeck``, Pose2Sim's ``Neck`` of
+    BODY_25B), which the 15 joints do not hold (their ``thorax`` is the neck BASE).
+
+    Parameters
+    ----------
+    transforms : (P, B, 4, 4) float
+        From :func:`forward_kinematics`.
+
+    Returns
+    -------
+    (P, 3) float64
+    """
+    T = check_array("transforms", transforms, (None, skeleton.n_bones, 4, 4), "f")
+    return T[:, skeleton.bone_index("head"), :3, 3].astype(np.float64)
 
 
 def _joint_bone_index(skeleton: Skeleton) -> np.ndarray:

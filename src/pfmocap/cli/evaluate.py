@@ -33,20 +33,25 @@ def check_writable_file(path, option: str, suffixes: tuple[str, ...] = ()) -> No
               help="Write an error-per-frame PNG to this file.")
 @click.option("--lost-mm", type=float, default=100.0, show_default=True,
               help="A frame above this error counts as lost.")
-def evaluate(pred: str, gt: str, as_json: bool, plot: str | None, lost_mm: float) -> None:
+@click.option("--neck", type=click.Choice(["top", "thorax"]), default="top", show_default=True,
+              help="Against a Pose2Sim .trc: compare its Neck (the upper neck) with the tracked "
+                   "model's neck top (PRED an OUT folder), or with the thorax joint (the neck base) "
+                   "as joints.csv holds it.")
+def evaluate(pred: str, gt: str, as_json: bool, plot: str | None, lost_mm: float, neck: str) -> None:
     """HumanEva error of PRED against GT.
 
     PRED and GT are joints.csv files, TRC files (pfmocap's joints.trc or a Pose2Sim
     keypoints .trc, e.g. its triangulation of the same trial), or folders: OUT (OUT/joints.csv)
     or SESSION (SESSION/groundtruth/joints.csv). Frames are matched by frame index (TRC:
-    Frame# - 1).
+    Frame# - 1). Against Pose2Sim's keypoints, a tracked OUT's neck top is compared with its
+    Neck (see --neck).
     """
     from pfmocap.evaluate import evaluate_files, format_table
 
     if plot:
         check_writable_file(plot, "--plot", suffixes=(".png", ".pdf", ".svg", ".jpg"))
     try:
-        res = evaluate_files(pred, gt, lost_mm=lost_mm)
+        res = evaluate_files(pred, gt, lost_mm=lost_mm, neck=neck)
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from exc
     if plot:

@@ -9,6 +9,7 @@ from a different joint definition (e.g. where a hip centre sits inside the body)
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,6 +51,7 @@ class EvalResult:
     pred_frames: int
     gt_frames: int
     lost_mm: float = LOST_MM
+    note: str = ""
 
     @property
     def matched(self) -> int:
@@ -96,7 +98,7 @@ class EvalResult:
             "offset_corrected_median_mm": clean(self.offset_corrected_median),
             "lost_fraction": clean(self.lost_fraction), "lost_mm": self.lost_mm,
             "matched_frames": self.matched, "evaluated_frames": self.evaluated,
-            "pred_frames": self.pred_frames, "gt_frames": self.gt_frames,
+            "pred_frames": self.pred_frames, "gt_frames": self.gt_frames, "note": self.note,
             "per_joint_mm": {n: clean(v) for n, v in zip(self.joint_names, self.per_joint)},
             "joint_offset_mm": {n: [clean(x) for x in o] for n, o in zip(self.joint_names, self.joint_offset)},
             "frames": self.frames.tolist(),
@@ -197,22 +199,57 @@ def resolve_joints_path(path: str | Path) -> Path:
     return p
 
 
-def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float = LOST_MM) -> EvalResult:
+#: ``evaluate_files(neck=...)``: how the model is compared with a Pose2Sim ``Neck``.
+NECK_CHOICES = ("top", "thorax")
+
+
+def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float = LOST_MM,
+                   neck: str = "top") -> EvalResult:
     """:func:`humaneva_error` of two joints.csv files (or OUT / SESSION folders holding them) or
-    TRC files (pfmocap's joints.trc, or Pose2Sim's keypoints: :func:`pfmocap.io.trc.read_trc_joints`)."""
-    from pfmocap.io.joints import JOINT_NAMES, read_joints_csv
-    from pfmocap.io.trc import read_trc_joints
+    TRC files (pfmocap's joints.trc, or Pose2Sim's keypoints: :func:`pfmocap.io.trc.read_trc_joints`).
+
+    Pose2Sim's keypoints are a 2D detector's (BODY_25B), not the model's joints; where the
+    model has the SAME anatomical point it is compared with that point. One such point differs
+    from the 15 joints: Pose2Sim's ``Neck`` is BODY_25B's *upper neck* (the top of the neck),
+    while the model's ``thorax`` is the neck BASE, ~0.065 H (10-12 cm) lower. With
+    ``neck="top"`` (default) and ``pred_path`` a ``pfmocap track`` output, the ``Neck`` is
+    compared with the model's neck top (:func:`pfmocap.tracking.output.read_neck_top`; the
+    joint is then named ``neck_top`` in the result); ``neck="thorax"`` compares it with
+    ``thorax`` as joints.csv holds it. Every other keypoint is compared with the joint of the
+    same name (Pose2Sim's ``Head`` is the head top, as the model's ``head``; its hips are the
+    detector's hip keypoints, which sit above / outside the hip joint centres: no model point
+    is defined for them, the offset-corrected error removes that part).
+    """
+    from pfmocap.io.joints import JOINT_NAMES, JointTable, read_joints_csv
+    from pfmocap.io.trc import is_pose2sim_trc, read_trc_joints
+
+    if neck not in NECK_CHOICES:
+        raise ValueError(f"neck must be one of {NECK_CHOICES}, got {neck!r}")
 
     def read(p: Path):
         return read_trc_joints(p) if p.suffix.lower() == ".trc" else read_joints_csv(p)
 
     pp, gp = resolve_joints_path(pred_path), resolve_joints_path(gt_path)
     pred, gt = read(pp), read(gp)
+    names, note = tuple(JOINT_NAMES), ""
+    if (neck == "top" and gp.suffix.lower() == ".trc" and is_pose2sim_trc(gp) and Path(pred_path).is_dir()
+            and (Path(pred_path) / "pose.csv").is_file()):
+        from pfmocap.tracking.output import read_neck_top
+
+        frames, top = read_neck_top(pred_path)
+        row = {int(f): i for i, f in enumerate(frames)}
+        th = JOINT_NAMES.index("thorax")
+        pos = np.array(pred.positions)
+        pos[:, th] = [top[row[int(f)]] if int(f) in row else np.nan for f in pred.frames]
+        pred = JointTable(pred.frames, pos)
+        names = names[:th] + ("neck_top",) + names[th + 1:]
+        note = "Pose2Sim's Neck (upper neck) vs the model's neck top (not its thorax, the neck base)"
     try:
-        return humaneva_error(pred.positions, gt.positions, pred.frames, gt.frames,
-                              lost_mm=lost_mm, joint_names=tuple(JOINT_NAMES))
+        res = humaneva_error(pred.positions, gt.positions, pred.frames, gt.frames,
+                             lost_mm=lost_mm, joint_names=names)
     except EvalError as exc:
         raise EvalError(f"{pp} vs {gp}: {exc}") from exc
+    return dataclasses.replace(res, note=note) if note else res
 
 
 def format_table(res: EvalResult) -> str:
@@ -231,6 +268,8 @@ def format_table(res: EvalResult) -> str:
         "",
         f"{'joint':<12s} {'mean mm':>8s} {'offset x':>9s} {'offset y':>9s} {'offset z':>9s}",
     ]
+    if res.note:
+        lines.insert(5, f"compared           {res.note}")
     for n, e, o in zip(res.joint_names, res.per_joint, res.joint_offset):
         lines.append(f"{n:<12s} {mm(e):>8s} " + " ".join(f"{mm(x):>9s}" for x in o))
     return "\n".join(lines)

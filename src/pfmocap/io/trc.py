@@ -252,6 +252,14 @@ def trc_to_joints(data: TrcData, axes=("y", "z", "x"), frame_offset: int = 1,
     return JointTable(data.frames - frame_offset, world)
 
 
+def is_pose2sim_trc(path: str | Path) -> bool:
+    """Whether a TRC file holds Pose2Sim's keypoints (the markers of :data:`POSE2SIM_JOINT_MAP`)
+    rather than pfmocap's 15 joints."""
+    names = set(read_trc(path).marker_names)
+    need = {m for ms in POSE2SIM_JOINT_MAP.values() for m in ms}
+    return not set(JOINT_NAMES) <= names and need <= names
+
+
 def read_trc_joints(path: str | Path, axes=("y", "z", "x"), frame_offset: int = 1) -> JointTable:
     """The 15 joints of a TRC file: pfmocap's own (markers named like the joints) or Pose2Sim's
     keypoints (``RHip``, ``Neck``, ... mapped by :data:`POSE2SIM_JOINT_MAP`)."""
@@ -271,6 +279,7 @@ __all__ = [
     "POSE2SIM_JOINT_MAP",
     "TrcData",
     "axis_matrix",
+    "is_pose2sim_trc",
     "joints_to_trc",
     "read_trc",
     "read_trc_joints",

@@ -280,3 +280,54 @@ class OutputFolder:
             model_joints = JointTable(joints.frames, joints.positions @ A.T)
             write_trc(self.paths["trc"], joints_to_trc(model_joints, fps))
         return table, joints
+
+
+def read_neck_top(out_dir) -> tuple[np.ndarray, np.ndarray]:
+    """The tracked model's neck top (:func:`pfmocap.body.kinematics.neck_top`) in every frame
+    of a ``pfmocap track`` output, from OUT alone (run.toml: the body model; state.npz: the
+    body size; pose.csv: the poses; joints.csv: the world frame).
+
+    pose.csv is in the model frame; the world -> model rotation is the one (of the six up axes
+    a session may have) under which the model's joints ARE joints.csv's (checked, not fitted).
+
+    Returns
+    -------
+    frames : (F,) int64
+    points : (F, 3) float64, world frame (metres)
+
+    Raises
+    ------
+    OutputError
+        When OUT lacks run.toml / state.npz / pose.csv / joints.csv, or no up axis reproduces
+        joints.csv.
+    """
+    from pfmocap.body.kinematics import forward_kinematics, joint_positions, neck_top
+    from pfmocap.body.skeleton import make_skeleton
+    from pfmocap.tracking.frames import _UP, world_to_model
+
+    out = Path(out_dir)
+    need = [out / n for n in ("run.toml", "state.npz", "pose.csv", "joints.csv")]
+    if not all(p.is_file() for p in need):
+        raise OutputError(f"{out}: not a pfmocap track output (run.toml, state.npz, pose.csv and "
+                          "joints.csv needed for the model's neck top)")
+    run = out / "run.toml"
+    cfg = from_dict(TrackConfig, load_toml(run).get("config", {}), where=str(run))
+    folder = OutputFolder(out, cfg, {})
+    size = folder.read_state().size()
+    table, joints = folder.read_rows()
+    jrow = {int(f): i for i, f in enumerate(joints.frames)}
+    rows = [(i, jrow[int(f)]) for i, f in enumerate(table.frames) if int(f) in jrow]
+    if not rows:
+        raise OutputError(f"{out}: no frame in both pose.csv and joints.csv")
+    ip, ij = (np.array(r, np.int64) for r in zip(*rows))
+    skeleton = make_skeleton(cfg.dof)
+    T = forward_kinematics(skeleton, size, np.asarray(table.poses, float)[ip])
+    model_joints = joint_positions(skeleton, size, T)  # (F, 15, 3) model frame
+    world_joints = np.asarray(joints.positions)[ij]
+    ok = np.all(np.isfinite(world_joints), axis=-1)
+    for up in _UP:
+        A = world_to_model(up)
+        if np.allclose(model_joints[ok], world_joints[ok] @ A.T, atol=2e-3):  # joints.csv's rounding
+            return table.frames[ip].astype(np.int64), neck_top(skeleton, T) @ A
+    raise OutputError(f"{out}: pose.csv does not reproduce joints.csv under any up axis "
+                      "(a different body size in state.npz?)")
