@@ -10,7 +10,13 @@ from pfmocap.observe import ObservationFrame
 from pfmocap.render.synthetic import ring_rig
 from pfmocap.sampling.state import CountingScore
 from pfmocap.tracking.config import EngineConfig
-from pfmocap.tracking.scoring import BodyModel, PostureAnchor, SilhouetteScore, torso_dofs
+from pfmocap.tracking.scoring import (
+    AppearanceScore,
+    BodyModel,
+    PostureAnchor,
+    SilhouetteScore,
+    torso_dofs,
+)
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +69,30 @@ def test_moving_hint_gives_the_full_errors(world, partition):
     off = SilhouetteScore(body, cams, obs, engine=EngineConfig(incremental=False))
     np.testing.assert_array_equal(off.per_camera(poses, moving=dofs), full)
     assert off.incremental_calls == 0
+
+
+@pytest.mark.parametrize("partition", ["l_forearm", "r_thigh", "root"])
+def test_appearance_score_moving_hint_gives_the_full_terms(world, partition):
+    from pfmocap.observe.appearance import AppearanceFrame
+
+    sk, body, cams, obs, base, std = world
+    Q = body.mesh.part_ranges.shape[0]
+    rng = np.random.default_rng(11 + len(partition))
+    pb = rng.integers(0, 2**Q, obs.fg.shape).astype(np.uint64) & rng.integers(0, 2**Q, obs.fg.shape).astype(np.uint64)
+    frame = AppearanceFrame.build(obs.fg, obs.block, pb, Q)
+    dofs = dict(sk.partitions)[partition]
+    poses = _layer(rng, sk, base, std, dofs)
+    score = AppearanceScore(body, cams, frame, engine=EngineConfig(max_group_fraction=1.0))
+    full = score(poses)
+    np.testing.assert_array_equal(score(poses, moving=dofs), full)
+    assert score.incremental_calls == (0 if partition == "root" else 1)
+    np.testing.assert_array_equal(score.per_camera(poses, moving=dofs), SilhouetteScore(body, cams, obs).per_camera(poses))
+    off = AppearanceScore(body, cams, frame, engine=EngineConfig(incremental=False))
+    np.testing.assert_array_equal(off(poses, moving=dofs), full)
+    assert off.incremental_calls == 0
+    anchored = PostureAnchor(score, body.joints(base[None])[0], 0.5, 0.02)
+    assert anchored.accepts_moving
+    np.testing.assert_array_equal(anchored(poses, moving=dofs), anchored(poses))
 
 
 def test_counting_score_passes_the_hint_only_when_accepted(world):

@@ -234,6 +234,38 @@ def group_representatives(groups) -> np.ndarray:
     return np.sort(np.unique(g, return_index=True)[1]).astype(np.int64)
 
 
+def incremental_plan(world_vertices, part_ranges, moving_parts, groups, topology=None, triangles=None,
+                     check: bool = False, who: str = "incremental"):
+    """Checked inputs of an incremental kernel (silhouette or appearance).
+
+    Returns ``(wv (P, V, 3) float64, part_ranges (Q, 2), topology, static_parts (S,), moving_parts
+    (M,) int64 sorted, order (P,), work (N, 3))`` (:func:`work_items`); ``check=True`` verifies that
+    the poses of a group share their static parts' vertices (ShapeError otherwise).
+    """
+    wv = np.ascontiguousarray(check_array("world_vertices", world_vertices, (None, None, 3), "fiu"),
+                              dtype=np.float64)
+    pr = check_part_ranges(part_ranges, wv.shape[1])
+    P, Q = wv.shape[0], pr.shape[0]
+    topo = resolve_topology(topology, triangles, pr, wv.shape[1])
+    if topo is None:
+        raise ShapeError(f"{who}: needs topology= or triangles=")
+    mv = np.asarray(moving_parts)
+    mv = np.unique(check_array("moving_parts", mv if mv.size else mv.astype(np.int64), (None,), "iu")
+                   .astype(np.int64))
+    if mv.size and (mv[0] < 0 or mv[-1] >= Q):
+        raise ShapeError(f"moving_parts: part indices must lie in [0, {Q})")
+    g = check_array("groups", groups, (P,), "iu")
+    st = np.setdiff1d(np.arange(Q, dtype=np.int64), mv)
+    order, work = work_items(g, _n_chunks(max(P, 1)))
+    if check and P:
+        rows = np.concatenate([np.arange(*pr[q]) for q in st]) if st.size else np.zeros(0, np.int64)
+        _, inv, = np.unique(g, return_inverse=True)
+        first = order[np.searchsorted(inv[order], inv)]  # the first pose of each pose's group
+        if not np.array_equal(wv[:, rows], wv[first][:, rows], equal_nan=True):
+            raise ShapeError("groups: poses of one group differ in a static part's vertices")
+    return wv, pr, topo, st, mv, order, work
+
+
 def silhouette_errors_incremental(world_vertices, part_ranges, cams, obs: ObservationFrame, moving_parts,
                                   groups, near: float = DEFAULT_NEAR, *, topology: PartTopology | None = None,
                                   triangles=None, check: bool = False) -> np.ndarray:
@@ -264,30 +296,13 @@ def silhouette_errors_incremental(world_vertices, part_ranges, cams, obs: Observ
     from pfmocap.observe import _kernels
 
     cs = _check_obs(as_camera_arrays(cams), obs)
-    wv = np.ascontiguousarray(check_array("world_vertices", world_vertices, (None, None, 3), "fiu"),
-                              dtype=np.float64)
-    pr = check_part_ranges(part_ranges, wv.shape[1])
-    P, Q = wv.shape[0], pr.shape[0]
-    topo = resolve_topology(topology, triangles, pr, wv.shape[1])
-    if topo is None:
-        raise ShapeError("silhouette_errors_incremental: needs topology= or triangles=")
-    mv = np.asarray(moving_parts)
-    mv = np.unique(check_array("moving_parts", mv if mv.size else mv.astype(np.int64), (None,), "iu")
-                   .astype(np.int64))
-    if mv.size and (mv[0] < 0 or mv[-1] >= Q):
-        raise ShapeError(f"moving_parts: part indices must lie in [0, {Q})")
-    g = check_array("groups", groups, (P,), "iu")
-    st = np.setdiff1d(np.arange(Q, dtype=np.int64), mv)
+    wv, pr, topo, st, mv, order, work = incremental_plan(world_vertices, part_ranges, moving_parts, groups,
+                                                         topology, triangles, check,
+                                                         "silhouette_errors_incremental")
+    P = wv.shape[0]
     out = np.zeros((P, cs.n), np.int64)
     if P == 0:
         return out
-    order, work = work_items(g, _n_chunks(P))
-    if check:
-        rows = np.concatenate([np.arange(*pr[q]) for q in st]) if st.size else np.zeros(0, np.int64)
-        _, inv, = np.unique(g, return_inverse=True)
-        first = order[np.searchsorted(inv[order], inv)]  # the first pose of each pose's group
-        if not np.array_equal(wv[:, rows], wv[first][:, rows], equal_nan=True):
-            raise ShapeError("groups: poses of one group differ in a static part's vertices")
     _kernels.silhouette_incremental_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size,
                                            float(near), obs.bits, obs.count_fb, st, mv, order, work,
                                            min(_n_chunks(P), max(1, len(work))), out)

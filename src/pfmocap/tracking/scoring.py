@@ -88,6 +88,33 @@ class BodyModel:
                             topology=self.topology)[0]
 
 
+def incremental_groups(body: BodyModel, engine, poses: np.ndarray, moving) -> tuple[np.ndarray, np.ndarray] | None:
+    """(moving parts (M,), group labels (P,)) of a batch for the incremental kernels, or None
+    (render everything): no ``moving`` hint, ``engine.incremental`` off, every part moves, or
+    more groups than ``engine.max_group_fraction`` of the poses.
+
+    The poses' static parts are equal where the DOFs they depend on are equal (bitwise), so
+    the labels group the poses by the values of those DOFs.
+    """
+    if moving is None or not engine.incremental:
+        return None
+    dp = body.dof_parts
+    mv = np.zeros(dp.shape[0], bool)
+    mv[np.asarray(moving, np.int64)] = True
+    mparts = np.any(dp[mv], axis=0)
+    if mparts.all():
+        return None
+    key = np.flatnonzero(~mv & np.any(dp[:, ~mparts], axis=1))
+    rows = np.ascontiguousarray(poses[:, key]).view(np.dtype((np.void, 8 * max(len(key), 1))))
+    if len(key) == 0:
+        labels = np.zeros(len(poses), np.int64)
+    else:
+        _, labels = np.unique(rows.ravel(), return_inverse=True)
+    if labels.max(initial=0) + 1 > engine.max_group_fraction * len(poses):
+        return None
+    return np.flatnonzero(mparts), labels.astype(np.int64)
+
+
 class SilhouetteScore:
     """``score_fn`` for one frame: silhouette XOR error summed over cameras.
 
@@ -149,24 +176,7 @@ class SilhouetteScore:
 
     def _groups(self, poses: np.ndarray, moving) -> tuple[np.ndarray, np.ndarray] | None:
         """(moving parts, group labels) for the incremental path, or None (render everything)."""
-        if moving is None or not self.engine.incremental:
-            return None
-        dp = self.body.dof_parts
-        mv = np.zeros(dp.shape[0], bool)
-        mv[np.asarray(moving, np.int64)] = True
-        mparts = np.any(dp[mv], axis=0)
-        if mparts.all():
-            return None
-        # the poses' static parts are equal where the DOFs they depend on are equal (bitwise)
-        key = np.flatnonzero(~mv & np.any(dp[:, ~mparts], axis=1))
-        rows = np.ascontiguousarray(poses[:, key]).view(np.dtype((np.void, 8 * max(len(key), 1))))
-        if len(key) == 0:
-            labels = np.zeros(len(poses), np.int64)
-        else:
-            _, labels = np.unique(rows.ravel(), return_inverse=True)
-        if labels.max(initial=0) + 1 > self.engine.max_group_fraction * len(poses):
-            return None
-        return np.flatnonzero(mparts), labels.astype(np.int64)
+        return incremental_groups(self.body, self.engine, poses, moving)
 
     def per_camera(self, poses: np.ndarray, moving=None) -> np.ndarray:
         """(P, D) poses -> (P, C) int64 errors (``moving``: see the class docstring)."""
@@ -309,15 +319,25 @@ class AppearanceScore:
     ``term_weights = (alpha, beta)`` the sampler's weighting is exactly eq. 2,
     ``alpha (1 - NORM(e_S)) + beta NORM(c_A)`` (``pfmocap.sampling.weights.combined_fitness``).
 
+    Accepts the sampler's ``moving`` hint as :class:`SilhouetteScore` does: when the moving DOFs
+    leave some parts in place, the static parts are rendered once per group of poses
+    (:func:`pfmocap.observe.appearance.appearance_errors_incremental`, exactly the full render's
+    terms). Always on the frame's own scale (no coarse torso layers) and on the CPU.
+
     Parameters
     ----------
     body : BodyModel; cams : CameraArrays (full resolution, model frame);
     frame : pfmocap.observe.appearance.AppearanceFrame of this frame;
     alpha, beta : the weights of the shape and the appearance term.
+    engine : EngineConfig (``incremental``, ``max_group_fraction``; default ``EngineConfig()``).
     """
 
+    accepts_moving = True
+
     def __init__(self, body: BodyModel, cams: CameraArrays, frame, alpha: float = 0.7, beta: float = 0.3,
-                 chunk: int = 4096, near: float | None = None):
+                 chunk: int = 4096, near: float | None = None, engine=None):
+        from pfmocap.tracking.config import EngineConfig
+
         self.body = body
         self.cams = cams
         self.frame = frame
@@ -325,37 +345,58 @@ class AppearanceScore:
         self.term_weights = (float(alpha), float(beta))
         self.chunk = int(chunk)
         self.near = near
+        self.engine = EngineConfig() if engine is None else engine
         self.calls = 0
         self.evaluations = 0
+        self.incremental_calls = 0
         #: seconds in this score: ``fk`` (FK + posed vertices), ``render`` (spans, e_S, c_A)
         self.seconds = {"fk": 0.0, "render": 0.0}
+        self._buffer_wv: np.ndarray | None = None
 
-    def terms_per_camera(self, poses: np.ndarray) -> np.ndarray:
-        """(P, D) poses -> (P, C, 2) int64 [e_S, c_A] per camera."""
-        from pfmocap.observe.appearance import appearance_errors
+    def observation_for(self, moving) -> ObservationFrame:
+        """The silhouette observation every batch is scored on (this score has no coarse layers)."""
+        return self.obs
+
+    def _buffer(self, n: int) -> np.ndarray:
+        buf = self._buffer_wv
+        if buf is None or buf.shape[0] < n:
+            buf = self._buffer_wv = np.empty((max(n, 1), self.body.mesh.n_vertices, 3))
+        return buf[:n]
+
+    def terms_per_camera(self, poses: np.ndarray, moving=None) -> np.ndarray:
+        """(P, D) poses -> (P, C, 2) int64 [e_S, c_A] per camera (``moving``: see the class docstring)."""
+        from pfmocap.observe.appearance import appearance_errors, appearance_errors_incremental
 
         poses = check_array("poses", poses, (None, self.body.skeleton.n_dofs), "f")
         out = np.empty((poses.shape[0], self.cams.n, 2), np.int64)
         kw = {} if self.near is None else {"near": self.near}
+        pr = self.body.mesh.part_ranges
         for s in range(0, poses.shape[0], self.chunk):
+            p = poses[s:s + self.chunk]
+            grp = incremental_groups(self.body, self.engine, p, moving)
             t0 = time.perf_counter()
-            wv = self.body.vertices(poses[s:s + self.chunk])
+            wv = posed_vertices(self.body.mesh, self.body.transforms(p), out=self._buffer(len(p)))
             t1 = time.perf_counter()
-            out[s:s + self.chunk] = appearance_errors(wv, self.body.mesh.part_ranges, self.cams, self.frame,
-                                                      topology=self.body.topology, **kw)
+            if grp is None:
+                out[s:s + self.chunk] = appearance_errors(wv, pr, self.cams, self.frame, topology=self.body.topology,
+                                                          **kw)
+            else:
+                self.incremental_calls += 1
+                out[s:s + self.chunk] = appearance_errors_incremental(wv, pr, self.cams, self.frame, grp[0], grp[1],
+                                                                      topology=self.body.topology, **kw)
             self.seconds["fk"] += t1 - t0
             self.seconds["render"] += time.perf_counter() - t1
         self.calls += 1
         self.evaluations += poses.shape[0]
         return out
 
-    def per_camera(self, poses: np.ndarray) -> np.ndarray:
+    def per_camera(self, poses: np.ndarray, moving=None) -> np.ndarray:
         """(P, D) poses -> (P, C) int64 silhouette errors (as :class:`SilhouetteScore`)."""
-        return self.terms_per_camera(poses)[..., 0]
+        return self.terms_per_camera(poses, moving)[..., 0]
 
-    def __call__(self, poses: np.ndarray) -> np.ndarray:
+    def __call__(self, poses: np.ndarray, moving=None) -> np.ndarray:
         """(P, D) poses -> (P, 2) float [e_S, appearance error] summed over cameras."""
-        t = self.terms_per_camera(poses).sum(axis=1)
+        t = self.terms_per_camera(poses, moving).sum(axis=1)
         out = np.empty((t.shape[0], 2))
         out[:, 0] = t[:, 0]
         out[:, 1] = float(self.frame.count_a.sum()) - t[:, 1]
@@ -444,8 +485,9 @@ def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
     cams : CameraArrays, full resolution, model frame
     obs : FrameObservation, the frame's observation (built once per frame)
     config : TrackConfig (``chunk``, ``likelihood``, ``appearance``; ``engine``: incremental
-        rendering, the coarse torso layers at ``engine.torso_scale``, the device — the
-        silhouette score only: the two-term appearance score renders every pose in full); ``keypoints``)
+        rendering (both scores), the coarse torso layers at ``engine.torso_scale`` and the device
+        (the silhouette score only: the two-term appearance score stays on the CPU at the
+        likelihood's scale); ``keypoints``)
 
     With ``keypoints.weight > 0`` and the frame's detector joints (``obs.keypoints``), the
     silhouette error gets the keypoint term (:class:`KeypointTerm`; not with the appearance score).
@@ -454,7 +496,7 @@ def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
     frame = obs.appearance
     if frame is not None:
         a = config.appearance
-        return AppearanceScore(body, cams, frame, a.alpha, a.beta, config.chunk, near=near)
+        return AppearanceScore(body, cams, frame, a.alpha, a.beta, config.chunk, near=near, engine=config.engine)
     eng = config.engine
     coarse = obs.silhouette_at(eng.torso_scale) if eng.torso_scale > config.likelihood.scale else None
     sil = SilhouetteScore(body, cams, obs.silhouette, config.chunk, near=near,

@@ -6,7 +6,8 @@
   32,768-entry lookup tables (per part, and I_H).
 - ``likelihood``: :class:`AppearanceFrame` (I_H, the blocking equations, per-part match rows)
   and :func:`appearance_errors` (e_S and c_A per pose in one span pass), exact against
-  :func:`appearance_errors_reference`.
+  :func:`appearance_errors_reference`; :func:`appearance_errors_incremental` (static parts once per
+  group of poses, exactly the same).
 """
 
 from pfmocap.observe.appearance.colour import (
@@ -21,6 +22,7 @@ from pfmocap.observe.appearance.colour import (
 from pfmocap.observe.appearance.likelihood import (
     AppearanceFrame,
     appearance_errors,
+    appearance_errors_incremental,
     appearance_errors_reference,
     frame_problem,
     human_and_part_bits,
@@ -40,6 +42,7 @@ __all__ = [
     "ClusterConfig",
     "ColourConfig",
     "appearance_errors",
+    "appearance_errors_incremental",
     "appearance_errors_reference",
     "cluster_from_samples",
     "colour_masks",

@@ -8,6 +8,10 @@
   alone the same way): per part the span words are ORed into the silhouette row bits and,
   ANDed with the part's match bits, into a second row of "consistent" bits; c_A is the
   popcount of that union, so a pixel covered by two parts counts once.
+- ``appearance_incremental_kernel``: the same [e_S, c_A] of poses that differ only in a few
+  parts within each group: the static parts' silhouette and consistent bits are rendered once
+  per group and camera, per pose only the moving parts, and only the bits they add are counted
+  (as ``pfmocap.observe._kernels.silhouette_incremental_kernel`` does for e_S).
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from pfmocap.observe._kernels import part_row_extents, popcount
+from pfmocap.observe._kernels import _split_parts, part_row_extents, popcount
 from pfmocap.render._kernels import _pixel_span, project_into, split_xyz
 
 
@@ -174,3 +178,152 @@ def appearance_edges_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
                                           abits[k], wlo[k], whi[k])
                 out[p, c, 0] = pb + count_fb[c] - 2 * pfb
                 out[p, c, 1] = pa
+
+
+# ---------------------------------------------------------------- incremental (static parts once)
+
+
+@njit(cache=True, error_model="numpy")
+def _render_parts_match(xyz, parts, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                        K, dist, R, t, W, H, near, mbits, uvz, sign, prod, ext, rowbits, abits, wlo, whi):
+    """OR the spans of the parts ``parts (M,)`` of one pose (xyz (3, V) world SoA) in one camera into
+    rowbits (H, NW) and, ANDed with each part's match rows mbits (Q, H, NW), into abits; only those
+    parts' vertices are projected. Returns the touched row range (rmin, rmax) (rmin > rmax: none)."""
+    rmin = H
+    rmax = -1
+    ux = uvz[0]
+    uy = uvz[1]
+    z = uvz[2]
+    for i in range(parts.shape[0]):
+        q = parts[i]
+        s = part_ranges[q, 0]
+        e = part_ranges[q, 1]
+        if e <= s:
+            continue
+        project_into(xyz[0, s:e], xyz[1, s:e], xyz[2, s:e], K, dist, R, t, ux[s:e], uy[s:e], z[s:e])
+        r0, r1 = part_row_extents(ux, uy, z, s, e, near, tri, part_tris[q, 0], part_tris[q, 1], edges, et0, et1,
+                                  eflip, edir, part_edges[q, 0], part_edges[q, 1], H, sign, prod, ext)
+        if r0 <= r1:
+            _or_extents_match(r0, r1, ext, W, mbits[q], rowbits, abits, wlo, whi)
+            rmin = min(rmin, r0)
+            rmax = max(rmax, r1)
+    return rmin, rmax
+
+
+@njit(cache=True, error_model="numpy")
+def _count_keep(rmin, rmax, bits, rowbits, abits, wlo, whi):
+    """(|S&B|, |S&F&B|, |A_S|) of the static rows rmin..rmax, without clearing them."""
+    pb = 0
+    pfb = 0
+    pa = 0
+    for r in range(rmin, rmax + 1):
+        for w in range(wlo[r], whi[r] + 1):
+            m = rowbits[r, w]
+            pb += popcount(m & bits[r, w, 0])
+            pfb += popcount(m & bits[r, w, 1])
+            pa += popcount(abits[r, w])
+    return pb, pfb, pa
+
+
+@njit(cache=True, error_model="numpy")
+def _count_added(rmin, rmax, bits, rowbits, abits, wlo, whi, srow, sab):
+    """(|M&~S&B|, |M&~S&F&B|, |A_M&~A_S|): what the moving rows (rowbits, abits) add to the static
+    rows (srow, sab) (H, NW); clears the moving rows rmin..rmax."""
+    pb = 0
+    pfb = 0
+    pa = 0
+    NW = rowbits.shape[1]
+    for r in range(rmin, rmax + 1):
+        for w in range(wlo[r], whi[r] + 1):
+            m = rowbits[r, w] & ~srow[r, w]
+            pb += popcount(m & bits[r, w, 0])
+            pfb += popcount(m & bits[r, w, 1])
+            pa += popcount(abits[r, w] & ~sab[r, w])
+            rowbits[r, w] = 0
+            abits[r, w] = 0
+        wlo[r] = NW
+        whi[r] = -1
+    return pb, pfb, pa
+
+
+@njit(cache=True, error_model="numpy")
+def _clear_both(rmin, rmax, rowbits, abits, wlo, whi):
+    NW = rowbits.shape[1]
+    for r in range(rmin, rmax + 1):
+        for w in range(wlo[r], whi[r] + 1):
+            rowbits[r, w] = 0
+            abits[r, w] = 0
+        wlo[r] = NW
+        whi[r] = -1
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def appearance_incremental_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                                  K, dist, R, t, size, near, bits, count_fb, mbits, static_parts, moving_parts,
+                                  order, work, n_chunks, out):
+    """out (P, C, 2) int64 [e_S, c_A] as :func:`appearance_edges_kernel`, rendering the static parts
+    once per work item.
+
+    static_parts (S,), moving_parts (M,) int64 part indices (together every part once); order,
+    work as ``pfmocap.observe._kernels.silhouette_incremental_kernel`` (every pose of a group has
+    the static-part vertices of the work item's representative; only the representative's are
+    read). The union of spans is S | M and that of consistent bits A_S | A_M, so per pose
+    e_S = (|S&B| + |M&~S&B|) + |F&B| - 2 (|S&F&B| + |M&~S&F&B|) and c_A = |A_S| + |A_M & ~A_S|.
+    """
+    V = wv.shape[1]
+    C = K.shape[0]
+    T = tri.shape[0]
+    Hm = bits.shape[1]
+    NW = bits.shape[2]
+    E = edges.shape[0]
+    N = work.shape[0]
+    xyz = np.empty((n_chunks, 3, V))
+    uvz = np.empty((n_chunks, 3, V))
+    sign = np.zeros((n_chunks, T + 1))
+    prod = np.empty((n_chunks, max(E, 1)))
+    ext = np.empty((n_chunks, 2, Hm))
+    srow = np.zeros((n_chunks, C, Hm, NW), np.uint64)
+    sab = np.zeros((n_chunks, C, Hm, NW), np.uint64)
+    swlo = np.full((n_chunks, C, Hm), NW, np.int64)
+    swhi = np.full((n_chunks, C, Hm), -1, np.int64)
+    srange = np.empty((n_chunks, C, 2), np.int64)
+    scount = np.empty((n_chunks, C, 3), np.int64)
+    mrow = np.zeros((n_chunks, Hm, NW), np.uint64)
+    mab = np.zeros((n_chunks, Hm, NW), np.uint64)
+    mwlo = np.full((n_chunks, Hm), NW, np.int64)
+    mwhi = np.full((n_chunks, Hm), -1, np.int64)
+    for k in prange(n_chunks):
+        lo = (k * N) // n_chunks
+        hi = ((k + 1) * N) // n_chunks
+        for j in range(lo, hi):
+            a = work[j, 0]
+            b = work[j, 1]
+            if b <= a:
+                continue
+            rep = work[j, 2]
+            _split_parts(wv[rep], static_parts, part_ranges, xyz[k])
+            for c in range(C):
+                r0, r1 = _render_parts_match(xyz[k], static_parts, part_ranges, tri, part_tris, edges, et0, et1,
+                                             eflip, edir, part_edges, K[c], dist[c], R[c], t[c], size[c, 0],
+                                             size[c, 1], near, mbits[c], uvz[k], sign[k], prod[k], ext[k],
+                                             srow[k, c], sab[k, c], swlo[k, c], swhi[k, c])
+                srange[k, c, 0] = r0
+                srange[k, c, 1] = r1
+                pb, pfb, pa = _count_keep(r0, r1, bits[c], srow[k, c], sab[k, c], swlo[k, c], swhi[k, c])
+                scount[k, c, 0] = pb
+                scount[k, c, 1] = pfb
+                scount[k, c, 2] = pa
+            for i in range(a, b):
+                p = order[i]
+                _split_parts(wv[p], moving_parts, part_ranges, xyz[k])
+                for c in range(C):
+                    r0, r1 = _render_parts_match(xyz[k], moving_parts, part_ranges, tri, part_tris, edges, et0,
+                                                 et1, eflip, edir, part_edges, K[c], dist[c], R[c], t[c],
+                                                 size[c, 0], size[c, 1], near, mbits[c], uvz[k], sign[k], prod[k],
+                                                 ext[k], mrow[k], mab[k], mwlo[k], mwhi[k])
+                    pb, pfb, pa = _count_added(r0, r1, bits[c], mrow[k], mab[k], mwlo[k], mwhi[k], srow[k, c],
+                                               sab[k, c])
+                    out[p, c, 0] = (scount[k, c, 0] + pb) + count_fb[c] - 2 * (scount[k, c, 1] + pfb)
+                    out[p, c, 1] = scount[k, c, 2] + pa
+            for c in range(C):
+                _clear_both(srange[k, c, 0], srange[k, c, 1], srow[k, c], sab[k, c], swlo[k, c], swhi[k, c])

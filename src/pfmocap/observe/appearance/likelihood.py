@@ -13,7 +13,8 @@ Per pose (:func:`appearance_errors`): e_S = COUNT(XOR(I_P, F) AND B) and the app
 correlation c_A = COUNT(OR_q(AND(I_Pq, M_q)) AND F AND B): the counted pixels under the
 projected model whose colour is consistent with the part that covers them (a part's
 appearance is the union of its triangles' clusters: the span engine renders parts, not
-triangles). Both come from one pass over the same fold-edge row spans.
+triangles). Both come from one pass over the same fold-edge row spans; in a layer that moves only some
+parts, :func:`appearance_errors_incremental` renders the other parts once per group of poses.
 """
 
 from __future__ import annotations
@@ -25,7 +26,13 @@ import numpy as np
 
 from pfmocap.errors import ShapeError, check_array
 from pfmocap.observe.appearance.colour import to_hls, voxel_index
-from pfmocap.observe.silhouette import ObservationFrame, _check_obs, _n_chunks, downsample_mask
+from pfmocap.observe.silhouette import (
+    ObservationFrame,
+    _check_obs,
+    _n_chunks,
+    downsample_mask,
+    incremental_plan,
+)
 from pfmocap.render.project import DEFAULT_NEAR, as_camera_arrays, check_part_ranges, project_mesh
 from pfmocap.render.reference import rasterize_triangles, triangle_parts
 from pfmocap.render.spans import PartTopology, resolve_topology
@@ -171,6 +178,51 @@ def appearance_errors(world_vertices, part_ranges, cams, frame: AppearanceFrame,
         return out
     _kernels.appearance_edges_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
                                      obs.bits, obs.count_fb, frame.mbits, _n_chunks(P), out)
+    return out
+
+
+def appearance_errors_incremental(world_vertices, part_ranges, cams, frame: AppearanceFrame, moving_parts, groups,
+                                  near: float = DEFAULT_NEAR, *, topology: PartTopology | None = None,
+                                  triangles=None, check: bool = False) -> np.ndarray:
+    """:func:`appearance_errors` of poses that differ only in a few parts within each group.
+
+    As :func:`pfmocap.observe.silhouette.silhouette_errors_incremental` for e_S: the parts not in
+    ``moving_parts`` are rendered once per group (from its first pose) and camera into silhouette
+    and consistent-colour bit rows, the moving parts once per pose, and only the bits they add
+    are counted; [e_S, c_A] equal the full render's exactly. Only the group representatives'
+    static-part vertices are read.
+
+    Parameters
+    ----------
+    world_vertices : (P, V, 3) float posed vertices, metres.
+    part_ranges : (Q, 2) int (Q = frame.n_parts).
+    cams : CameraArrays or CameraRig, full resolution.
+    frame : AppearanceFrame of the current frame.
+    moving_parts : (M,) int part indices rendered per pose.
+    groups : (P,) int group labels: poses with the same label have identical vertices in every
+        part not in ``moving_parts`` (the CALLER guarantees it; ``check=True`` verifies it).
+    topology, triangles : as :func:`appearance_errors` (one of them is required).
+
+    Returns
+    -------
+    (P, C, 2) int64 [e_S, c_A] per camera.
+    """
+    from pfmocap.observe.appearance import _kernels
+
+    obs = frame.obs
+    cs = _check_obs(as_camera_arrays(cams), obs)
+    wv, pr, topo, st, mv, order, work = incremental_plan(world_vertices, part_ranges, moving_parts, groups,
+                                                         topology, triangles, check,
+                                                         "appearance_errors_incremental")
+    if pr.shape[0] != frame.n_parts:
+        raise ShapeError(f"part_ranges: {pr.shape[0]} parts, the appearance frame has {frame.n_parts}")
+    P = wv.shape[0]
+    out = np.zeros((P, cs.n, 2), np.int64)
+    if P == 0:
+        return out
+    _kernels.appearance_incremental_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size,
+                                           float(near), obs.bits, obs.count_fb, frame.mbits, st, mv, order, work,
+                                           min(_n_chunks(P), max(1, len(work))), out)
     return out
 
 
