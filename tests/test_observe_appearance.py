@@ -287,3 +287,42 @@ def test_cluster_half_width_is_capped():
     lum_bits = int(cluster_from_samples(x, cfg=ClusterConfig(max_half=16.0))[1]).bit_count()
     assert lum_bits <= 5  # 2 x 16 grey levels span at most 5 voxels of 8
     assert int(cluster_from_samples(x, cfg=ClusterConfig(max_half=255.0))[1]).bit_count() > 20
+
+
+def test_near_part_bits_cover_each_part_grown_by_the_margin(body, cams):
+    """Bit q covers part q's raster and reaches margin x focal / depth pixels beyond it, not much
+    further; a part behind the camera sets nothing; a larger margin covers a superset."""
+    import cv2
+
+    from pfmocap.observe.appearance import near_part_bits
+    from pfmocap.render.project import project_points
+    from pfmocap.render.reference import rasterize_triangles
+
+    v, pr, tri = body
+    W, H = SIZE
+    shape = (cams.n, H, W)
+    small = near_part_bits(v, pr, cams, 0.05, shape)
+    big = near_part_bits(v, pr, cams, 0.15, shape)
+    assert np.all(small & ~big == 0)
+    uv, z = project_points(v[None], cams)
+    tpart = triangle_parts(tri, pr)
+    checked = 0
+    for q, (s, e) in enumerate(pr):
+        raster = np.stack([rasterize_triangles(uv[0, c], tri[tpart == q], (W, H)) for c in range(cams.n)])
+        for c in range(cams.n):
+            bit = ((small[c] >> np.uint64(q)) & np.uint64(1)).astype(bool)
+            if not raster[c].any():
+                continue
+            checked += 1
+            assert bit[raster[c]].all()
+            r = 0.05 * 0.5 * (cams.K[c, 0, 0] + cams.K[c, 1, 1]) / z[0, c, s:e].mean()
+            dist = cv2.distanceTransform((~raster[c]).astype(np.uint8), cv2.DIST_L2, 5)
+            assert dist[bit].max() <= np.ceil(r) + 3.5  # the hull of rounded vertices, thick-line ends
+            assert bit[dist <= max(1.0, r - 1.5)].all()
+    assert checked > 10
+    behind = v.copy()
+    s, e = pr[0]
+    behind[s:e] = -behind[s:e] * 100  # far behind every camera of the ring
+    assert not np.any(near_part_bits(behind, pr, cams, 0.05, shape) & np.uint64(1))
+    with pytest.raises(ShapeError):
+        near_part_bits(v, pr, cams, 0.05, (cams.n + 1, H, W))

@@ -180,6 +180,34 @@ def test_person_hidden_in_a_camera_at_the_first_frame_learns_later(session, tmp_
     assert cam in info["cameras"] and f"camera {cam} taught the model first at frame 1" in caplog.text
 
 
+def test_spatial_gate_keeps_the_colours_near_the_previous_estimate(session, tmp_path):
+    """With gate_m, a pixel looks human only near the part of the previous estimate whose colours
+    it matches: at the estimate I'_F keeps the subject, 1.5 m away it keeps nothing there (and
+    blocks it); gate_m = 0 is the ungated I_H. The prior is saved with the model."""
+    from pfmocap.observe.appearance import AppearanceConfig
+
+    full, pose = _tracker(session, tmp_path, "full")
+    full.learn_appearance(0, pose, initial=True)
+    app = full.source.appearance
+    obs = full.observation(0)
+    fg, images = obs.foreground, obs.images
+    here = app.layer(0, fg, images)
+    gt = np.stack([session.read_gt_mask(cam, 0) for cam in session.camera_names])
+    gt = np.pad(gt, [(0, 0), (0, fg.shape[1] - gt.shape[1]), (0, fg.shape[2] - gt.shape[2])])
+    assert (here.fg & gt).sum() > 0.8 * (fg & gt & app.layer(0, fg, images).human).sum() > 0
+    moved = pose.copy()
+    moved[full.skeleton.dof_index("root_tx")] += 1.5
+    app.prior = moved
+    away = app.layer(0, fg, images)
+    assert (away.fg & gt).sum() < 0.05 * (here.fg & gt).sum()
+    assert not away.block[fg & gt & ~away.fg].any()  # the subject's pixels there are blocked, not penalized
+    assert np.array_equal(app.state()["appearance_prior"], moved)
+    off, pose0 = _tracker(session, tmp_path / "off", "full", appearance=AppearanceConfig(gate_m=0.0))
+    off.learn_appearance(0, pose0, initial=True)
+    ungated = off.source.appearance.layer(0, fg, images)
+    assert not (here.human & ~ungated.human).any() and (ungated.human & ~here.human).any()
+
+
 def test_images_of_the_wrong_kind_are_a_clear_error():
     names, size = ("a", "b"), np.array([[4, 3], [4, 3]])
     good = np.zeros((3, 4, 3), np.uint8)

@@ -8,6 +8,11 @@
 - ``full``: + the implicit environment model, I'_F = AND(I_F, I_H), I''_B (eqs. 5-7), plugged
   into the blocking layer per frame (``BlockingLayer.with_human``).
 
+With ``appearance.gate_m > 0`` the colour masks are gated in space: a pixel matches part q only
+within ``gate_m`` of part q's projection in the previous frame's estimate (:attr:`AppearanceLayer.
+prior`, saved with the model), so I_H is the person's colours where the person's parts are and
+person-coloured foreground elsewhere (a second person) is blocked, not attracting a limb.
+
 :class:`AppearanceLayer` keeps the run's :class:`~pfmocap.observe.appearance.AppearanceModel`:
 learned from the first frame's estimate and refined every ``appearance.refine_every`` frames
 from a confident estimate (:meth:`AppearanceLayer.learn`, called by the tracker). Until
@@ -33,6 +38,7 @@ from pfmocap.observe.appearance import (
     AppearanceModel,
     frame_problem,
     human_and_part_bits,
+    near_part_bits,
 )
 from pfmocap.observe.blocking import BlockingLayer
 from pfmocap.observe.silhouette import ObservationFrame, silhouette_errors
@@ -124,6 +130,8 @@ class AppearanceLayer:
                                      mesh.part_ranges.shape[0], self.config, self.names)
         self.fallbacks: dict = {}
         self._since_refine = 0
+        #: the last estimate given to :meth:`learn` (D,): the spatial gate of the next frame's colours
+        self.prior: np.ndarray | None = None
 
     @property
     def version(self) -> int:
@@ -164,6 +172,12 @@ class AppearanceLayer:
                 use[c] = False
                 self._fallback(cam, frame, f"under {100 * self.config.min_human_fraction:.0f} % of the "
                                            "foreground looks like the person")
+        if self.config.gate_m > 0 and self.prior is not None:
+            wv = self.body.vertices(self.prior[None])[0]
+            kw = {} if self.near is None else {"near": self.near}
+            bits = bits & near_part_bits(wv, self.body.mesh.part_ranges, self.cams, self.config.gate_m,
+                                         bits.shape, **kw)
+            human = bits != 0
         fg_used, block_used = fg, block
         if self.observation == "full":
             dynamic, fgp = self.static.with_human(fg, human)
@@ -182,6 +196,7 @@ class AppearanceLayer:
         None when this frame is not a learning frame.
         """
         cfg = self.config
+        self.prior = np.array(pose, float)
         if not initial and self.model.is_learned:
             self._since_refine += 1
             if not cfg.refine_every or self._since_refine < cfg.refine_every:
@@ -218,6 +233,8 @@ class AppearanceLayer:
         """The model's arrays, keyed for the tracker's saved state."""
         out = {STATE_KEY + k: v for k, v in self.model.state().items()}
         out[STATE_KEY + "since_refine"] = np.int64(self._since_refine)
+        if self.prior is not None:
+            out[STATE_KEY + "prior"] = self.prior
         return out
 
     def restore(self, extra: dict) -> bool:
@@ -226,5 +243,7 @@ class AppearanceLayer:
         if not mine:
             return False
         self._since_refine = int(mine.pop("since_refine", 0))
+        prior = mine.pop("prior", None)
+        self.prior = None if prior is None else np.array(prior, float)
         self.model.restore(mine)
         return True

@@ -27,6 +27,7 @@ from pfmocap.observe.appearance.likelihood import (
     frame_problem,
     human_and_part_bits,
     match_bits_reference,
+    near_part_bits,
 )
 from pfmocap.observe.appearance.model import (
     AppearanceConfig,
@@ -50,6 +51,7 @@ __all__ = [
     "human_and_part_bits",
     "match_bits_reference",
     "matches",
+    "near_part_bits",
     "part_lut",
     "part_lut_reference",
     "to_hls",

@@ -63,6 +63,62 @@ def human_and_part_bits(images, model) -> tuple[np.ndarray, np.ndarray]:
     return bits != 0, bits
 
 
+def near_part_bits(world_vertices, part_ranges, cams, margin_m: float, shape, near: float = DEFAULT_NEAR
+                   ) -> np.ndarray:
+    """Where each part of one pose is near, per camera: (C, H, W) uint64, bit q set within
+    ``margin_m`` of part q's projection (the gate of the colour masks, ``AppearanceConfig.gate_m``).
+
+    Each convex part's projection is its vertices' convex hull, grown by ``margin_m`` metres at
+    the part's mean depth (``margin_m x focal / depth`` pixels, at least 1). A part with a
+    vertex at depth <= ``near`` or off every finite pixel sets no bit.
+
+    Parameters
+    ----------
+    world_vertices : (V, 3) float posed vertices of one pose (metres).
+    part_ranges : (Q, 2) int, Q <= 64.
+    cams : CameraArrays or CameraRig, at the resolution of ``shape``.
+    margin_m : float >= 0.
+    shape : (C, H, W) of the masks.
+    """
+    import cv2
+
+    cs = as_camera_arrays(cams)
+    wv = check_array("world_vertices", world_vertices, (None, 3), "fiu").astype(np.float64)
+    pr = check_part_ranges(part_ranges, wv.shape[0])
+    C, H, W = (int(x) for x in shape)
+    if cs.n != C:
+        raise ShapeError(f"shape: {C} cameras, the rig has {cs.n}")
+    if pr.shape[0] > 64:
+        raise ShapeError(f"part_ranges: at most 64 parts, got {pr.shape[0]}")
+    from pfmocap.render.project import project_points
+
+    uv, z = project_points(wv[None], cs)
+    out = np.zeros((C, H, W), np.uint64)
+    tile = np.zeros((H, W), np.uint8)
+    for c in range(C):
+        f = 0.5 * (cs.K[c, 0, 0] + cs.K[c, 1, 1])
+        for q, (s, e) in enumerate(pr):
+            if e <= s or not np.all(z[0, c, s:e] > near):
+                continue
+            pts = uv[0, c, s:e]
+            if not np.all(np.isfinite(pts)):
+                continue
+            r = max(1, int(np.ceil(margin_m * f / float(np.mean(z[0, c, s:e])))))
+            lo = np.floor(pts.min(axis=0)).astype(int) - r - 1
+            hi = np.ceil(pts.max(axis=0)).astype(int) + r + 2
+            x0, y0 = max(lo[0], 0), max(lo[1], 0)
+            x1, y1 = min(hi[0], W), min(hi[1], H)
+            if x0 >= x1 or y0 >= y1:
+                continue
+            hull = cv2.convexHull(np.round(pts - [x0, y0]).astype(np.int32))
+            roi = tile[:y1 - y0, :x1 - x0]
+            roi[:] = 0
+            cv2.fillConvexPoly(roi, hull, 1)
+            cv2.polylines(roi, [hull], True, 1, thickness=2 * r + 1)
+            out[c, y0:y1, x0:x1] |= roi.astype(np.uint64) << np.uint64(q)
+    return out
+
+
 def _pack_bits(partbits, valid, n_parts: int) -> np.ndarray:
     from pfmocap.observe.appearance import _kernels
 

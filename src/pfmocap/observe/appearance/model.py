@@ -57,6 +57,12 @@ class AppearanceConfig:
     min_human_fraction : per camera and frame, if fewer than this fraction of the foreground
         pixels look human, the camera's image is not trusted for appearance (logged) and its
         observation falls back to shape only (e.g. a grayscale, black or saturated frame).
+    gate_m : spatial gate of the colour masks (0: off): a pixel's colour counts for part q only
+        within this distance (metres, at the part's depth) of part q's projection in the
+        previous frame's estimate (:func:`~pfmocap.observe.appearance.near_part_bits`); so I_H
+        is "looks like the part of the person that is near", and person-coloured foreground
+        elsewhere (a second person's skin, dark trousers) is blocked like any non-human
+        foreground. Measured on kitchen-busy (README, "Layered observation model").
     colour, cluster : the lookup-table thresholds and the cluster box.
     """
 
@@ -71,6 +77,7 @@ class AppearanceConfig:
     refine_k_sigma: float = 2.0
     confident_error: float = 0.35
     min_human_fraction: float = 0.2
+    gate_m: float = 0.3
     colour: ColourConfig = field(default_factory=ColourConfig)
     cluster: ClusterConfig = field(default_factory=ClusterConfig)
 
@@ -86,6 +93,8 @@ class AppearanceConfig:
             bad.append("erode_px, refine_every must be >= 0")
         if not 0 <= self.min_overlap <= 1 or not 0 <= self.min_human_fraction <= 1:
             bad.append("min_overlap, min_human_fraction must be in [0, 1]")
+        if not self.gate_m >= 0:
+            bad.append("gate_m must be >= 0 (0: no spatial gate)")
         if not self.refine_k_sigma > 0 or not self.confident_error > 0:
             bad.append("refine_k_sigma, confident_error must be > 0")
         if bad:
