@@ -74,3 +74,21 @@ def test_strategies_run_on_two_terms(name):
     # one error term (no term_weights) still gives (P,) errors
     out1, _ = make_strategy(name, budget=400).step(np.random.default_rng(2), state, fn.score, body.space)
     assert out1.errors.shape == (out1.n,)
+
+
+def test_two_terms_with_no_best_particle_weigh_without_underflow():
+    """Several terms: no particle need be best in all (max fitness < 1); a sharp (large or
+    adaptive) beta must still give finite weights, the best combined particle the heaviest."""
+    rng = np.random.default_rng(1)
+    e0 = np.sort(rng.uniform(0, 1, 200))
+    e0[0], e0[-1] = 0.0, 1.0
+    terms = np.column_stack([e0, 1.25 - e0 + rng.uniform(0, 0.05, 200)])  # a trade-off
+    u = combined_fitness(terms, (1.0, 1.0))
+    assert u.max() < 0.7  # u ** 2000 (the ESS at beta = 1000) underflows to 0
+    for beta, target in ((None, 0.02), (None, 0.2), (1000.0, 0.2)):  # 0.02: the sharpest beta
+        lw = weigh(terms, beta, target, (1.0, 1.0))
+        assert np.isfinite(lw.beta) and np.all(np.isfinite(lw.weights)) and lw.weights.sum() == pytest.approx(1.0)
+        assert np.argmax(lw.weights) == np.argmax(u) and lw.ess >= 1.0
+    one = weigh(terms[:, 0], 3.0)  # one term: max(u) = 1, the weights as before
+    u1 = 1.0 - normalized_errors(terms[:, 0])
+    np.testing.assert_array_equal(one.weights, u1**3.0 / np.sum(u1**3.0))

@@ -345,10 +345,28 @@ def test_keypoint_term_costs_distance_to_the_detected_joints(session, tmp_path):
     assert p[0] == pytest.approx(0.0, abs=1e-6 * fg)
     assert 0.0 < p[1] < p[2] <= 0.1 * fg + 1e-6  # capped: at most cap x weight x foreground
     np.testing.assert_allclose(term(pose[None]), sil(pose[None]))
+    # the head (extrapolated head top) counts only with head=True: a head-only miss
+    uv_head = uv.copy()
+    uv_head[:, JOINT_NAMES.index("head")] += 40.0
+    assert KeypointTerm(sil, tr.cams, uv_head, conf, weight=1.0).penalty(pose[None])[0] == pytest.approx(0.0, abs=1e-6 * fg)
+    assert KeypointTerm(sil, tr.cams, uv_head, conf, weight=1.0, head=True).penalty(pose[None])[0] > 1e-4 * fg
+    # eq.-2 style: the two terms [e_S, keypoint distance] with term weights (1, weight)
+    terms = KeypointTerm(sil, tr.cams, uv, conf, weight=0.5, combine="terms")
+    assert terms.term_weights == (1.0, 0.5)
+    e = terms(np.stack([pose, moved, far]))
+    assert e.shape == (3, 2)
+    np.testing.assert_allclose(e[:, 0], sil(np.stack([pose, moved, far])))
+    np.testing.assert_allclose(e[:, 1], p / fg)  # the distance itself, not scaled by the area
+    with pytest.raises(Exception, match="combine"):
+        KeypointConfig(weight=1.0, combine="mul")
     cfg = TrackConfig(**{**SMALL, "keypoints": KeypointConfig(weight=2.0)})
     res = Tracker(without_init_joints(session), tmp_path / "k", cfg, frames=(0, 3),
                   joints_source=detected(session)).run(progress=False)
     gt = session.groundtruth
+    assert humaneva_error(res.joints, gt.positions, res.frames, gt.frames).mean < 60.0
+    cfg = TrackConfig(**{**SMALL, "keypoints": KeypointConfig(weight=0.5, combine="terms", head=True)})
+    res = Tracker(without_init_joints(session), tmp_path / "t", cfg, frames=(0, 3),
+                  joints_source=detected(session)).run(progress=False)
     assert humaneva_error(res.joints, gt.positions, res.frames, gt.frames).mean < 60.0
 
 

@@ -64,6 +64,11 @@ def combined_fitness(errors: np.ndarray, term_weights=None) -> np.ndarray:
 
 
 def _weights_from_u(u: np.ndarray, beta: float) -> np.ndarray:
+    # u / max(u): the same weights, and no underflow to 0 / 0 at a large beta when no particle
+    # is best in every term (several terms: max(u) < 1); one term has max(u) = 1 (unchanged)
+    top = float(u.max()) if u.size else 1.0
+    if 0.0 < top < 1.0:
+        u = u / top
     w = u**beta if beta != 1.0 else u.copy()
     return w / w.sum()
 
@@ -112,6 +117,7 @@ def _adaptive_beta_u(u, target_fraction, beta_min=BETA_MIN, beta_max=BETA_MAX, r
     target = target_fraction * u.size
     with np.errstate(divide="ignore"):
         logu = np.log(u)  # -inf for the worst particle(s): weight 0 for every beta > 0
+    logu = logu - logu.max()  # max 0 (several terms: max(u) < 1), the same ESS
     lo, hi = np.log(beta_min), np.log(beta_max)
     frac = np.linspace(0.0, 1.0, grid)
     for r in range(rounds):

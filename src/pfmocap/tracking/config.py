@@ -161,18 +161,26 @@ class SizeConfig:
 class KeypointConfig:
     """The keypoint term of the likelihood (:class:`pfmocap.tracking.scoring.KeypointTerm`).
 
-    ``weight``: cost of the mean 2D joint distance (relative to the person's image height) as
-    a multiple of the foreground area (0: silhouettes alone). ``cap``: per-joint distance cap
-    (relative), what a wrong detection can cost at most. Needs the person detector (the
-    automatic start, or ``health.landmarks = "on"``).
+    ``weight``: 0 = silhouettes alone. ``combine = "add"``: the mean 2D joint distance
+    (relative to the person's image height) costs ``weight`` x the foreground area, added to
+    the silhouette error; ``combine = "terms"``: the distance is a second error term of the
+    paper's eq. 2 weighting (each term min-max normalized over the particle set), with term
+    weights ``(1, weight)`` for (silhouettes, keypoints). ``cap``: per-joint distance cap
+    (relative), what a wrong detection can cost at most. ``head``: the head joint counts too
+    (the detector's head top is extrapolated from the ears and shoulders). Needs the person
+    detector (the automatic start, or ``health.landmarks = "on"``).
     """
 
     weight: float = 0.0
     cap: float = 0.1
+    combine: str = "add"
+    head: bool = False
 
     def __post_init__(self):
         if self.weight < 0 or not self.cap > 0:
             raise ConfigError("keypoints: weight >= 0 and cap > 0")
+        if self.combine not in ("add", "terms"):
+            raise ConfigError(f"keypoints.combine must be 'add' or 'terms', got {self.combine!r}")
 
 
 @dataclass(frozen=True)

@@ -419,10 +419,15 @@ class KeypointTerm:
     cams : CameraArrays, model frame
     uv : (C, 15, 2) detected joints (pixels), conf : (C, 15) their confidence
     weight, cap, min_confidence : float
+    combine : ``"add"`` (the term added to the silhouette error, as above) or ``"terms"``: the
+        score returns the two terms [e_S, keypoint distance] (P, 2) with ``term_weights =
+        (1, weight)``, weighed like the paper's eq. 2 (each term min-max normalized)
+    head : whether the head joint (the detector's extrapolated head top) counts
     """
 
     def __init__(self, score: SilhouetteScore, cams: CameraArrays, uv: np.ndarray, conf: np.ndarray,
-                 weight: float, cap: float = 0.1, min_confidence: float = 0.5):
+                 weight: float, cap: float = 0.1, min_confidence: float = 0.5, combine: str = "add",
+                 head: bool = False):
         from pfmocap.io.joints import JOINT_NAMES
 
         self.score = score
@@ -432,14 +437,22 @@ class KeypointTerm:
         uv = check_array("uv", uv, (cams.n, 15, 2), "f")
         conf = check_array("conf", conf, (cams.n, 15), "f")
         ok = (conf >= min_confidence) & np.all(np.isfinite(uv), axis=2)
-        ok &= np.array([n != "head" for n in JOINT_NAMES])[None]
+        if not head:
+            ok &= np.array([n != "head" for n in JOINT_NAMES])[None]
         h = np.array([np.ptp(uv[c, ok[c], 1]) if ok[c].sum() >= 4 else 0.0 for c in range(cams.n)])
         ok &= (h > 0)[:, None]
         self.ok = ok
         self.uv = np.where(ok[..., None], uv, 0.0)
         self.inv_h = np.where(h > 0, 1.0 / np.maximum(h, 1e-9), 0.0)
         self.cap = float(cap)
-        self.px = float(weight) * float(np.sum(score.obs.count_fb))
+        self.combine = combine
+        if combine == "terms":
+            self.term_weights = (1.0, float(weight))
+            self.px = 1.0
+        elif combine == "add":
+            self.px = float(weight) * float(np.sum(score.obs.count_fb))
+        else:
+            raise ValueError(f"combine must be 'add' or 'terms', got {combine!r}")
 
     def penalty(self, poses: np.ndarray) -> np.ndarray:
         """(P, D) poses -> (P,) keypoint cost in pixels."""
@@ -466,6 +479,8 @@ class KeypointTerm:
     def __call__(self, poses: np.ndarray, moving=None) -> np.ndarray:
         """(P, D) poses -> (P,) float errors (pixels; ``moving``: the sampler's hint, passed on;
         on a coarse observation the term is scaled like its pixel counts)."""
+        if self.combine == "terms":
+            return np.column_stack([self.score(poses, moving), self.penalty(poses)])
         s = self.score.observation_for(moving).scale / self.score.obs.scale
         return self.score(poses, moving) + self.penalty(poses) / (s * s)
 
@@ -505,7 +520,8 @@ def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
     if kp.weight > 0:
         found = obs.keypoints
         if found is not None:
-            return KeypointTerm(sil, cams, found[0], found[1], kp.weight, kp.cap, config.init.min_confidence)
+            return KeypointTerm(sil, cams, found[0], found[1], kp.weight, kp.cap, config.init.min_confidence,
+                                combine=kp.combine, head=kp.head)
     return sil
 
 
