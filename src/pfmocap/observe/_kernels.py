@@ -16,6 +16,7 @@ from numba import njit, prange, types
 from numba.extending import intrinsic
 
 from pfmocap.render._kernels import (
+    _U,
     _pixel_span,
     convex_hull,
     fold_edge_extents,
@@ -72,7 +73,7 @@ def _or_extents(r0, r1, ext, W, rowbits, wlo, whi):
     ``pfmocap.render._kernels.extents_to_spans``) into rowbits (H, NW) uint64, widening each
     row's touched word range wlo[r]..whi[r]."""
     full = ~np.uint64(0)
-    for r in range(r0, r1 + 1):
+    for r in range(_U(r0), _U(r1 + 1)):
         lo = -ext[0, r]
         hi = ext[1, r]
         if not (lo <= hi):
@@ -80,18 +81,18 @@ def _or_extents(r0, r1, ext, W, rowbits, wlo, whi):
         a, b = _pixel_span(lo, hi, W)
         if a > b:
             continue
-        wa = a >> 6
-        wb = b >> 6
+        wa = _U(a >> 6)
+        wb = _U(b >> 6)
         ma = full << np.uint64(a & 63)
         mb = full >> np.uint64(63 - (b & 63))
         same = wa == wb
         # branch-free: one word gets ma & mb twice, or the two end words get ma / mb
         rowbits[r, wa] |= ma & (mb if same else full)
         rowbits[r, wb] |= mb & (ma if same else full)
-        for w in range(wa + 1, wb):
+        for w in range(wa + _U(1), wb):
             rowbits[r, w] = full
-        wlo[r] = min(wlo[r], wa)
-        whi[r] = max(whi[r], wb)
+        wlo[r] = min(wlo[r], a >> 6)
+        whi[r] = max(whi[r], b >> 6)
 
 
 @njit(cache=True, error_model="numpy")
@@ -100,8 +101,8 @@ def _count_bits(rmin, rmax, bits, rowbits, wlo, whi):
     pb = 0
     pfb = 0
     NW = rowbits.shape[1]
-    for r in range(rmin, rmax + 1):
-        for w in range(wlo[r], whi[r] + 1):
+    for r in range(_U(rmin), _U(rmax + 1)):
+        for w in range(_U(wlo[r]), _U(whi[r] + 1)):
             m = rowbits[r, w]
             pb += popcount(m & bits[r, w, 0])
             pfb += popcount(m & bits[r, w, 1])
@@ -117,7 +118,7 @@ def part_row_extents(ux, uy, z, s, e, near, tri, t0, t1, edges, et0, et1, eflip,
     i.e. nothing, when a vertex is not in front of the near plane."""
     ymin = np.inf
     ymax = -np.inf
-    for v in range(s, e):
+    for v in range(_U(s), _U(e)):
         if not (z[v] > near):
             return H, -1
         yv = uy[v]
@@ -422,8 +423,8 @@ def _count_bits_keep(rmin, rmax, bits, rowbits, wlo, whi):
     """(|S&B|, |S&F&B|) of the bit rows rmin..rmax (as :func:`_count_bits`, without clearing)."""
     pb = 0
     pfb = 0
-    for r in range(rmin, rmax + 1):
-        for w in range(wlo[r], whi[r] + 1):
+    for r in range(_U(rmin), _U(rmax + 1)):
+        for w in range(_U(wlo[r]), _U(whi[r] + 1)):
             m = rowbits[r, w]
             pb += popcount(m & bits[r, w, 0])
             pfb += popcount(m & bits[r, w, 1])
@@ -437,8 +438,8 @@ def _count_added_bits(rmin, rmax, bits, rowbits, wlo, whi, base):
     pb = 0
     pfb = 0
     NW = rowbits.shape[1]
-    for r in range(rmin, rmax + 1):
-        for w in range(wlo[r], whi[r] + 1):
+    for r in range(_U(rmin), _U(rmax + 1)):
+        for w in range(_U(wlo[r]), _U(whi[r] + 1)):
             m = rowbits[r, w] & ~base[r, w]
             pb += popcount(m & bits[r, w, 0])
             pfb += popcount(m & bits[r, w, 1])
@@ -451,8 +452,8 @@ def _count_added_bits(rmin, rmax, bits, rowbits, wlo, whi, base):
 @njit(cache=True, error_model="numpy")
 def _clear_bits(rmin, rmax, rowbits, wlo, whi):
     NW = rowbits.shape[1]
-    for r in range(rmin, rmax + 1):
-        for w in range(wlo[r], whi[r] + 1):
+    for r in range(_U(rmin), _U(rmax + 1)):
+        for w in range(_U(wlo[r]), _U(whi[r] + 1)):
             rowbits[r, w] = 0
         wlo[r] = NW
         whi[r] = -1
@@ -463,7 +464,7 @@ def _split_parts(wv, parts, part_ranges, xyz):
     """Copy the vertex rows of ``parts`` of wv (V, 3) into the SoA scratch xyz (3, V)."""
     for i in range(parts.shape[0]):
         q = parts[i]
-        for v in range(part_ranges[q, 0], part_ranges[q, 1]):
+        for v in range(_U(part_ranges[q, 0]), _U(part_ranges[q, 1])):
             xyz[0, v] = wv[v, 0]
             xyz[1, v] = wv[v, 1]
             xyz[2, v] = wv[v, 2]
