@@ -12,6 +12,7 @@ BENCHMARKS = {
     "batch": ("pfmocap.bench.batch:command", "pfmocap batch on W workers vs the same sessions tracked serially."),
     "memory": ("pfmocap.bench.memory:command", "Resident memory of a long tracking run (CSV + plot, growth per frame)."),
     "layers": ("pfmocap.bench.layers:command", "Observation layers (shape / static / appearance / full) on the kitchen presets."),
+    "peers": ("pfmocap.bench.peers:command", "pfmocap vs 2D keypoints + triangulation (Pose2Sim's method) on synthetic sessions."),
 }
 
 
