@@ -474,13 +474,18 @@ def fold_edge_extents(ux, uy, tri, ts, te, edges, et0, et1, eflip, edir, es, ee,
         x1 = _edge_x(ax, ay, bx, by, k, float(e1))
         u0 = _U(e0)
         u1 = _U(e1)
-        for ch in range(_U(c0), _U(c1 + 1)):
-            g = 2.0 * float(ch) - 1.0
+        if c0 == 0:  # the left chain: -x (exact negation)
+            row = ext[0]
             for r in range(u0 + _U(1), u1):
-                x = g * (ax + (float(r) - ay) * k)
-                ext[ch, r] = max(ext[ch, r], x)
-            ext[ch, u0] = max(ext[ch, u0], g * x0)
-            ext[ch, u1] = max(ext[ch, u1], g * x1)
+                row[r] = max(row[r], -(ax + (float(r) - ay) * k))
+            row[u0] = max(row[u0], -x0)
+            row[u1] = max(row[u1], -x1)
+        if c1 == 1:  # the right chain: x
+            row = ext[1]
+            for r in range(u0 + _U(1), u1):
+                row[r] = max(row[r], ax + (float(r) - ay) * k)
+            row[u0] = max(row[u0], x0)
+            row[u1] = max(row[u1], x1)
     return r0, r1
 
 
