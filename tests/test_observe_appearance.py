@@ -326,3 +326,26 @@ def test_near_part_bits_cover_each_part_grown_by_the_margin(body, cams):
     assert not np.any(near_part_bits(behind, pr, cams, 0.05, shape) & np.uint64(1))
     with pytest.raises(ShapeError):
         near_part_bits(v, pr, cams, 0.05, (cams.n + 1, H, W))
+
+
+def test_components_touching_keeps_whole_blobs_with_a_seed():
+    from pfmocap.observe.appearance import components_touching
+
+    m = np.zeros((2, 12, 14), bool)
+    m[0, 1:4, 1:4] = True      # blob a
+    m[0, 6:10, 6:12] = True    # blob b
+    m[0, 4, 4] = True          # joins a diagonally (8-connected)
+    m[1, 2:5, 2:5] = True
+    seed = np.zeros_like(m)
+    seed[0, 8, 11] = True      # inside b only
+    seed[0, 0, 13] = True      # on background: no blob
+    seed[1, 3, 3] = True
+    got = components_touching(m, seed)
+    want = np.zeros_like(m)
+    want[0, 6:10, 6:12] = True
+    want[1] = m[1]
+    assert np.array_equal(got, want)
+    seed[0, 4, 4] = True       # the diagonal pixel brings blob a along
+    got = components_touching(m, seed)
+    assert np.array_equal(got[0], m[0])
+    assert not components_touching(np.zeros_like(m), np.ones_like(m)).any()

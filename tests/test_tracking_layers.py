@@ -206,6 +206,35 @@ def test_spatial_gate_keeps_the_colours_near_the_previous_estimate(session, tmp_
     off.learn_appearance(0, pose0, initial=True)
     ungated = off.source.appearance.layer(0, fg, images)
     assert not (here.human & ~ungated.human).any() and (ungated.human & ~here.human).any()
+    # a "second person": the subject's pixels of camera 0 copied to where no foreground is
+    app.prior = pose
+    c = 0
+    img = np.asarray(images[c])
+    sub = gt[c, :img.shape[0], :img.shape[1]]
+    ys, xs = np.nonzero(sub)
+    y0, y1, xa, xb = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    w = xb - xa
+    from pfmocap.observe.appearance import near_part_bits
+
+    near = near_part_bits(full.body.vertices(pose[None])[0], full.body.mesh.part_ranges, full.cams, 0.3,
+                          fg.shape)[c] != 0
+    busy = fg[c] | near
+    free = [x0 for x0 in range(img.shape[1] - w) if not busy[:, max(0, x0 - 1):x0 + w + 1].any()]
+    assert free, "the test session has no free column band"
+    x0 = free[len(free) // 2]
+    patch = sub[y0:y1, xa:xb]
+    fg2, im2 = fg.copy(), [np.array(im) for im in images]
+    fg2[c, y0:y1, x0:x0 + w] |= patch
+    im2[c][y0:y1, x0:x0 + w][patch] = img[y0:y1, xa:xb][patch]
+    copy = np.zeros_like(fg2)
+    copy[c, y0:y1, x0:x0 + w] = patch
+    looks = off.source.appearance.layer(0, fg2, im2)
+    assert (looks.fg & copy).sum() > 0.5 * copy.sum()      # ungated: the copy looks human, pulls a limb
+    for gate in ("components", "parts"):
+        app.config = AppearanceConfig(gate=gate)
+        lay = app.layer(0, fg2, im2)
+        assert not (lay.fg & copy).any() and not lay.block[copy].any()  # gated: blocked, not counted
+        assert (lay.fg & gt).sum() > 0.8 * (here.fg & gt).sum()
 
 
 def test_images_of_the_wrong_kind_are_a_clear_error():

@@ -8,10 +8,11 @@
 - ``full``: + the implicit environment model, I'_F = AND(I_F, I_H), I''_B (eqs. 5-7), plugged
   into the blocking layer per frame (``BlockingLayer.with_human``).
 
-With ``appearance.gate_m > 0`` the colour masks are gated in space: a pixel matches part q only
-within ``gate_m`` of part q's projection in the previous frame's estimate (:attr:`AppearanceLayer.
-prior`, saved with the model), so I_H is the person's colours where the person's parts are and
-person-coloured foreground elsewhere (a second person) is blocked, not attracting a limb.
+With ``appearance.gate_m > 0`` the colour masks are gated in space by the previous frame's
+estimate (:attr:`AppearanceLayer.prior`, saved with the model): by default the person-coloured
+foreground is kept only in the connected blobs that hold a pixel matching a part near that
+part's projection (``gate = "components"``), so a second person's skin and dark trousers, cut
+off from the subject by their own shirt, are blocked instead of pulling a limb.
 
 :class:`AppearanceLayer` keeps the run's :class:`~pfmocap.observe.appearance.AppearanceModel`:
 learned from the first frame's estimate and refined every ``appearance.refine_every`` frames
@@ -36,6 +37,7 @@ from pfmocap.observe.appearance import (
     AppearanceConfig,
     AppearanceFrame,
     AppearanceModel,
+    components_touching,
     frame_problem,
     human_and_part_bits,
     near_part_bits,
@@ -175,8 +177,12 @@ class AppearanceLayer:
         if self.config.gate_m > 0 and self.prior is not None:
             wv = self.body.vertices(self.prior[None])[0]
             kw = {} if self.near is None else {"near": self.near}
-            bits = bits & near_part_bits(wv, self.body.mesh.part_ranges, self.cams, self.config.gate_m,
-                                         bits.shape, **kw)
+            near = near_part_bits(wv, self.body.mesh.part_ranges, self.cams, self.config.gate_m, bits.shape, **kw)
+            if self.config.gate == "parts":
+                bits = bits & near
+            else:
+                keep = components_touching(fg & (bits != 0), (bits & near) != 0)
+                bits = np.where(keep, bits, np.uint64(0))
             human = bits != 0
         fg_used, block_used = fg, block
         if self.observation == "full":

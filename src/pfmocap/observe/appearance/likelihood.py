@@ -119,6 +119,25 @@ def near_part_bits(world_vertices, part_ranges, cams, margin_m: float, shape, ne
     return out
 
 
+def components_touching(mask, seed) -> np.ndarray:
+    """(C, H, W) bool: the 8-connected components of ``mask (C, H, W)`` that contain a ``seed``
+    pixel (e.g. the foreground blobs that touch the region of the previous estimate)."""
+    import cv2
+
+    m = check_array("mask", mask, (None, None, None), "bui").astype(bool)
+    sd = check_array("seed", seed, m.shape, "bui").astype(bool)
+    out = np.zeros(m.shape, bool)
+    for c in range(m.shape[0]):
+        n, labels = cv2.connectedComponents(m[c].view(np.uint8), connectivity=8)
+        if n <= 1:
+            continue
+        hit = np.zeros(n, bool)
+        hit[labels[sd[c] & m[c]]] = True
+        hit[0] = False
+        out[c] = hit[labels]
+    return out
+
+
 def _pack_bits(partbits, valid, n_parts: int) -> np.ndarray:
     from pfmocap.observe.appearance import _kernels
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -57,12 +58,17 @@ class AppearanceConfig:
     min_human_fraction : per camera and frame, if fewer than this fraction of the foreground
         pixels look human, the camera's image is not trusted for appearance (logged) and its
         observation falls back to shape only (e.g. a grayscale, black or saturated frame).
-    gate_m : spatial gate of the colour masks (0: off): a pixel's colour counts for part q only
-        within this distance (metres, at the part's depth) of part q's projection in the
-        previous frame's estimate (:func:`~pfmocap.observe.appearance.near_part_bits`); so I_H
-        is "looks like the part of the person that is near", and person-coloured foreground
-        elsewhere (a second person's skin, dark trousers) is blocked like any non-human
-        foreground. Measured on kitchen-busy (README, "Layered observation model").
+    gate_m, gate : spatial gate of the colour masks (``gate_m = 0``: off). A pixel's colour
+        matches part q "nearby" when it lies within ``gate_m`` (metres, at the part's depth) of
+        part q's projection in the previous frame's estimate
+        (:func:`~pfmocap.observe.appearance.near_part_bits`). ``gate = "components"``: the
+        person-coloured foreground (I_F AND I_H) is kept in the 8-connected blobs that hold such
+        a nearby match, whole (:func:`~pfmocap.observe.appearance.components_touching`): the
+        subject's limb that moved out of its gate stays, being connected to the body, while a
+        second person's skin and trousers, cut off by their own non-human shirt, are blocked
+        like non-human foreground. ``"parts"``: every pixel must match a nearby part (stricter:
+        a limb that outran its gate is lost). Measured on both kitchens (README, "Layered
+        observation model").
     colour, cluster : the lookup-table thresholds and the cluster box.
     """
 
@@ -78,6 +84,7 @@ class AppearanceConfig:
     confident_error: float = 0.35
     min_human_fraction: float = 0.2
     gate_m: float = 0.3
+    gate: Literal["components", "parts"] = "components"
     colour: ColourConfig = field(default_factory=ColourConfig)
     cluster: ClusterConfig = field(default_factory=ClusterConfig)
 
@@ -93,6 +100,8 @@ class AppearanceConfig:
             bad.append("erode_px, refine_every must be >= 0")
         if not 0 <= self.min_overlap <= 1 or not 0 <= self.min_human_fraction <= 1:
             bad.append("min_overlap, min_human_fraction must be in [0, 1]")
+        if self.gate not in ("parts", "components"):
+            bad.append(f"gate must be 'parts' or 'components', got {self.gate!r}")
         if not self.gate_m >= 0:
             bad.append("gate_m must be >= 0 (0: no spatial gate)")
         if not self.refine_k_sigma > 0 or not self.confident_error > 0:
