@@ -7,6 +7,8 @@ strategy plans its particles per layer and layers from it; the table shows them)
 
 * reduced DOF: ``sir``, ``apf`` (constant / variance / covariance diffusion), ``ps``, ``hierarchical``
 * full DOF: ``apf`` (covariance), ``ps``, ``hierarchical``
+* reduced DOF: ``hierarchical`` with the body size searched on the silhouettes of 3 frames
+  (``[size] frames = 3``, :mod:`pfmocap.tracking.sizing`) after the joints gave a first size
 * reduced DOF: ``hierarchical`` at a quarter of the budget
 * reduced DOF: ``hierarchical`` with the likelihood engine varied (results must equal the
   default's where only speed changes): every layer rendered in full (``engine.incremental =
@@ -52,6 +54,7 @@ class BenchRun:
     budget_factor: float = 1.0
     overrides: tuple = ()
     engine: tuple = ()  # (key, value) pairs of tracking.config.EngineConfig
+    size: tuple = ()  # (key, value) pairs of tracking.config.SizeConfig
 
 
 def default_runs() -> list[BenchRun]:
@@ -59,6 +62,7 @@ def default_runs() -> list[BenchRun]:
     return [
         BenchRun("hierarchical", "hierarchical", "reduced"),
         BenchRun("ps", "ps", "reduced"),
+        BenchRun("hierarchical size search", "hierarchical", "reduced", size=(("frames", 3),)),
         BenchRun("apf-covariance", "apf", "reduced", overrides=(("variant", "covariance"),)),
         BenchRun("apf-constant", "apf", "reduced", overrides=(("variant", "constant"),)),
         BenchRun("apf-variance", "apf", "reduced", overrides=(("variant", "variance"),)),
@@ -88,6 +92,8 @@ def run_config(run: BenchRun, seed: int, budget: int):
         cfg = override(cfg, {run.strategy: dict(run.overrides)}, where=run.name)
     if run.engine:
         cfg = override(cfg, {"engine": dict(run.engine)}, where=run.name)
+    if run.size:
+        cfg = override(cfg, {"size": dict(run.size)}, where=run.name)
     return cfg
 
 

@@ -111,9 +111,15 @@ class HealthConfig:
             raise ConfigError(f"health.landmarks must be auto, on or off, got {self.landmarks!r}")
 
 
-#: Size coefficients the silhouettes are searched for by default (:mod:`pfmocap.body.shape`):
-#: girth and every segment mode (thigh ... hand); the whole-body modes are the joints'.
-SILHOUETTE_MODES: tuple[int, ...] = (4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16)
+#: Size coefficients the silhouettes are searched for by default (:mod:`pfmocap.body.shape`), in
+#: search order: thigh, shank, trunk, ankle height (the leg and trunk lengths and the sole that
+#: the outline shows), arm length (where the hand ends) and upper arm (where a swinging arm
+#: bends). Not searched (the joints' value is kept): the girths, the forearm and hand, the
+#: shoulder and hip width and the shoulder drop (joint centres inside the outline: on the
+#: humaneva-walk benchmark the search widened them away from the true joints), and the neck +
+#: head (the neck base lies inside the torso outline: a longer head fits the head top and moves
+#: the thorax joint down).
+SILHOUETTE_MODES: tuple[int, ...] = (5, 6, 9, 13, 2, 7)
 
 
 @dataclass(frozen=True)
@@ -135,7 +141,7 @@ class SizeConfig:
     span: int = 24
     min_run: int = 50
     track_budget: int = 2000
-    sweeps: int = 1
+    sweeps: int = 2
     step: float = 1.5
     budget: int = 800
     scale: int = 2
