@@ -134,7 +134,10 @@ class SizeConfig:
     per mode), the step halved after each; ``budget``: evaluations of
     the local pose search per frame and candidate size; ``scale``: mask downsampling of the
     search (1, 2, 4); ``prior_weight``: the anthropometric prior's pixels per unit coefficient
-    squared, as a fraction of the window's foreground pixels |F & B|.
+    squared, as a fraction of the window's foreground pixels |F & B|. ``when``: ``one_frame``
+    searches only when the joints' size came from one frame (``init_joints.csv``: 3 cm noise
+    leaves the proportions at the population mean); joints of several frames (the detector's
+    start, a static trial) measure them, and ``always`` searches after those too.
     """
 
     frames: int = 0
@@ -147,9 +150,12 @@ class SizeConfig:
     scale: int = 2
     prior_weight: float = 0.0005
     modes: tuple[int, ...] = SILHOUETTE_MODES
+    when: Literal["one_frame", "always"] = "one_frame"
 
     def __post_init__(self):
         object.__setattr__(self, "modes", tuple(int(m) for m in self.modes))
+        if self.when not in ("one_frame", "always"):
+            raise ConfigError(f"size.when must be one_frame or always, got {self.when!r}")
         if self.frames < 0 or self.span < 1 or self.sweeps < 0 or self.step <= 0 or self.min_run < 0:
             raise ConfigError("size: frames, sweeps and min_run must be >= 0, span >= 1, step > 0")
         if self.budget < 100 or self.track_budget < 100:

@@ -131,7 +131,7 @@ class SizeSearch:
         return c, cost
 
 
-def refine_start(tracker, start: BodyStart, todo) -> BodyStart:
+def refine_start(tracker, start: BodyStart, todo, measured: bool = False) -> BodyStart:
     """The start with the body size refined on the silhouettes of the first frames.
 
     Parameters
@@ -139,6 +139,8 @@ def refine_start(tracker, start: BodyStart, todo) -> BodyStart:
     tracker : pfmocap.tracking.tracker.Tracker
     start : BodyStart from the joints (:meth:`Initializer.body`)
     todo : the frames to track (the window is taken from the first ``span``)
+    measured : whether the joints' size was measured on several frames (the detector's start, a
+        static trial): then the search runs only with ``SizeConfig.when = "always"``
 
     Returns
     -------
@@ -148,6 +150,10 @@ def refine_start(tracker, start: BodyStart, todo) -> BodyStart:
     cfg = tracker.config.size
     todo = [int(f) for f in todo]
     if cfg.frames == 0 or cfg.sweeps == 0 or not cfg.modes or len(todo) < cfg.min_run:
+        return start
+    if measured and cfg.when == "one_frame":
+        log.info("body size measured on several frames of joints: no silhouette size search "
+                 "([size] when = \"always\" searches anyway)")
         return start
     span = todo[: max(1, cfg.span)]
     picks = sorted({span[round(i)] for i in np.linspace(0, len(span) - 1, min(cfg.frames, len(span)))})

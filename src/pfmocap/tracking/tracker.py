@@ -275,13 +275,14 @@ class Tracker:
             if isinstance(self.initializer.source, DetectedJoints):
                 self.initializer.source.progress = progress
             try:
-                start = self.initializer.body(int(todo[0]), self.size_joints())
+                size_joints = self.size_joints()
+                start = self.initializer.body(int(todo[0]), size_joints)
             except SessionError as exc:
                 if isinstance(self.initializer.source, DetectedJoints) and self.session.init_joints is None:
                     raise SessionError(f"no init_joints.csv and the automatic start failed: {exc}",
                                        self.session.root) from exc
                 raise
-            start = refine_start(self, start, todo)
+            start = refine_start(self, start, todo, measured=size_joints is not None and len(size_joints) > 1)
             meta = start.meta
             self._attach_body(start.size)
 
