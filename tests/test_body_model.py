@@ -186,7 +186,7 @@ def test_joint_definitions(full):
     b = {n: i for i, n in enumerate(full.bone_names)}
     np.testing.assert_allclose(J[:, 0], 0.5 * (T[:, b["l_thigh"], :3, 3] + T[:, b["r_thigh"], :3, 3]))
     np.testing.assert_allclose(J[:, 1], T[:, b["neck"], :3, 3])
-    head_top = T[:, b["head"]] @ np.array([0, 0, size.head_top, 1.0])
+    head_top = T[:, b["head"]] @ np.array([size.head_front, 0, size.head_top, 1.0])
     np.testing.assert_allclose(J[:, 2], head_top[:, :3])
     for jn, bn in (("l_elbow", "l_forearm"), ("r_wrist", "r_hand"), ("l_knee", "l_shank"), ("r_ankle", "r_foot"),
                    ("l_shoulder", "l_upper_arm"), ("r_hip", "r_thigh")):
@@ -350,3 +350,14 @@ def test_trunk_drop_widths_and_ankle_modes(full):
     np.testing.assert_allclose(s.radii[trunk], base.radii[trunk] * (1 + MODE_STD[15]))
     others = np.setdiff1d(np.arange(full.n_bones), trunk)
     np.testing.assert_array_equal(s.radii[others], base.radii[others])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_head_joint_is_the_top_of_the_head_surface(full, seed):
+    rng = np.random.default_rng(seed)
+    size = size_from_coefficients(rng.uniform(-2, 2, N_SIZE_COEFFS), 1.6 + 0.3 * rng.random())
+    T = forward_kinematics(full, size, full.default.copy()[None])
+    V = posed_vertices(build_mesh(full, size), T)[0]
+    head = joint_positions(full, size, T)[0, JOINT_NAMES.index("head")]
+    np.testing.assert_allclose(V[np.argmax(V[:, 2])], head, atol=1e-9)  # the highest vertex, not behind it
+    assert head[0] - T[0, full.bone_index("head"), 0, 3] == pytest.approx(size.head_front)

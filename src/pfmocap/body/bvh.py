@@ -338,7 +338,7 @@ def motion_to_bvh(
     B = skeleton.n_bones
     names, parents, offsets, channels, cols, end = [], [], [], [], [], []
     children = [[c for c in range(B) if skeleton.parents[c] == b] for b in range(B)]
-    ends = {"head": (0.0, 0.0, size.head_top), "l_hand": (0.0, 0.0, -size.hand_length),
+    ends = {"head": (size.head_front, 0.0, size.head_top), "l_hand": (0.0, 0.0, -size.hand_length),
             "r_hand": (0.0, 0.0, -size.hand_length),
             "l_toes": (size.foot_length - size.heel_length - size.offsets[skeleton.bone_index("l_toes")][0], 0, 0),
             "r_toes": (size.foot_length - size.heel_length - size.offsets[skeleton.bone_index("r_toes")][0], 0, 0)}

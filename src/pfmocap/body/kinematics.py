@@ -195,8 +195,9 @@ def joint_positions(skeleton: Skeleton, size: BodySize, transforms: np.ndarray) 
     """The 15 evaluation joints from bone transforms.
 
     pelvis = midpoint of the two hip joint centres, thorax = base of the neck (neck bone
-    origin, between the shoulders), head = TOP of the head, every other joint = its joint
-    centre (origin of the distal bone).
+    origin, between the shoulders), head = TOP of the head (the top of the head surface:
+    ``head_top`` up and ``head_front`` forward of the head bone's origin), every other joint =
+    its joint centre (origin of the distal bone).
 
     Parameters
     ----------
@@ -213,7 +214,7 @@ def joint_positions(skeleton: Skeleton, size: BodySize, transforms: np.ndarray) 
     lt, rt = skeleton.bone_index("l_thigh"), skeleton.bone_index("r_thigh")
     out[:, 0] = 0.5 * (T[:, lt, :3, 3] + T[:, rt, :3, 3])
     h = skeleton.bone_index("head")
-    out[:, 2] = T[:, h, :3, 3] + size.head_top * T[:, h, :3, 2]
+    out[:, 2] = T[:, h, :3, 3] + size.head_top * T[:, h, :3, 2] + size.head_front * T[:, h, :3, 0]
     return out
 
 

@@ -123,6 +123,9 @@ class BodySize:
         Head ellipsoid semi-axes (x, y, z).
     head_top : float
         Height of the head top above the head bone's origin (along the head's z).
+    head_front : float
+        The head top's offset in front of the head bone's axis (along the head's x): the head
+        ellipsoid sits in front of the neck, and the head-top joint is the top of that surface.
     hand_length, foot_length, heel_length, ankle_height : float
         Hand (wrist to fingertip), foot (heel to toe tip), heel behind the ankle joint,
         ankle joint height above the sole.
@@ -137,6 +140,7 @@ class BodySize:
     radii: np.ndarray
     head_radii: np.ndarray
     head_top: float
+    head_front: float
     hand_length: float
     foot_length: float
     heel_length: float
@@ -251,12 +255,14 @@ def size_from_coefficients(coeffs: np.ndarray, height_m: float = 1.75, sex: str 
             r *= f_tg
         radii[i] = r
     hr = np.array([0.057, 0.045, 0.065]) * H * np.array([f_g**0.3, f_g**0.3, 1.0])
+    height = float(ankle_h + shank + thigh + 0.625 * t + 0.375 * hu)
     return BodySize(
-        height=float(ankle_h + shank + thigh + 0.625 * t + 0.375 * hu),
+        height=height,
         offsets=readonly(offsets, np.float64),
         radii=readonly(radii, np.float64),
         head_radii=readonly(hr, np.float64),
         head_top=0.24 * hu,
+        head_front=0.012 * height,
         hand_length=hand,
         foot_length=foot_len,
         heel_length=0.2 * foot_len,

@@ -147,7 +147,7 @@ def _part_specs(skeleton: Skeleton, size: BodySize):
     L = off["head"][2]
     specs.append(("neck", "neck", _tube("z", [-0.01 * H, 0.5 * L, L + 0.01 * H], z0, rad["neck"], 12, 2.0)))
     hr = size.head_radii
-    specs.append(("head", "head", _ellipsoid([0.012 * H, 0.0, size.head_top - hr[2]], hr)))
+    specs.append(("head", "head", _ellipsoid([size.head_front, 0.0, size.head_top - hr[2]], hr)))
     for s in "lr":
         sg = 1.0 if s == "l" else -1.0
         sh = off[f"{s}_upper_arm"]  # shoulder joint in the clavicle frame
