@@ -236,10 +236,11 @@ def test_unknown_sex_is_a_config_error(bad):
         BodySize.from_height(1.7, bad)
 
 
+@pytest.mark.parametrize("detail", ["full", "low"])
 @pytest.mark.parametrize("coeffs", [np.zeros(N_SIZE_COEFFS), np.full(N_SIZE_COEFFS, 3.0), np.full(N_SIZE_COEFFS, -3.0)])
-def test_mesh_parts_convex_closed_outward(full, coeffs):
+def test_mesh_parts_convex_closed_outward(full, coeffs, detail):
     size = size_from_coefficients(coeffs, 1.75)
-    mesh = build_mesh(full, size)
+    mesh = build_mesh(full, size, detail)
     assert len(mesh.triangles) < 2000 and mesh.n_vertices <= 900
     assert mesh.part_ranges[0, 0] == 0 and mesh.part_ranges[-1, 1] == mesh.n_vertices
     assert np.array_equal(mesh.part_ranges[1:, 0], mesh.part_ranges[:-1, 1])
@@ -262,6 +263,18 @@ def test_mesh_parts_convex_closed_outward(full, coeffs):
         assert np.all(np.einsum("ij,ij->i", n, (p0 + p1 + p2) / 3 - c) > 0)
         vol = np.einsum("ij,ij->i", p0 - c, np.cross(p1 - c, p2 - c)).sum() / 6
         assert vol == pytest.approx(hull.volume, rel=1e-9)
+
+
+def test_low_detail_mesh_same_parts_fewer_triangles_same_sections(full):
+    size = BodySize.from_height(1.75)
+    hi, lo = build_mesh(full, size), build_mesh(full, size, "low")
+    assert lo.part_names == hi.part_names and np.array_equal(lo.part_bone, hi.part_bone)
+    assert len(lo.triangles) < 0.7 * len(hi.triangles)
+    for q, name in enumerate(hi.part_names):
+        a, b = (ConvexHull(m.vertices[slice(*m.part_ranges[q])]) for m in (hi, lo))
+        assert b.volume == pytest.approx(a.volume, rel=0.08), name  # area-kept rings: similar volume
+    with pytest.raises(ConfigError, match="detail"):
+        build_mesh(full, size, "medium")
 
 
 def test_posed_vertices_matches_per_vertex_transform(full, reduced):

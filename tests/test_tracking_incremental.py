@@ -161,7 +161,25 @@ def test_coarse_torso_layers(world):
     assert np.allclose(e_c, coarse.sum(axis=1) + anchor.penalty(poses) / 4)
 
 
+def test_low_mesh_torso_layers(world):
+    sk, body, cams, obs, base, std = world
+    torso = torso_dofs(sk)
+    low = body.low_detail
+    assert low is body.low_detail and low.mesh.n_vertices < body.mesh.n_vertices
+    score = SilhouetteScore(body, cams, obs, torso_dofs=torso, torso_body=low)
+    root, thigh = dict(sk.partitions)["root"], dict(sk.partitions)["l_thigh"]
+    assert score.body_for(root) is low and score.body_for(thigh) is body and score.body_for(None) is body
+    rng = np.random.default_rng(1)
+    poses = _layer(rng, sk, base, std, root)
+    np.testing.assert_array_equal(score.per_camera(poses, moving=root), SilhouetteScore(low, cams, obs).per_camera(poses))
+    limb = _layer(rng, sk, base, std, thigh)
+    np.testing.assert_array_equal(score.per_camera(limb, moving=thigh), SilhouetteScore(body, cams, obs).per_camera(limb))
+    assert not np.array_equal(score.per_camera(poses, moving=root), score.per_camera(poses))
+
+
 def test_engine_config_validation():
+    with pytest.raises(ConfigError):
+        EngineConfig(torso_mesh="tiny")
     with pytest.raises(ConfigError):
         EngineConfig(device="tpu")
     with pytest.raises(ConfigError):

@@ -13,7 +13,8 @@ strategy plans its particles per layer and layers from it; the table shows them)
 * reduced DOF: ``hierarchical`` with the likelihood engine varied (results must equal the
   default's where only speed changes): every layer rendered in full (``engine.incremental =
   false``, today's naive-by-parts baseline), the torso stage on 1/2 and 1/4 masks
-  (``engine.torso_scale``)
+  (``engine.torso_scale``) and with the low-detail mesh (``engine.torso_mesh``, alone and on
+  1/2 masks)
 
 (``--preset kitchen-reach --fps 12``: the kitchen reach instead, e.g. with ``--only hierarchical
 --only ps``) and the HumanEva error (mean over joints per frame; mean, median, offset-corrected, lost
@@ -74,6 +75,9 @@ def default_runs() -> list[BenchRun]:
         BenchRun("hierarchical full render", "hierarchical", "reduced", engine=(("incremental", False),)),
         BenchRun("hierarchical torso 1/2", "hierarchical", "reduced", engine=(("torso_scale", 2),)),
         BenchRun("hierarchical torso 1/4", "hierarchical", "reduced", engine=(("torso_scale", 4),)),
+        BenchRun("hierarchical torso low mesh", "hierarchical", "reduced", engine=(("torso_mesh", "low"),)),
+        BenchRun("hierarchical torso low mesh 1/2", "hierarchical", "reduced",
+                 engine=(("torso_mesh", "low"), ("torso_scale", 2))),
     ]
 
 

@@ -19,7 +19,7 @@ from scipy.spatial import ConvexHull
 from pfmocap._arrays import readonly
 from pfmocap.body.shape import BodySize
 from pfmocap.body.skeleton import Skeleton
-from pfmocap.errors import ShapeError, check_array
+from pfmocap.errors import ConfigError, ShapeError, check_array
 
 __all__ = ["BodyMesh", "build_mesh", "posed_vertices", "posed_vertices_numpy"]
 
@@ -131,62 +131,103 @@ def _hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return verts, tris
 
 
-def _part_specs(skeleton: Skeleton, size: BodySize):
+#: ring vertices of the ``low`` detail mesh for each full-detail ring count (and the head's
+#: (longitudes, latitudes)); see :func:`build_mesh`
+LOW_DETAIL = {16: 10, 12: 8, "head": (8, 4)}
+DETAILS = ("full", "low")
+
+
+def _ring_area(n: int, expo: float) -> float:
+    """Area of the n-vertex polygon of :func:`_ring` on the unit superellipse (a = b = 1)."""
+    r = _ring(1.0, 1.0, n, expo)
+    x, y = r[:, 0], r[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def _detail_shapes(detail: str):
+    """(tube, ellipsoid) builders of a mesh detail: ``full`` = :func:`_tube`, :func:`_ellipsoid`;
+    ``low`` = ``LOW_DETAIL`` ring vertices, radii scaled to the full ring's cross-section area."""
+    if detail == "full":
+        return _tube, _ellipsoid
+
+    def tube(axis, stations, centres, radii, n, expo):
+        m = LOW_DETAIL[n]
+        k = np.sqrt(_ring_area(n, expo) / _ring_area(m, expo))
+        return _tube(axis, stations, centres, np.asarray(radii, float) * k, m, expo)
+
+    def ellipsoid(centre, radii):
+        lon, lat = LOW_DETAIL["head"]
+        k = np.sqrt(_ring_area(12, 2.0) / _ring_area(lon, 2.0))
+        return _ellipsoid(centre, np.asarray(radii, float) * k, lon, lat)
+
+    return tube, ellipsoid
+
+
+def _part_specs(skeleton: Skeleton, size: BodySize, detail: str = "full"):
     """(part name, bone name, points (n, 3) in the bone frame)."""
+    tube, ellipsoid = _detail_shapes(detail)
     H = size.height
     off = {b: size.offsets[i] for i, b in enumerate(skeleton.bone_names)}
     rad = {b: size.radii[i] for i, b in enumerate(skeleton.bone_names)}
     z0 = np.zeros((3, 2))
     specs = []
     L = off["lower_spine"][2]
-    specs.append(("pelvis", "pelvis", _tube("z", [-0.05 * H, 0.01 * H, L], z0, rad["pelvis"], 16, 3.0)))
+    specs.append(("pelvis", "pelvis", tube("z", [-0.05 * H, 0.01 * H, L], z0, rad["pelvis"], 16, 3.0)))
     L = off["upper_spine"][2]
-    specs.append(("abdomen", "lower_spine", _tube("z", [0.0, 0.5 * L, L], z0, rad["lower_spine"], 16, 3.0)))
+    specs.append(("abdomen", "lower_spine", tube("z", [0.0, 0.5 * L, L], z0, rad["lower_spine"], 16, 3.0)))
     L = off["neck"][2]
-    specs.append(("chest", "upper_spine", _tube("z", [0.0, 0.55 * L, L + 0.01 * H], z0, rad["upper_spine"], 16, 3.0)))
+    specs.append(("chest", "upper_spine", tube("z", [0.0, 0.55 * L, L + 0.01 * H], z0, rad["upper_spine"], 16, 3.0)))
     L = off["head"][2]
-    specs.append(("neck", "neck", _tube("z", [-0.01 * H, 0.5 * L, L + 0.01 * H], z0, rad["neck"], 12, 2.0)))
+    specs.append(("neck", "neck", tube("z", [-0.01 * H, 0.5 * L, L + 0.01 * H], z0, rad["neck"], 12, 2.0)))
     hr = size.head_radii
-    specs.append(("head", "head", _ellipsoid([size.head_front, 0.0, size.head_top - hr[2]], hr)))
+    specs.append(("head", "head", ellipsoid([size.head_front, 0.0, size.head_top - hr[2]], hr)))
     for s in "lr":
         sg = 1.0 if s == "l" else -1.0
         sh = off[f"{s}_upper_arm"]  # shoulder joint in the clavicle frame
         ly = abs(sh[1])
         ce = np.array([[0.0, sh[2] * t] for t in (0.35, 0.7, 1.0)])  # (x, z) centres
         specs.append((f"{s}_shoulder", f"{s}_clavicle",
-                      _tube("y" if sg > 0 else "-y", [0.35 * ly, 0.7 * ly, ly + 0.01 * H], ce,
+                      tube("y" if sg > 0 else "-y", [0.35 * ly, 0.7 * ly, ly + 0.01 * H], ce,
                             rad[f"{s}_clavicle"], 12, 2.0)))
         L = abs(off[f"{s}_forearm"][2])
         specs.append((f"{s}_upper_arm", f"{s}_upper_arm",
-                      _tube("-z", [-0.01 * H, 0.45 * L, L], z0, rad[f"{s}_upper_arm"], 12, 2.0)))
+                      tube("-z", [-0.01 * H, 0.45 * L, L], z0, rad[f"{s}_upper_arm"], 12, 2.0)))
         L = abs(off[f"{s}_hand"][2])
         specs.append((f"{s}_forearm", f"{s}_forearm",
-                      _tube("-z", [0.0, 0.4 * L, L], z0, rad[f"{s}_forearm"], 12, 2.0)))
+                      tube("-z", [0.0, 0.4 * L, L], z0, rad[f"{s}_forearm"], 12, 2.0)))
         L = size.hand_length
-        specs.append((f"{s}_hand", f"{s}_hand", _tube("-z", [0.0, 0.45 * L, L], z0, rad[f"{s}_hand"], 12, 2.0)))
+        specs.append((f"{s}_hand", f"{s}_hand", tube("-z", [0.0, 0.45 * L, L], z0, rad[f"{s}_hand"], 12, 2.0)))
     for s in "lr":
         L = abs(off[f"{s}_shank"][2])
         specs.append((f"{s}_thigh", f"{s}_thigh",
-                      _tube("-z", [-0.01 * H, 0.4 * L, L], z0, rad[f"{s}_thigh"], 12, 2.0)))
+                      tube("-z", [-0.01 * H, 0.4 * L, L], z0, rad[f"{s}_thigh"], 12, 2.0)))
         L = abs(off[f"{s}_foot"][2])
-        specs.append((f"{s}_shank", f"{s}_shank", _tube("-z", [0.0, 0.4 * L, L], z0, rad[f"{s}_shank"], 12, 2.0)))
+        specs.append((f"{s}_shank", f"{s}_shank", tube("-z", [0.0, 0.4 * L, L], z0, rad[f"{s}_shank"], 12, 2.0)))
         mtp = off[f"{s}_toes"][0]
         r = rad[f"{s}_foot"]  # (z half-height, y half-width)
         ce = np.array([[0.0, -size.ankle_height + r[k, 0]] for k in range(3)])  # (y, z) centres
         rr = r[:, ::-1]  # (y, z) semi-axes
         specs.append((f"{s}_foot", f"{s}_foot",
-                      _tube("x", [-size.heel_length, 0.15 * size.foot_length, mtp], ce, rr, 12, 2.0)))
+                      tube("x", [-size.heel_length, 0.15 * size.foot_length, mtp], ce, rr, 12, 2.0)))
         tl = size.foot_length - size.heel_length - mtp
         r = rad[f"{s}_toes"]
-        specs.append((f"{s}_toes", f"{s}_toes", _tube("x", [0.0, 0.45 * tl, tl], z0, r[:, ::-1], 12, 2.0)))
+        specs.append((f"{s}_toes", f"{s}_toes", tube("x", [0.0, 0.45 * tl, tl], z0, r[:, ::-1], 12, 2.0)))
     return specs
 
 
-def build_mesh(skeleton: Skeleton, size: BodySize) -> BodyMesh:
-    """Build the convex-part surface of a body of ``size`` (same mesh for every variant)."""
+def build_mesh(skeleton: Skeleton, size: BodySize, detail: str = "full") -> BodyMesh:
+    """Build the convex-part surface of a body of ``size`` (same mesh for every variant).
+
+    ``detail="low"``: the same parts with fewer ring vertices (``LOW_DETAIL``: 16 -> 10,
+    12 -> 8, the head 12 x 5 -> 8 x 4), the radii scaled so every ring keeps the full ring's
+    cross-section area; about 2/3 of the triangles (an approximation for coarse search
+    layers, ``[engine] torso_mesh``).
+    """
+    if detail not in DETAILS:
+        raise ConfigError(f"build_mesh: detail must be one of {DETAILS}, got {detail!r}")
     verts, vbone, pr, pbone, names, tris, tr = [], [], [], [], [], [], []
     nv = nt = 0
-    for name, bone, pts in _part_specs(skeleton, size):
+    for name, bone, pts in _part_specs(skeleton, size, detail):
         v, t = _hull(pts)
         b = skeleton.bone_index(bone)
         verts.append(v)

@@ -224,12 +224,16 @@ class EngineConfig:
     ``torso_scale``: layers that move only torso DOFs (the hierarchical torso stage, ``ps``'s
     torso partitions) are scored on masks downsampled by 1, 2 or 4 (coarse-to-fine; limbs and
     all-DOF layers stay at ``likelihood.scale``).
+    ``torso_mesh``: the mesh those torso layers are scored with: ``full`` (the tracker's mesh)
+    or ``low`` (``pfmocap.body.surface.build_mesh(detail="low")``: ~2/3 of the triangles, the
+    rings' cross-section areas kept; an approximation: changes results).
     """
 
     device: Literal["cpu", "cuda"] = "cpu"
     incremental: bool = True
     max_group_fraction: float = 0.9
     torso_scale: int = 1
+    torso_mesh: Literal["full", "low"] = "full"
 
     def __post_init__(self):
         if self.device not in ("cpu", "cuda"):
@@ -238,6 +242,8 @@ class EngineConfig:
             raise ConfigError(f"engine.max_group_fraction: must be in (0, 1], got {self.max_group_fraction}")
         if self.torso_scale not in (1, 2, 4):
             raise ConfigError(f"engine.torso_scale: must be 1, 2 or 4, got {self.torso_scale}")
+        if self.torso_mesh not in ("full", "low"):
+            raise ConfigError(f"engine.torso_mesh: must be 'full' or 'low', got {self.torso_mesh!r}")
 
 
 #: The hierarchical strategy as tuned on silhouettes (synthetic humaneva-walk, 40 frames; the

@@ -48,10 +48,16 @@ class BodyModel:
     topology: PartTopology
 
     @classmethod
-    def build(cls, skeleton: Skeleton, size: BodySize) -> BodyModel:
-        mesh = build_mesh(skeleton, size)
+    def build(cls, skeleton: Skeleton, size: BodySize, detail: str = "full") -> BodyModel:
+        """The body of ``size`` with the mesh of ``detail`` (:func:`pfmocap.body.surface.build_mesh`)."""
+        mesh = build_mesh(skeleton, size, detail)
         return cls(skeleton, size, mesh,
                    PartTopology.build(mesh.triangles, mesh.part_ranges, mesh.n_vertices))
+
+    @cached_property
+    def low_detail(self) -> BodyModel:
+        """The same body with the ``low`` detail mesh (same parts and bones; built once)."""
+        return BodyModel.build(self.skeleton, self.size, "low")
 
     def transforms(self, poses: np.ndarray) -> np.ndarray:
         """(P, D) poses -> (P, B, 4, 4) world bone transforms."""
@@ -134,22 +140,28 @@ class SilhouetteScore:
         ``torso_dofs`` are scored on it. None: every layer on ``obs``.
     torso_dofs : (k,) int, optional
         The DOFs of the torso stage (:func:`torso_dofs`).
+    torso_body : BodyModel, optional
+        The body whose mesh scores the torso layers (``engine.torso_mesh = "low"``: the
+        ``low_detail`` mesh, an approximation); None: ``body`` everywhere.
 
     Accepts the sampler's ``moving`` hint (:data:`pfmocap.sampling.state.ScoreFn`): when the
     moving DOFs leave some body parts in place, the poses are grouped by the values of the
     DOFs those parts depend on and the static parts are rendered once per group
     (:func:`pfmocap.observe.silhouette.silhouette_errors_incremental`, exactly the full
-    render's errors); layers that move only torso DOFs are scored on ``coarse_obs``.
+    render's errors); layers that move only torso DOFs are scored on ``coarse_obs`` with
+    ``torso_body``.
     """
 
     accepts_moving = True
 
     def __init__(self, body: BodyModel, cams: CameraArrays, obs: ObservationFrame,
                  chunk: int = 4096, near: float | None = None, engine=None,
-                 coarse_obs: ObservationFrame | None = None, torso_dofs=None):
+                 coarse_obs: ObservationFrame | None = None, torso_dofs=None,
+                 torso_body: BodyModel | None = None):
         from pfmocap.tracking.config import EngineConfig
 
         self.body = body
+        self.torso_body = torso_body
         self.cams = cams
         self.obs = obs
         self.chunk = int(chunk)
@@ -167,12 +179,22 @@ class SilhouetteScore:
         self._gpu = None
         self._buffers: dict[int, np.ndarray] = {}
 
+    def is_torso_layer(self, moving) -> bool:
+        """Whether a batch with this ``moving`` hint moves only torso DOFs."""
+        return (moving is not None and self.torso_dofs is not None
+                and bool(np.all(np.isin(moving, self.torso_dofs))))
+
     def observation_for(self, moving) -> ObservationFrame:
         """The observation a batch with this ``moving`` hint is scored on (coarse for torso layers)."""
-        if (self.coarse_obs is None or moving is None or self.torso_dofs is None
-                or not np.all(np.isin(moving, self.torso_dofs))):
+        if self.coarse_obs is None or not self.is_torso_layer(moving):
             return self.obs
         return self.coarse_obs
+
+    def body_for(self, moving) -> BodyModel:
+        """The body (mesh) a batch with this ``moving`` hint is scored with (``torso_body`` for torso layers)."""
+        if self.torso_body is None or not self.is_torso_layer(moving):
+            return self.body
+        return self.torso_body
 
     def _groups(self, poses: np.ndarray, moving) -> tuple[np.ndarray, np.ndarray] | None:
         """(moving parts, group labels) for the incremental path, or None (render everything)."""
@@ -184,8 +206,9 @@ class SilhouetteScore:
         obs = self.observation_for(moving)
         out = np.empty((poses.shape[0], self.cams.n), np.int64)
         kw = {} if self.near is None else {"near": self.near}
+        body = self.body_for(moving)
         if self.engine.device == "cuda":
-            out[:] = self._gpu_errors(poses, obs)
+            out[:] = self._gpu_errors(poses, obs, body)
         else:
             for s in range(0, poses.shape[0], self.chunk):
                 p = poses[s:s + self.chunk]
@@ -193,41 +216,41 @@ class SilhouetteScore:
                 t0 = time.perf_counter()
                 # every part of every pose, into the kept buffer: measured faster than posing only
                 # the rows the incremental kernel reads (scattered writes; fk 0.44 vs 0.81 s/frame)
-                wv = posed_vertices(self.body.mesh, self.body.transforms(p), out=self._buffer(0, len(p)))
+                wv = posed_vertices(body.mesh, body.transforms(p), out=self._buffer(body.mesh.n_vertices, len(p)))
                 t1 = time.perf_counter()
                 if grp is None:
-                    out[s:s + self.chunk] = silhouette_errors(wv, self.body.mesh.part_ranges, self.cams, obs,
-                                                              topology=self.body.topology, **kw)
+                    out[s:s + self.chunk] = silhouette_errors(wv, body.mesh.part_ranges, self.cams, obs,
+                                                              topology=body.topology, **kw)
                 else:
                     self.incremental_calls += 1
                     out[s:s + self.chunk] = silhouette_errors_incremental(
-                        wv, self.body.mesh.part_ranges, self.cams, obs, grp[0], grp[1],
-                        topology=self.body.topology, **kw)
+                        wv, body.mesh.part_ranges, self.cams, obs, grp[0], grp[1],
+                        topology=body.topology, **kw)
                 self.seconds["fk"] += t1 - t0
                 self.seconds["render"] += time.perf_counter() - t1
         self.calls += 1
         self.evaluations += poses.shape[0]
         return out
 
-    def _buffer(self, k: int, n: int) -> np.ndarray:
-        """(n, V, 3) float64 scratch ``k`` of this score, kept between calls (posing into fresh
-        arrays costs page faults every batch; measured ~7 ms per 143-pose batch on the shared
-        machine, more than the posing itself)."""
-        buf = self._buffers.get(k)
+    def _buffer(self, V: int, n: int) -> np.ndarray:
+        """(n, V, 3) float64 scratch of this score for a mesh of V vertices, kept between calls
+        (posing into fresh arrays costs page faults every batch; measured ~7 ms per 143-pose
+        batch on the shared machine, more than the posing itself)."""
+        buf = self._buffers.get(V)
         if buf is None or buf.shape[0] < n:
-            buf = self._buffers[k] = np.empty((max(n, 1), self.body.mesh.n_vertices, 3))
+            buf = self._buffers[V] = np.empty((max(n, 1), V, 3))
         return buf[:n]
 
-    def _gpu_errors(self, poses: np.ndarray, obs: ObservationFrame) -> np.ndarray:
+    def _gpu_errors(self, poses: np.ndarray, obs: ObservationFrame, body: BodyModel) -> np.ndarray:
         from pfmocap.observe.silhouette import DEFAULT_NEAR
         from pfmocap.tracking.gpu import CudaLikelihood
 
-        key = obs.scale
+        key = (obs.scale, id(body))
         if self._gpu is None:
             self._gpu = {}
         g = self._gpu.get(key)
         if g is None:
-            g = self._gpu[key] = CudaLikelihood(self.body, self.cams.scaled(obs.scale),
+            g = self._gpu[key] = CudaLikelihood(body, self.cams.scaled(obs.scale),
                                                 DEFAULT_NEAR if self.near is None else self.near)
         g.set_observation(obs)
         return g.errors(poses)
@@ -515,7 +538,8 @@ def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
     eng = config.engine
     coarse = obs.silhouette_at(eng.torso_scale) if eng.torso_scale > config.likelihood.scale else None
     sil = SilhouetteScore(body, cams, obs.silhouette, config.chunk, near=near,
-                          engine=eng, coarse_obs=coarse, torso_dofs=torso_dofs(body.skeleton))
+                          engine=eng, coarse_obs=coarse, torso_dofs=torso_dofs(body.skeleton),
+                          torso_body=body.low_detail if eng.torso_mesh == "low" else None)
     kp = config.keypoints
     if kp.weight > 0:
         found = obs.keypoints
