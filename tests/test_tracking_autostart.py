@@ -408,3 +408,58 @@ def test_eval_compares_pose2sims_neck_with_the_models_neck_top(session, tmp_path
     assert old.mean == pytest.approx(1e3 * neck_len / 15, abs=1.0)
     with pytest.raises(OutputError, match="not a pfmocap track output"):
         read_neck_top(tmp_path)
+
+
+class Bystander(FakeDetector):
+    """The subject in every view, but from frame ``since`` on cameras ``views`` follow another
+    person standing ``offset`` pixels away (a single-person detector picking a bystander)."""
+
+    def __init__(self, session, views=(1, 2), since=2, offset=(45.0, 0.0), **kw):
+        super().__init__(session, **kw)
+        self.views, self.since, self.offset = views, since, np.asarray(offset)
+
+    def __call__(self, frames):
+        uv, vis = super().__call__(frames)
+        for k, f in enumerate(frames):
+            if int(f) >= self.since:
+                for c in self.views:
+                    uv[c, k] += self.offset
+        return uv, vis
+
+
+def test_detections_of_another_person_are_not_the_subject(session, tmp_path, caplog):
+    """Two of four views follow a bystander from frame 2 on: while the silhouettes agree with
+    the estimate those views are left out (no lost frame, no re-initialization onto the
+    bystander, the keypoint term not pulled); with the gate off the frames are judged lost."""
+    from pfmocap.tracking.config import KeypointConfig
+    from pfmocap.tracking.health import other_person_views, view_residuals
+
+    gt = session.groundtruth
+    det = Bystander(session, noise_px=0.0)
+    uv, vis = det([3])
+    rel = view_residuals(session.rig, gt.positions[3], uv[:, 0], vis[:, 0])
+    assert rel[[0, 3]].max() < 0.01 and rel[[1, 2]].min() > 0.25
+    np.testing.assert_array_equal(other_person_views(session.rig, gt.positions[3], uv[:, 0], vis[:, 0], 0.25),
+                                  [False, True, True, False])
+    assert not other_person_views(session.rig, gt.positions[3], uv[:, 0], vis[:, 0], 0.0).any()
+
+    def run(name, ratio, since=2):
+        cfg = TrackConfig(**{**SMALL, "health": HealthConfig(landmarks="on", other_person_ratio=ratio),
+                             "keypoints": KeypointConfig(weight=2.0)})
+        source = DetectedJoints(session, world_to_model(session.up), detect=Bystander(session, since=since),
+                                layout=HUMANEVA_JOINTS)
+        res = Tracker(without_init_joints(session), tmp_path / name, cfg, frames=(0, 5),
+                      joints_source=source).run(progress=False)
+        head, *rows = (tmp_path / name / "diagnostics.csv").read_text().splitlines()
+        status = [r.split(",")[head.split(",").index("status")] for r in rows]
+        return humaneva_error(res.joints, gt.positions, res.frames, gt.frames).mean, status
+
+    with caplog.at_level("INFO", logger="pfmocap.tracking.frames"):
+        gated_mm, gated = run("gated", 0.25)
+    assert gated == ["ok"] * 5, gated
+    said = [r.getMessage() for r in caplog.records if "not the tracked subject" in r.getMessage()]
+    assert len(said) == 2 and all("frame 2" in m for m in said), said  # once per camera, when it starts
+    _, opened = run("open", 0.0)
+    assert {"lost", "reinit"} & set(opened[2:]), opened
+    clean_mm, clean = run("clean", 0.25, since=99)  # no bystander at all
+    assert clean == ["ok"] * 5 and gated_mm < clean_mm + 5.0, (gated_mm, clean_mm)

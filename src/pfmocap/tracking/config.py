@@ -96,6 +96,12 @@ class HealthConfig:
 
     ``landmarks``: ``auto`` = the landmark measure when the detector gives the start;
     ``on`` / ``off`` force it.
+
+    ``other_person_ratio``: a single-person detector may follow another person in some views (a
+    bystander nearer the camera). While the silhouette measure is healthy, a camera whose
+    detected joints lie farther than this (median distance / the person's image height) from the
+    estimate is taken as another person: its landmarks are not used for that frame (landmark
+    measure, keypoint term, re-initialization), logged. ``0``: every detection is the subject.
     """
 
     max_silhouette_ratio: float = 0.8
@@ -103,10 +109,13 @@ class HealthConfig:
     reinit: bool = True
     cooldown: int = 5
     landmarks: Literal["auto", "on", "off"] = "auto"
+    other_person_ratio: float = 0.25
 
     def __post_init__(self):
         if not self.max_silhouette_ratio > 0 or not self.max_landmark_ratio > 0 or self.cooldown < 0:
             raise ConfigError("health: max_silhouette_ratio, max_landmark_ratio > 0, cooldown >= 0")
+        if self.other_person_ratio < 0:
+            raise ConfigError("health: other_person_ratio >= 0 (0: every detection is the subject)")
         if self.landmarks not in ("auto", "on", "off"):
             raise ConfigError(f"health.landmarks must be auto, on or off, got {self.landmarks!r}")
 

@@ -23,6 +23,9 @@ from pfmocap.observe.silhouette import ObservationFrame
 
 log = logging.getLogger(__name__)
 
+#: ``ObservationSource.keypoints(reference=PREVIOUS)``: check against the last healthy estimate.
+PREVIOUS = object()
+
 _UP = {"x": (0, 1.0), "y": (1, 1.0), "z": (2, 1.0), "-x": (0, -1.0), "-y": (1, -1.0), "-z": (2, -1.0)}
 
 
@@ -66,9 +69,41 @@ class ObservationSource:
                                session.root)
         self.segmenter = Segmenter(session, segment or SegmentConfig()) if masks == "segment" else None
         self.detections = None  # a DetectedJoints (set by the tracker): the keypoints of a frame
+        # world joints of the last estimate the silhouettes called healthy (set by the tracker):
+        # detections far from it are another person (HealthConfig.other_person_ratio)
+        self.subject_joints = None
+        self.other_person_ratio = 0.0
+        self.min_confidence = 0.5
+        self._other_views: set[str] = set()
         sizes = np.array([session.image_size(c) for c in session.camera_names])
         regions = [(r.camera, r.polygon) for r in session.occluders]
         self.blocking = BlockingLayer.static(session.camera_names, sizes, regions)
+
+    def keypoints(self, frame: int, reference=PREVIOUS):
+        """The detector's 2D joints of ``frame``, ``(uv (C, 15, 2), confidence (C, 15))``, with
+        the views of another person dropped (confidence 0), or None without a detector.
+
+        ``reference``: the (15, 3) world joints the detections are checked against
+        (:func:`pfmocap.tracking.health.other_person_views`); by default the subject's last
+        healthy estimate (``subject_joints``); None: every view as detected.
+        """
+        from pfmocap.tracking.health import other_person_views
+
+        if self.detections is None:
+            return None
+        uv, conf = self.detections.joints_2d(frame)
+        ref = self.subject_joints if reference is PREVIOUS else reference
+        if ref is None or self.other_person_ratio <= 0:
+            return uv, conf
+        other = other_person_views(self.session.rig, ref, uv, conf, self.other_person_ratio, self.min_confidence)
+        names = self.session.camera_names
+        for c in np.flatnonzero(other):
+            if names[c] not in self._other_views:
+                log.info("frame %d: camera %s: the detected person is not the tracked subject (farther than "
+                         "%.2f of its height from the estimate): its landmarks are not used while that lasts",
+                         frame, names[c], self.other_person_ratio)
+        self._other_views = {names[c] for c in np.flatnonzero(other)}
+        return uv, np.where(other[:, None], 0.0, conf)
 
     def foreground(self, frame: int) -> np.ndarray:
         """(C, H, W) bool foreground masks of ``frame`` (padded to the largest camera)."""
@@ -193,8 +228,7 @@ class FrameObservation:
     def keypoints(self):
         """The detector's 2D joints of the frame, ``(uv (C, 15, 2), confidence (C, 15))``, or
         None without a detector (the keypoint term of the likelihood)."""
-        det = self.source.detections
-        return None if det is None else det.joints_2d(self.frame)
+        return self.source.keypoints(self.frame)
 
     @property
     def images(self) -> list:

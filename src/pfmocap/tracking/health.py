@@ -15,7 +15,9 @@ diagnostics.csv by the tracker):
 
 :func:`assess` decides *lost* from :class:`pfmocap.tracking.config.HealthConfig`'s thresholds;
 the tracker then re-initializes from that frame's landmarks (see
-:mod:`pfmocap.tracking.tracker`). A keypoint term of the likelihood would use the same 2D joints
+:mod:`pfmocap.tracking.tracker`). While the silhouettes say the estimate is on the person, a
+camera whose detection lies far from it is another person (:func:`other_person_views`): its
+landmarks are left out of that frame's measure, keypoint term and re-initialization. A keypoint term of the likelihood would use the same 2D joints
 (:meth:`pfmocap.tracking.initialize.DetectedJoints.joints_2d`) as one more error term.
 """
 
@@ -27,7 +29,8 @@ import numpy as np
 
 from pfmocap.io.joints import JOINT_NAMES
 
-__all__ = ["HEALTH_COLUMNS", "Health", "assess", "landmark_residual", "silhouette_ratio"]
+__all__ = ["HEALTH_COLUMNS", "Health", "assess", "landmark_residual", "other_person_views", "silhouette_ratio",
+           "view_residuals"]
 
 #: diagnostics.csv columns written from a :class:`Health`.
 HEALTH_COLUMNS = ("silhouette_ratio", "landmark_px", "landmark_ratio", "status")
@@ -67,6 +70,47 @@ class Health:
 def silhouette_ratio(error: float, foreground_area: float) -> float:
     """Silhouette error relative to the foreground area (inf when there is no foreground)."""
     return float(error) / float(foreground_area) if foreground_area > 0 else float("inf")
+
+
+def view_residuals(rig, joints_world: np.ndarray, uv: np.ndarray, confidence: np.ndarray,
+                   min_confidence: float = 0.5) -> np.ndarray:
+    """Per camera, the median distance of ``joints_world`` projected to the detected 2D joints
+    relative to the person's height in that image.
+
+    Parameters
+    ----------
+    rig : CameraRig (C cameras), world frame
+    joints_world : (15, 3) float
+    uv : (C, 15, 2) detected 2D joints (distorted pixels), NaN = not detected
+    confidence : (C, 15) float
+
+    Returns
+    -------
+    (C,) float, NaN where fewer than 4 confident joints (not the head) are detected
+    """
+    out = np.full(len(rig), np.nan)
+    for c, cam in enumerate(rig):
+        ok = (np.asarray(confidence[c]) >= min_confidence) & np.all(np.isfinite(uv[c]), axis=1) & ~_SKIP
+        height = float(np.ptp(uv[c][ok, 1])) if ok.sum() >= 4 else 0.0
+        if height > 0:
+            d = np.linalg.norm(cam.project(np.asarray(joints_world, float))[ok] - uv[c][ok], axis=1)
+            out[c] = float(np.median(d)) / height
+    return out
+
+
+def other_person_views(rig, joints_world: np.ndarray, uv: np.ndarray, confidence: np.ndarray,
+                       max_ratio: float, min_confidence: float = 0.5) -> np.ndarray:
+    """Cameras whose detection is not of the tracked subject: (C,) bool.
+
+    A single-person detector follows the most salient person of each view; where another person
+    is nearer the camera (a bystander, a second person walking by) its landmarks lie far from a
+    healthy estimate of the subject. A view whose relative residual (:func:`view_residuals`)
+    exceeds ``max_ratio`` is taken as another person; ``max_ratio <= 0`` takes none.
+    """
+    if max_ratio <= 0:
+        return np.zeros(len(rig), bool)
+    rel = view_residuals(rig, joints_world, uv, confidence, min_confidence)
+    return np.nan_to_num(rel, nan=0.0) > max_ratio
 
 
 def landmark_residual(rig, joints_world: np.ndarray, uv: np.ndarray, confidence: np.ndarray,

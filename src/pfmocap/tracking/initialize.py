@@ -134,8 +134,11 @@ class DetectedJoints:
             return uv[:, 0], vis[:, 0]
         return self._lm[0][:, i], self._lm[1][:, i]
 
-    def triangulated(self, frame: int) -> LandmarkJoints:
+    def triangulated(self, frame: int, views=None) -> LandmarkJoints:
         """The frame's robust triangulation (WORLD frame).
+
+        ``views``: (C,) bool, the cameras whose landmarks may enter (default all; e.g. not those
+        on another person, :func:`pfmocap.tracking.health.other_person_views`).
 
         Raises
         ------
@@ -143,6 +146,11 @@ class DetectedJoints:
             When fewer than 2 cameras see the subject (the message names them).
         """
         frame = int(frame)
+        if views is not None and not np.all(views):
+            uv, vis = self._landmarks(frame)
+            vis = np.where(np.asarray(views, bool)[:, None], vis, 0.0)
+            return triangulate_joints(self.session.rig, uv, vis, self.layout, threshold_px=self.threshold_px,
+                                      min_confidence=self.min_confidence, frame=frame)
         if frame not in self._tri:
             uv, vis = self._landmarks(frame)
             self._tri[frame] = triangulate_joints(self.session.rig, uv, vis, self.layout,
@@ -150,9 +158,10 @@ class DetectedJoints:
                                                   min_confidence=self.min_confidence, frame=frame)
         return self._tri[frame]
 
-    def joints(self, frame: int) -> np.ndarray:
-        """(15, 3) joints of ``frame`` in the MODEL frame (NaN = unknown)."""
-        return np.asarray(self.triangulated(frame).joints) @ self.A.T
+    def joints(self, frame: int, views=None) -> np.ndarray:
+        """(15, 3) joints of ``frame`` in the MODEL frame (NaN = unknown), from ``views`` (see
+        :meth:`triangulated`)."""
+        return np.asarray(self.triangulated(frame, views).joints) @ self.A.T
 
     def joints_many(self, frames) -> np.ndarray:
         """(F, 15, 3) model-frame joints of several frames; a frame seen by < 2 cameras is NaN

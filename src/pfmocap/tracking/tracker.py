@@ -141,6 +141,8 @@ class Tracker:
         self.size_session = size_session
         self.detections = self._detections(source)
         self.source.detections = self.detections
+        self.source.other_person_ratio = self.config.health.other_person_ratio
+        self.source.min_confidence = self.config.init.min_confidence
         self.body: BodyModel | None = None
 
     def _detections(self, source) -> DetectedJoints | None:
@@ -179,8 +181,9 @@ class Tracker:
         sil = SilhouetteScore(self.body, self.cams, obs, self.config.chunk, near=self.config.likelihood.near)
         ratio = silhouette_ratio(float(sil(est[None])[0]), float(np.sum(obs.count_fb)))
         px = rel = float("nan")
-        if self.detections is not None:
-            uv, conf = self.detections.joints_2d(frame)
+        if self.detections is not None:  # views of another person left out while the silhouettes agree
+            healthy = ratio <= self.config.health.max_silhouette_ratio
+            uv, conf = self.source.keypoints(frame, reference=joints_world if healthy else None)
             px, rel = landmark_residual(self.session.rig, joints_world, uv, conf, self.config.init.min_confidence)
         return assess(ratio, px, rel, self.config.health)
 
@@ -190,7 +193,8 @@ class Tracker:
         if self.detections is None:
             return None
         try:
-            joints = self.detections.joints(frame)
+            _, conf = self.source.keypoints(frame)  # not from a view on another person
+            joints = self.detections.joints(frame, views=conf.max(axis=1) > 0)
             pose = self.initializer.refit(meta, joints)
         except SessionError as exc:
             log.info("frame %d: no re-initialization (%s)", frame, exc)
@@ -326,6 +330,8 @@ class Tracker:
                 else:
                     log.warning("frame %d: track lost (%s)", frame, _health_text(health))
             score_est = float(primary_errors(score(est[None]))[0])
+            healthy = health.silhouette_ratio <= hc.max_silhouette_ratio
+            self.source.subject_joints = joints_w if healthy else None  # the next frame's reference
             self.learn_appearance(frame, est, initial=first)
             dt = time.perf_counter() - t0
             times.append(dt)
