@@ -15,6 +15,9 @@ from pfmocap.errors import CalibrationError, SessionError
 from pfmocap.io.create import (
     create_session,
     find_sources,
+    is_letterboxed,
+    letterbox_fit,
+    letterboxed_camera,
     match_cameras,
     normalize_camera_name,
     reconcile_size,
@@ -91,6 +94,53 @@ def test_size_rule_pad_scale_refuse(tmp_path):
     np.testing.assert_allclose(c.project(X) + 0.5, 2 * (cam.project(X) + 0.5), rtol=1e-9)
     with pytest.raises(CalibrationError, match="calibrate at the video size"):
         reconcile_size(cam, (100, 48))
+
+
+def _letterboxed(img_cal, size):
+    """The calibrated image scaled to fit ``size`` (aspect kept) between black bands."""
+    import cv2
+
+    f, px, py = letterbox_fit(img_cal.shape[1::-1], size)
+    M = np.array([[f, 0, f * 0.5 - 0.5 + px], [0, f, f * 0.5 - 0.5 + py]])
+    return cv2.warpAffine(img_cal, M, tuple(size), flags=cv2.INTER_LINEAR, borderValue=(0, 0, 0))
+
+
+def test_size_rule_letterbox(tmp_path):
+    """A video that holds the calibrated image scaled to fit between black bands (1088 x 1920 ->
+    1080 x 1906 in 1080 x 1920, Pose2Sim's demo): the intrinsics scaled and shifted by the band,
+    recognized from a frame; without the bands (or the frame) the padding rule as before."""
+    cal = (136, 240)  # a band of 7.06 rows top and bottom in 128 x 240, as 1088 -> 1080
+    cam = read_calibration(_calib(tmp_path / "c.toml", names=("cam_01",), size=cal))[0]
+    img = np.full((cal[1], cal[0], 3), 120, np.uint8)
+    img[60:180, 40:90] = 220
+    box = _letterboxed(img, (128, 240))
+    assert is_letterboxed(box, cal) and not is_letterboxed(np.full_like(box, 120), cal)
+    c, how = reconcile_size(cam, (128, 240), box)
+    assert how == "letterboxed" and c.size == (128, 240)
+    f, px, py = letterbox_fit(cal, (128, 240))
+    assert f == pytest.approx(128 / 136) and px == 0.0 and py == pytest.approx(0.5 * (240 - 240 * f))
+    X = np.array([[0.1, 0.2, 0.0], [-0.2, 0.1, 0.3]])
+    np.testing.assert_allclose(c.project(X), f * (cam.project(X) + 0.5) - 0.5 + [px, py], atol=1e-9)
+    assert reconcile_size(cam, (128, 240), np.full_like(box, 120))[1] == "padded"
+    assert reconcile_size(cam, (128, 240))[1] == "padded"
+    dark = box.copy()
+    dark[:20] = 0  # a dark scene edge inside the band: no contrast, not a letterbox
+    assert reconcile_size(cam, (128, 240), dark)[1] == "padded"
+
+    # through create_session: the first frame of the video decides, one log line says so
+    import cv2
+
+    vid = tmp_path / "t" / "videos" / "cam01.mp4"
+    vid.parent.mkdir(parents=True)
+    vw = cv2.VideoWriter(str(vid), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (128, 240))
+    for _ in range(3):
+        vw.write(box)
+    vw.release()
+    rig = read_calibration(tmp_path / "c.toml")
+    root = create_session(tmp_path / "s", vid.parent, rig)
+    got = load_session(root).rig["cam01"]
+    np.testing.assert_allclose(got.K, c.K, atol=1e-6)
+    assert "letterbox" in (root / "import.toml").read_text()
 
 
 def test_match_cameras_by_name_then_order(tmp_path, caplog):
@@ -236,7 +286,10 @@ def test_import_the_pose2sim_demo(tmp_path):
     assert [st.image_size(c)[0] for c in st.camera_names] == [1088, 1088, 1080, 1080]
     qca = read_calibration(demo / "Calib.qca.txt")
     for i, c in enumerate(bal.camera_names):
-        np.testing.assert_allclose(bal.rig[c].K, qca[i].K, atol=1e-9)
+        # the 1080-wide videos are the 1088 x 1920 image scaled to 1080 x 1906 between 7 black
+        # rows top and bottom (letterbox): their intrinsics scaled and shifted
+        K = letterboxed_camera(qca[i], (1080, 1920)).K if bal.image_size(c)[0] == 1080 else qca[i].K
+        np.testing.assert_allclose(bal.rig[c].K, K, atol=1e-9)
         np.testing.assert_allclose(bal.rig[c].R, qca[i].R, atol=1e-9)
     # camera <-> video pairing is right: Pose2Sim's own 2D keypoints (BODY_25B) of frame 0 lie
     # near its triangulated joints reprojected through the imported cameras

@@ -14,9 +14,13 @@ Rules (each applied change is one log line):
   names are the source names.
 - **Image size** (:func:`reconcile_size`): the video (image) decides. A size equal up to a
   common scale factor scales the intrinsics; otherwise a difference of at most
-  :data:`MAX_PAD_PX` pixels per axis is codec padding / cropping at the right and bottom edge
-  (1080 <-> 1088 = 68 x 16): the intrinsics are kept (pixel coordinates from the top-left
-  corner unchanged) and only the size is replaced; anything else is an error.
+  :data:`MAX_PAD_PX` pixels per axis is either a **letterbox** or codec padding / cropping.
+  Letterbox: the calibrated image scaled to fit the video (one factor, aspect kept) and centred
+  between black bands, recognized by the first frame: the bands the fit leaves (e.g. 1088x1920
+  -> 1080x1906 in a 1080x1920 video: 7 rows top and bottom) are black and the rows inside them
+  are not; the intrinsics are scaled and shifted by the band. Else padding / cropping at the
+  right and bottom edge (1080 <-> 1088 = 68 x 16): the intrinsics are kept (pixel coordinates
+  from the top-left corner unchanged) and only the size is replaced; anything else is an error.
 - **Frames**: every camera must have the same number of frames (videos: an error; image
   folders: the common first frames are used, one log line); fps from the videos unless given.
 """
@@ -110,6 +114,20 @@ def probe_image_folder(path: str | Path, name: str | None = None) -> VideoSource
                        None, tuple(files))
 
 
+def first_image(source: VideoSource):
+    """The first frame of a source (H, W, 3) uint8 BGR, or None when it cannot be read."""
+    import cv2
+
+    if source.is_video:
+        cap = cv2.VideoCapture(str(source.path))
+        try:
+            ok, img = cap.read()
+        finally:
+            cap.release()
+        return img if ok else None
+    return cv2.imread(str(source.images[0]), cv2.IMREAD_COLOR)
+
+
 def find_sources(folder: str | Path) -> list[VideoSource]:
     """The cameras of a folder: its video files, else its sub-folders holding images."""
     folder = Path(folder)
@@ -166,11 +184,67 @@ def match_cameras(rig, sources: list[VideoSource], where: Path | None = None) ->
     return sorted(zip(srt_c, srt_s, strict=True), key=lambda cs: order[cs[1].name])
 
 
-def reconcile_size(cam, size: tuple[int, int]):
+#: A letterbox band is black: its mean (brightest channel, 0..255) below this, and the rows /
+#: columns inside it at least :data:`LETTERBOX_CONTRAST` brighter.
+LETTERBOX_DARK = 30.0
+LETTERBOX_CONTRAST = 15.0
+
+
+def letterbox_fit(cal_size, size) -> tuple[float, float, float]:
+    """``(scale, pad_x, pad_y)``: the calibrated image (``cal_size``) scaled to fit ``size``
+    (aspect kept) and centred; ``pad_*`` the width of each band (pixels, may be fractional)."""
+    (cw, ch), (w, h) = (tuple(float(v) for v in cal_size), tuple(float(v) for v in size))
+    f = min(w / cw, h / ch)
+    return f, 0.5 * (w - f * cw), 0.5 * (h - f * ch)
+
+
+def is_letterboxed(image, cal_size) -> bool:
+    """Whether ``image`` (H, W[, 3]) holds the calibrated image (``cal_size``) letterboxed: the
+    bands of :func:`letterbox_fit` (at least 2 px) are black (mean < :data:`LETTERBOX_DARK`; the
+    row / column at a band's inner edge is left out, a codec blurs it) and the image just inside
+    them is not (:data:`LETTERBOX_CONTRAST` brighter)."""
+    img = np.asarray(image, np.float64)
+    g = img.max(axis=2) if img.ndim == 3 else img
+    h, w = g.shape
+    _, px, py = letterbox_fit(cal_size, (w, h))
+    bands = []
+    for pad, n, axis in ((py, h, 0), (px, w, 1)):
+        k = int(np.floor(pad)) - 1  # full band rows / columns without the blurred inner edge
+        if pad < 1.0:
+            continue
+        if k < 1:
+            return False
+        line = g.mean(axis=1 - axis)  # (n,) mean per row (axis 0) or column (axis 1)
+        bands.append((line[:k], line[k + 2:2 * k + 2]))  # top / left band and inside it
+        bands.append((line[n - k:], line[n - 2 * k - 2:n - k - 2]))  # bottom / right
+    if not bands:
+        return False
+    return all(b.mean() < LETTERBOX_DARK and inner.mean() >= b.mean() + LETTERBOX_CONTRAST
+               for b, inner in bands)
+
+
+def letterboxed_camera(cam, size):
+    """The camera of its image scaled to fit ``size`` and centred (:func:`letterbox_fit`):
+    ``x' = f (x + 0.5) - 0.5 + pad`` per axis (pixel-centre convention)."""
+    f, px, py = letterbox_fit(cam.size, size)
+    K = np.array(cam.K, np.float64)
+    K[0, 0] *= f
+    K[1, 1] *= f
+    K[0, 1] *= f
+    K[0, 2] = f * (K[0, 2] + 0.5) - 0.5 + px
+    K[1, 2] = f * (K[1, 2] + 0.5) - 0.5 + py
+    return cam.replace(K=K, size=(int(size[0]), int(size[1])))
+
+
+def reconcile_size(cam, size: tuple[int, int], image=None):
     """The camera for images of ``size = (w, h)`` (the rule in the module doc).
 
-    Returns ``(camera, how)`` with ``how`` one of ``"same"``, ``"scaled"``, ``"padded"``; raises
-    :class:`~pfmocap.errors.CalibrationError` when the sizes are not compatible.
+    ``image``: a frame of the video (H, W[, 3]), to recognize a letterbox (without it a small
+    difference is taken as padding / cropping).
+
+    Returns ``(camera, how)`` with ``how`` one of ``"same"``, ``"scaled"``, ``"letterboxed"``,
+    ``"padded"``; raises :class:`~pfmocap.errors.CalibrationError` when the sizes are not
+    compatible.
     """
     from pfmocap.errors import CalibrationError
 
@@ -182,6 +256,8 @@ def reconcile_size(cam, size: tuple[int, int]):
     if abs(sx - sy) <= 0.005 * max(sx, sy) and abs(sx - 1.0) > 0.02:
         return cam.scaled(2.0 / (sx + sy)).replace(size=(w, h)), "scaled"  # scaled(f): 1/f size
     if abs(w - cw) <= MAX_PAD_PX and abs(h - ch) <= MAX_PAD_PX:
+        if image is not None and tuple(np.shape(image)[1::-1]) == (w, h) and is_letterboxed(image, (cw, ch)):
+            return letterboxed_camera(cam, (w, h)), "letterboxed"
         return cam.replace(size=(w, h)), "padded"
     raise CalibrationError(
         f"camera {cam.name}: images are {w}x{h}, the calibration is for {cw}x{ch} (neither a common "
@@ -275,11 +351,14 @@ def create_session(out: str | Path, sources: list[VideoSource] | str | Path, rig
     # sizes
     cams, changed = [], []
     for cam, s in pairs:
-        c, how = reconcile_size(cam, s.size)
+        first = None if tuple(cam.size) == tuple(s.size) else first_image(s)
+        c, how = reconcile_size(cam, s.size, first)
         cams.append(c.replace(name=s.name))
         if how != "same":
-            why = ("padding / cropping at the right or bottom edge: intrinsics kept" if how == "padded"
-                   else "same aspect: intrinsics scaled")
+            why = {"padded": "padding / cropping at the right or bottom edge: intrinsics kept",
+                   "scaled": "same aspect: intrinsics scaled",
+                   "letterboxed": "scaled to fit between black bands (letterbox, seen in the first frame): "
+                                  "intrinsics scaled and shifted"}[how]
             changed.append(f"{s.name} {cam.size[0]}x{cam.size[1]} -> {s.size[0]}x{s.size[1]} ({why})")
     if changed:
         log.warning("%s: calibration sizes differ from the videos, the video size is used (rule: "
@@ -317,6 +396,10 @@ __all__ = [
     "VideoSource",
     "create_session",
     "find_sources",
+    "first_image",
+    "is_letterboxed",
+    "letterbox_fit",
+    "letterboxed_camera",
     "match_cameras",
     "normalize_camera_name",
     "probe_image_folder",
