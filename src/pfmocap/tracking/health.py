@@ -72,6 +72,17 @@ def silhouette_ratio(error: float, foreground_area: float) -> float:
     return float(error) / float(foreground_area) if foreground_area > 0 else float("inf")
 
 
+def _view_distances(rig, joints_world, uv, confidence, min_confidence):
+    """(camera, distances (k,) in pixels, the person's image height) of each view with at least
+    4 confident detected joints (not the head): the joints projected vs the detections."""
+    for c, cam in enumerate(rig):
+        ok = (np.asarray(confidence[c]) >= min_confidence) & np.all(np.isfinite(uv[c]), axis=1) & ~_SKIP
+        if ok.sum() < 4:
+            continue
+        d = np.linalg.norm(cam.project(np.asarray(joints_world, float))[ok] - uv[c][ok], axis=1)
+        yield c, d, float(np.ptp(uv[c][ok, 1]))
+
+
 def view_residuals(rig, joints_world: np.ndarray, uv: np.ndarray, confidence: np.ndarray,
                    min_confidence: float = 0.5) -> np.ndarray:
     """Per camera, the median distance of ``joints_world`` projected to the detected 2D joints
@@ -89,11 +100,8 @@ def view_residuals(rig, joints_world: np.ndarray, uv: np.ndarray, confidence: np
     (C,) float, NaN where fewer than 4 confident joints (not the head) are detected
     """
     out = np.full(len(rig), np.nan)
-    for c, cam in enumerate(rig):
-        ok = (np.asarray(confidence[c]) >= min_confidence) & np.all(np.isfinite(uv[c]), axis=1) & ~_SKIP
-        height = float(np.ptp(uv[c][ok, 1])) if ok.sum() >= 4 else 0.0
+    for c, d, height in _view_distances(rig, joints_world, uv, confidence, min_confidence):
         if height > 0:
-            d = np.linalg.norm(cam.project(np.asarray(joints_world, float))[ok] - uv[c][ok], axis=1)
             out[c] = float(np.median(d)) / height
     return out
 
@@ -130,13 +138,7 @@ def landmark_residual(rig, joints_world: np.ndarray, uv: np.ndarray, confidence:
     (median pixels, median of pixels / the view's person height); NaN when nothing compares
     """
     px, rel = [], []
-    for c, cam in enumerate(rig):
-        ok = (np.asarray(confidence[c]) >= min_confidence) & np.all(np.isfinite(uv[c]), axis=1) & ~_SKIP
-        if ok.sum() < 4:
-            continue
-        proj = cam.project(np.asarray(joints_world, float))
-        d = np.linalg.norm(proj[ok] - uv[c][ok], axis=1)
-        height = float(np.ptp(uv[c][ok, 1]))
+    for _, d, height in _view_distances(rig, joints_world, uv, confidence, min_confidence):
         px.append(d)
         if height > 0:
             rel.append(d / height)
