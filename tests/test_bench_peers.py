@@ -102,3 +102,24 @@ def test_summary_compares_each_pfmocap_method_with_the_peer():
                                 run("keypoints", 0, 60.0, 22.0)])
     assert summary["kitchen-reach"]["pfmocap"]["offset_corrected_mm"] == (25.0, 5.0)
     assert "pfmocap - keypoints: offset-corrected +3.0 mm, mean -15.0 mm (the peer better" in table
+
+
+def test_bench_peers_command_writes_the_table(tmp_path):
+    """End to end on a tiny session: both kinds of method run in workers, the table compares them."""
+    import json
+
+    from conftest import run_cli
+
+    out = tmp_path / "peers"
+    r = run_cli("bench", "peers", "--out", out, "--frames", 4, "--scale", 4, "--budget", 60, "--jobs", 1,
+                "--presets", "humaneva-walk", "--methods", "pfmocap", "--methods", "keypoints")
+    assert r.exit_code == 0, r.output
+    runs = json.loads((out / "results.json").read_text())["runs"]
+    assert sorted(x["method"] for x in runs) == ["keypoints", "pfmocap"]
+    pf = next(x for x in runs if x["method"] == "pfmocap")
+    assert pf["coverage"] == 1.0 and np.isfinite(pf["mean_mm"]) and len(pf["per_frame_mm"]) == 4
+    assert "| humaneva-walk | pfmocap |" in (out / "results.md").read_text()
+    import cv2
+
+    img = cv2.imread(str(out / "error_per_frame.png"))
+    assert img is not None and img.shape[0] > 100 and img.std() > 0  # a picture, not an empty canvas

@@ -139,9 +139,15 @@ def keypoint_peer(session, frames=None, *, cutoff_hz: float = 6.0, max_gap: int 
 
 def _scores(session, frames, joints) -> dict:
     from pfmocap.evaluate import humaneva_error
+    from pfmocap.evaluate.humaneva import EvalError
 
     gt = session.groundtruth
-    ev = humaneva_error(joints, gt.positions, pred_frames=frames, gt_frames=gt.frames)
+    try:
+        ev = humaneva_error(joints, gt.positions, pred_frames=frames, gt_frames=gt.frames)
+    except EvalError:  # not one joint estimated (the peer saw no one in >= 2 views)
+        nan = float("nan")
+        return {"frames": [int(f) for f in frames], "per_frame_mm": [nan] * len(frames), "mean_mm": nan,
+                "median_mm": nan, "offset_corrected_mm": nan, "lost_fraction": nan, "coverage": 0.0}
     rows = np.searchsorted(gt.frames, ev.frames)
     known = np.isfinite(gt.positions[rows]).all(axis=2)
     have = np.isfinite(joints[np.searchsorted(frames, ev.frames)]).all(axis=2)
@@ -259,32 +265,21 @@ def plot(results: list[dict], path: Path) -> None:
 @click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (one thread each).")
 def command(out_dir, frames, fps, scale, seeds, budget, keypoint_weight, presets, methods, jobs):
     """pfmocap vs a MediaPipe + triangulation pipeline (Pose2Sim's method) on synthetic sessions."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    from pfmocap._progress import progress_bar
+    from pfmocap.bench._runs import preset_sessions, run_in_workers
     from pfmocap.io.session import load_session
     from pfmocap.observe.person import PersonConfig, detect_session
-    from pfmocap.observe.segment import segment_session
-    from pfmocap.synth import generate
-    from pfmocap.synth import preset as synth_preset
 
     presets = presets or PRESETS
     methods = methods or METHODS
     out_dir.mkdir(parents=True, exist_ok=True)
-    sessions, detector_s = {}, {}
-    for p in presets:
-        sd = out_dir / "sessions" / p
-        if not (sd / "session.toml").exists():
-            click.echo(f"synthesizing {p} ({frames} frames at {fps:g} Hz, scale {scale:g}) -> {sd}")
-            generate(sd, synth_preset(p, frames=frames, fps=fps, scale=scale), progress=False)
-        s = load_session(sd)
-        segment_session(s, progress=False)
-        if any(m != "pfmocap" for m in methods):  # the detections once, cached for every worker
+    sessions = preset_sessions(out_dir, presets, frames, fps, scale)
+    detector_s = {}
+    if any(m != "pfmocap" for m in methods):  # the detections once, cached for every worker
+        for p, sd in sessions.items():
+            s = load_session(sd)
             t = time.perf_counter()
             detect_session(s, PersonConfig(), progress=False)
             detector_s[p] = (time.perf_counter() - t) / s.count
-        sessions[p] = sd
     tasks = [(sessions[p], out_dir / "runs" / f"{p}_{m}_s{s}", p, m, s, budget, keypoint_weight, 1)
              for p in presets for m in methods for s in (range(seeds) if m != "keypoints" else (0,))]
     results: list[dict] = []
@@ -301,13 +296,10 @@ def command(out_dir, frames, fps, scale, seeds, budget, keypoint_weight, presets
         plot(results, out_dir / "error_per_frame.png")
         return header + table
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
-        futures = [ex.submit(_worker, t) for t in tasks]
-        for fut in progress_bar(as_completed(futures), total=len(tasks), desc="bench peers"):
-            r = fut.result()
-            if r["method"] == "keypoints":  # the detector ran here (cached for the workers): add its time
-                r["seconds_per_frame"] += detector_s.get(r["preset"], 0.0)
-            results.append(r)
-            write(final=False)
+    for r in run_in_workers(_worker, tasks, jobs, "bench peers"):
+        if r["method"] == "keypoints":  # the detector ran here (cached for the workers): add its time
+            r["seconds_per_frame"] += detector_s.get(r["preset"], 0.0)
+        results.append(r)
+        write(final=False)
     click.echo(write(final=True))
     click.echo(f"\nwrote {out_dir / 'results.md'}, {out_dir / 'results.json'}, {out_dir / 'error_per_frame.png'}")

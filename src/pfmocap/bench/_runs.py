@@ -1,0 +1,41 @@
+"""What the accuracy benchmarks share: synthetic preset sessions made once, runs in workers."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+
+import click
+
+
+def preset_sessions(out_dir: Path, presets: Iterable[str], frames: int, fps: float, scale: float) -> dict[str, Path]:
+    """Each synth preset in ``out_dir/sessions/<preset>`` (synthesized when absent, kept for a
+    rerun) with its foreground masks computed (cached in the session)."""
+    from pfmocap.io.session import load_session
+    from pfmocap.observe.segment import segment_session
+    from pfmocap.synth import generate
+    from pfmocap.synth import preset as synth_preset
+
+    sessions = {}
+    for p in presets:
+        sd = Path(out_dir) / "sessions" / p
+        if not (sd / "session.toml").exists():
+            click.echo(f"synthesizing {p} ({frames} frames at {fps:g} Hz, scale {scale:g}) -> {sd}")
+            generate(sd, synth_preset(p, frames=frames, fps=fps, scale=scale), progress=False)
+        segment_session(load_session(sd), progress=False)
+        sessions[p] = sd
+    return sessions
+
+
+def run_in_workers(worker: Callable, tasks: list, jobs: int, desc: str) -> Iterator:
+    """``worker(task)`` for every task in ``jobs`` spawned processes (each a fresh interpreter,
+    so its thread settings hold); yields the results as they finish, with a progress bar."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from pfmocap._progress import progress_bar
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+        futures = [ex.submit(worker, t) for t in tasks]
+        for fut in progress_bar(as_completed(futures), total=len(tasks), desc=desc):
+            yield fut.result()
