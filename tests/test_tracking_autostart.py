@@ -408,6 +408,14 @@ def test_eval_compares_pose2sims_neck_with_the_models_neck_top(session, tmp_path
     assert old.mean == pytest.approx(1e3 * neck_len / 15, abs=1.0)
     with pytest.raises(OutputError, match="not a pfmocap track output"):
         read_neck_top(tmp_path)
+    # an OUT whose poses do not give its joints (another body model): the thorax, said so
+    from pfmocap.io.joints import write_joints_csv
+
+    write_joints_csv(out / "joints.csv", joints.frames, joints.positions + 0.05)
+    with pytest.raises(OutputError, match="does not reproduce"):
+        read_neck_top(out)
+    res = evaluate_files(out, trc)
+    assert res.joint_names == tuple(JOINT_NAMES) and "thorax" in res.note
 
 
 class Bystander(FakeDetector):

@@ -10,6 +10,7 @@ from a different joint definition (e.g. where a hip centre sits inside the body)
 from __future__ import annotations
 
 import dataclasses
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +19,8 @@ import numpy as np
 from pfmocap.errors import PfmocapError, SessionError, check_array
 
 LOST_MM = 100.0
+
+log = logging.getLogger(__name__)
 
 
 class EvalError(PfmocapError, ValueError):
@@ -234,16 +237,22 @@ def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float
     names, note = tuple(JOINT_NAMES), ""
     if (neck == "top" and gp.suffix.lower() == ".trc" and is_pose2sim_trc(gp) and Path(pred_path).is_dir()
             and (Path(pred_path) / "pose.csv").is_file()):
+        from pfmocap.errors import OutputError
         from pfmocap.tracking.output import read_neck_top
 
-        frames, top = read_neck_top(pred_path)
-        row = {int(f): i for i, f in enumerate(frames)}
-        th = JOINT_NAMES.index("thorax")
-        pos = np.array(pred.positions)
-        pos[:, th] = [top[row[int(f)]] if int(f) in row else np.nan for f in pred.frames]
-        pred = JointTable(pred.frames, pos)
-        names = names[:th] + ("neck_top",) + names[th + 1:]
-        note = "Pose2Sim's Neck (upper neck) vs the model's neck top (not its thorax, the neck base)"
+        try:
+            frames, top = read_neck_top(pred_path)
+        except OutputError as exc:  # e.g. an output of another body model: the joints as written
+            log.warning("%s; Pose2Sim's Neck is compared with the thorax joint instead", exc)
+            note = "Pose2Sim's Neck vs the model's thorax (the neck top could not be read back)"
+        else:
+            row = {int(f): i for i, f in enumerate(frames)}
+            th = JOINT_NAMES.index("thorax")
+            pos = np.array(pred.positions)
+            pos[:, th] = [top[row[int(f)]] if int(f) in row else np.nan for f in pred.frames]
+            pred = JointTable(pred.frames, pos)
+            names = names[:th] + ("neck_top",) + names[th + 1:]
+            note = "Pose2Sim's Neck (upper neck) vs the model's neck top (not its thorax, the neck base)"
     try:
         res = humaneva_error(pred.positions, gt.positions, pred.frames, gt.frames,
                              lost_mm=lost_mm, joint_names=names)

@@ -329,5 +329,5 @@ def read_neck_top(out_dir) -> tuple[np.ndarray, np.ndarray]:
         A = world_to_model(up)
         if np.allclose(model_joints[ok], world_joints[ok] @ A.T, atol=2e-3):  # joints.csv's rounding
             return table.frames[ip].astype(np.int64), neck_top(skeleton, T) @ A
-    raise OutputError(f"{out}: pose.csv does not reproduce joints.csv under any up axis "
-                      "(a different body size in state.npz?)")
+    raise OutputError(f"{out}: pose.csv does not reproduce joints.csv under any up axis (an output of "
+                      "another body model or pfmocap version?)")
