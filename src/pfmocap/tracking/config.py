@@ -235,7 +235,9 @@ class EngineConfig:
     all-DOF layers stay at ``likelihood.scale``).
     ``torso_mesh``: the mesh those torso layers are scored with: ``full`` (the tracker's mesh)
     or ``low`` (``pfmocap.body.surface.build_mesh(detail="low")``: ~2/3 of the triangles, the
-    rings' cross-section areas kept; an approximation: changes results).
+    rings' cross-section areas kept; an approximation: changes results). Measured with
+    ``torso_scale = 2`` (``bench strategies``, humaneva-walk 40 frames, 3 seeds): 41.4 +- 2.6 vs
+    41.0 +- 1.2 mm and no CPU saving per frame (the cost is per part row as much as per edge): off.
     """
 
     device: Literal["cpu", "cuda"] = "cpu"
