@@ -291,3 +291,31 @@ def test_cli_observation_option_reaches_the_config():
 
     assert build_config(None, observation="full").observation == "full"
     assert build_config(None, observation=None).observation == "static"
+
+
+def test_colour_layers_at_the_likelihood_scale(session, tmp_path):
+    """With likelihood.scale 2 the colour layers are built on the coarse images and masks: the
+    layered observation has the coarse shape and scale, eqs. 5-7 hold there, and the two-term
+    score's e_S equals the silhouette score on it."""
+    from pfmocap.observe.silhouette import downsample_mask
+    from pfmocap.tracking.appearance import coarse_images
+    from pfmocap.tracking.config import LikelihoodConfig
+
+    full, pose = _tracker(session, tmp_path, "full", likelihood=LikelihoodConfig(scale=2))
+    full.learn_appearance(0, pose, initial=True)
+    obs = full.observation(0)
+    lay = obs.layered
+    fg2 = downsample_mask(obs.foreground, 2)
+    assert lay.scale == 2 and lay.fg.shape == fg2.shape and obs.silhouette.scale == 2
+    assert obs.silhouette.fg.shape == fg2.shape and np.array_equal(obs.silhouette.fg, lay.fg)
+    np.testing.assert_array_equal(lay.fg, fg2 & lay.human)                                   # eq. 5
+    block2 = downsample_mask(obs.blocking, 2)
+    np.testing.assert_array_equal(lay.block, (block2 & ~(fg2 & ~lay.human)) | (fg2 & lay.human))  # 6-7
+    imgs = np.stack([np.asarray(im) for im in obs.images])
+    np.testing.assert_array_equal(lay.images[:, 3, 5], imgs[:, 7, 11])  # the centre pixel of the block
+    assert coarse_images(imgs, 2).shape[1:3] == fg2.shape[1:]
+    score = full.score_fn(0)
+    assert isinstance(score, AppearanceScore)
+    poses = np.stack([pose, pose + 0.03])
+    np.testing.assert_array_equal(score(poses)[:, 0], SilhouetteScore(full.body, full.cams, obs.silhouette)(poses))
+    assert obs.silhouette_at(1).fg.shape == obs.foreground.shape  # another scale: the plain masks

@@ -27,8 +27,10 @@ version and :func:`pfmocap.tracking.scoring.make_score` scores it.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -43,7 +45,7 @@ from pfmocap.observe.appearance import (
     near_part_bits,
 )
 from pfmocap.observe.blocking import BlockingLayer
-from pfmocap.observe.silhouette import ObservationFrame, silhouette_errors
+from pfmocap.observe.silhouette import ObservationFrame, downsample_mask, silhouette_errors
 from pfmocap.render.reference import triangle_parts
 from pfmocap.render.zbuffer import facing_cameras, render_triangle_ids
 
@@ -78,6 +80,17 @@ def image_stack(images, size, names, root=None) -> np.ndarray:
     return out
 
 
+def coarse_images(images, scale: int) -> np.ndarray:
+    """(C, ceil(H/s), ceil(W/s), 3): the centre pixel (s // 2) of every s x s block of images
+    (C, H, W, 3) (no colour mixing at edges, unlike an average), padded with black."""
+    s = int(scale)
+    C, H, W, _ = images.shape
+    out = np.zeros((C, -(-H // s), -(-W // s), 3), images.dtype)
+    sub = images[:, s // 2::s, s // 2::s]
+    out[:, :sub.shape[1], :sub.shape[2]] = sub
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class LayeredFrame:
     """One frame's layered observation (what the score uses, and the pictures of Fig. 7/8).
@@ -91,6 +104,9 @@ class LayeredFrame:
     use : (C,) bool cameras whose colours were trusted this frame
     appearance : AppearanceFrame (its ``obs`` is the silhouette observation of fg / block)
     version : the appearance model's version it was built with
+    scale : the masks' and images' downsampling (the likelihood's scale: with scale > 1 the
+        colour layers are built on the centre pixel of every scale x scale block and the
+        majority-downsampled foreground, not at full resolution)
     """
 
     images: np.ndarray
@@ -100,6 +116,7 @@ class LayeredFrame:
     use: np.ndarray
     appearance: AppearanceFrame
     version: int
+    scale: int = 1
 
 
 class AppearanceLayer:
@@ -161,10 +178,17 @@ class AppearanceLayer:
         if not self.model.is_learned:
             return None
         imgs = image_stack(images, self.static.size, self.names)
-        block = self.static.mask
+        problems = self.problems(imgs)
+        sc = self.scale
+        static, cams = self.static, self.cams
+        if sc > 1:  # the colour layers at the likelihood's scale: the centre pixel of each block
+            imgs = coarse_images(imgs, sc)
+            fg = downsample_mask(fg, sc)
+            static, cams = self._coarse
+        block = static.mask
         human, bits = human_and_part_bits(imgs, self.model)
         use = np.ones(len(self.names), bool)
-        for c, (cam, problem) in enumerate(zip(self.names, self.problems(imgs))):
+        for c, (cam, problem) in enumerate(zip(self.names, problems)):
             if problem is not None:
                 use[c] = False
                 self._fallback(cam, frame, f"{problem} image")
@@ -177,7 +201,7 @@ class AppearanceLayer:
         if self.config.gate_m > 0 and self.prior is not None:
             wv = self.body.vertices(self.prior[None])[0]
             kw = {} if self.near is None else {"near": self.near}
-            near = near_part_bits(wv, self.body.mesh.part_ranges, self.cams, self.config.gate_m, bits.shape, **kw)
+            near = near_part_bits(wv, self.body.mesh.part_ranges, cams, self.config.gate_m, bits.shape, **kw)
             if self.config.gate == "parts":
                 bits = bits & near
             else:
@@ -186,11 +210,22 @@ class AppearanceLayer:
             human = bits != 0
         fg_used, block_used = fg, block
         if self.observation == "full":
-            dynamic, fgp = self.static.with_human(fg, human)
+            dynamic, fgp = static.with_human(fg, human)
             fg_used = np.where(use[:, None, None], fgp, fg)
             block_used = np.where(use[:, None, None], dynamic.mask, block)
-        aframe = AppearanceFrame.build(fg_used, block_used, bits, self.model.n_parts, self.scale, use)
-        return LayeredFrame(imgs, human, fg_used, block_used, use, aframe, self.version)
+        aframe = AppearanceFrame.build(fg_used, block_used, bits, self.model.n_parts, 1, use)
+        if sc > 1:
+            aframe = dataclasses.replace(aframe, obs=dataclasses.replace(aframe.obs, scale=sc))
+        return LayeredFrame(imgs, human, fg_used, block_used, use, aframe, self.version, sc)
+
+    @cached_property
+    def _coarse(self) -> tuple[BlockingLayer, object]:
+        """The static blocking layer and the cameras at the likelihood's scale."""
+        sc = self.scale
+        size = -(-np.asarray(self.static.size) // sc)
+        mask = downsample_mask(self.static.mask, sc)
+        mask.setflags(write=False)
+        return BlockingLayer((("static", mask),), size, self.names), self.cams.scaled(sc)
 
     # ------------------------------------------------------------------ learning
     def learn(self, frame: int, pose: np.ndarray, fg: np.ndarray, images, obs: ObservationFrame,

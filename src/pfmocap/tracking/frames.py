@@ -205,12 +205,14 @@ class FrameObservation:
     def silhouette_at(self, scale: int) -> ObservationFrame:
         """The prepared silhouette observation downsampled by ``scale`` (coarse-to-fine layers),
         built from the full-resolution masks on first use and kept (bit rows included); of the
-        layered masks (I'_F, I''_B) while the appearance layers are active (kept per model version)."""
+        layered masks (I'_F, I''_B) while the appearance layers are active (kept per model version;
+        a layered frame built at the likelihood's scale > 1 serves that scale only, other scales
+        get the plain (I_F, I_B))."""
         scale = int(scale)
         lay = self.layered
-        if lay is not None:
-            if scale == self.scale:
-                return lay.appearance.obs
+        if lay is not None and scale == self.scale:
+            return lay.appearance.obs
+        if lay is not None and lay.scale == 1:
             key, fg, block = (lay.version, scale), lay.fg, lay.block
         else:
             key, fg, block = scale, None, None
