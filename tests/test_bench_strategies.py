@@ -31,9 +31,9 @@ def test_engine_variants_reach_the_config():
     assert run_config(runs["hierarchical torso 1/2"], 1, 8000).engine.torso_scale == 2
     assert run_config(runs["hierarchical torso 1/4"], 1, 8000).engine.torso_scale == 4
     assert run_config(runs["hierarchical 1/4 budget"], 0, 8000).budget == 2000
-    searched = run_config(runs["hierarchical size search"], 0, 8000)
-    assert searched.size.frames == 3 and run_config(runs["hierarchical"], 0, 8000).size.frames == 0
-    assert searched.size.modes == SizeConfig().modes  # only the window is set, the rest is the default
+    joints_only = run_config(runs["hierarchical joints size"], 0, 8000)
+    assert joints_only.size.frames == 0 and run_config(runs["hierarchical"], 0, 8000).size == SizeConfig()
+    assert joints_only.size.modes == SizeConfig().modes  # only the window is set, the rest is the default
 
 
 def test_run_config_sets_the_budget_only():

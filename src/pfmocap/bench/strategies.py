@@ -7,8 +7,8 @@ strategy plans its particles per layer and layers from it; the table shows them)
 
 * reduced DOF: ``sir``, ``apf`` (constant / variance / covariance diffusion), ``ps``, ``hierarchical``
 * full DOF: ``apf`` (covariance), ``ps``, ``hierarchical``
-* reduced DOF: ``hierarchical`` with the body size searched on the silhouettes of 3 frames
-  (``[size] frames = 3``, :mod:`pfmocap.tracking.sizing`) after the joints gave a first size
+* reduced DOF: ``hierarchical`` with the body size from the joints alone (``[size] frames = 0``:
+  no silhouette size search, :mod:`pfmocap.tracking.sizing`)
 * reduced DOF: ``hierarchical`` at a quarter of the budget
 * reduced DOF: ``hierarchical`` with the likelihood engine varied (results must equal the
   default's where only speed changes): every layer rendered in full (``engine.incremental =
@@ -63,7 +63,7 @@ def default_runs() -> list[BenchRun]:
     return [
         BenchRun("hierarchical", "hierarchical", "reduced"),
         BenchRun("ps", "ps", "reduced"),
-        BenchRun("hierarchical size search", "hierarchical", "reduced", size=(("frames", 3),)),
+        BenchRun("hierarchical joints size", "hierarchical", "reduced", size=(("frames", 0),)),
         BenchRun("apf-covariance", "apf", "reduced", overrides=(("variant", "covariance"),)),
         BenchRun("apf-constant", "apf", "reduced", overrides=(("variant", "constant"),)),
         BenchRun("apf-variance", "apf", "reduced", overrides=(("variant", "variance"),)),

@@ -135,7 +135,8 @@ SILHOUETTE_MODES: tuple[int, ...] = (5, 6, 9, 13, 2, 7)
 class SizeConfig:
     """Body proportions from the silhouettes of the first frames (:mod:`pfmocap.tracking.sizing`).
 
-    ``frames``: frames of the window the size is scored on (0: the size from the joints alone);
+    ``frames``: frames of the window the size is scored on (0: the size from the joints alone;
+    on the humaneva-walk benchmark 3 frames took the mean error from 48 to 33 mm, see README);
     ``span``: the window is spread over the first ``span`` frames (tracked first at
     ``track_budget`` evaluations per frame, without output); ``min_run``: runs of fewer frames
     keep the joints' size (the search costs about as much as ~10 frames); ``sweeps``: passes
@@ -149,7 +150,7 @@ class SizeConfig:
     start, a static trial) measure them, and ``always`` searches after those too.
     """
 
-    frames: int = 0
+    frames: int = 3
     span: int = 24
     min_run: int = 50
     track_budget: int = 2000
