@@ -471,3 +471,34 @@ def test_detections_of_another_person_are_not_the_subject(session, tmp_path, cap
     assert {"lost", "reinit"} & set(opened[2:]), opened
     clean_mm, clean = run("clean", 0.25, since=99)  # no bystander at all
     assert clean == ["ok"] * 5 and gated_mm < clean_mm + 5.0, (gated_mm, clean_mm)
+
+
+def test_a_views_left_right_exchange_is_undone(session, tmp_path):
+    """A detector that exchanges left and right in one view (arms, legs or both): the view's 2D
+    joints are repaired against the estimate before the keypoint term and the landmark measure
+    use them (the real recording's cam02 does this on frames 41-67)."""
+    from pfmocap.io.joints import JOINT_NAMES
+    from pfmocap.tracking.health import repair_left_right
+
+    gt = session.groundtruth.positions
+    uv = np.stack([cam.project(gt[3]) for cam in session.rig])
+    conf = np.full(uv.shape[:2], 0.9)
+    bad = uv.copy()
+    arms = [JOINT_NAMES.index(f"{s}_{j}") for s in "lr" for j in ("shoulder", "elbow", "wrist")]
+    legs = [JOINT_NAMES.index(f"{s}_{j}") for s in "lr" for j in ("hip", "knee", "ankle")]
+    bad[1, arms] = uv[1, arms[3:] + arms[:3]]  # view 1: arms exchanged
+    bad[2, legs] = uv[2, legs[3:] + legs[:3]]  # view 2: legs exchanged
+    fixed, fixed_conf, swapped = repair_left_right(session.rig, gt[3], bad, conf)
+    np.testing.assert_allclose(fixed, uv)
+    np.testing.assert_array_equal(fixed_conf, conf)
+    np.testing.assert_array_equal(swapped, [[False, False], [True, False], [False, True], [False, False]])
+    _, _, none = repair_left_right(session.rig, gt[3], uv, conf)
+    assert not none.any()  # a correct detection is kept as it is
+    # through the tracker's observation: the frame's keypoints come repaired
+    tr = Tracker(without_init_joints(session), tmp_path / "o", TrackConfig(**SMALL),
+                 joints_source=detected(session, noise_px=0.0, swap_view=(1, 3)))
+    tr.source.subject_joints = gt[2]  # the previous frame's estimate
+    got, _ = tr.source.keypoints(3)
+    np.testing.assert_allclose(got, uv, atol=1e-6)
+    raw, _ = tr.source.keypoints(3, reference=None)  # as detected
+    assert np.abs(raw[1] - uv[1]).max() > 5.0

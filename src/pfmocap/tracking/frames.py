@@ -81,19 +81,23 @@ class ObservationSource:
 
     def keypoints(self, frame: int, reference=PREVIOUS):
         """The detector's 2D joints of ``frame``, ``(uv (C, 15, 2), confidence (C, 15))``, with
-        the views of another person dropped (confidence 0), or None without a detector.
+        a view's left/right exchange undone and the views of another person dropped (confidence
+        0), or None without a detector.
 
         ``reference``: the (15, 3) world joints the detections are checked against
         (:func:`pfmocap.tracking.health.other_person_views`); by default the subject's last
         healthy estimate (``subject_joints``); None: every view as detected.
         """
-        from pfmocap.tracking.health import other_person_views
+        from pfmocap.tracking.health import other_person_views, repair_left_right
 
         if self.detections is None:
             return None
         uv, conf = self.detections.joints_2d(frame)
         ref = self.subject_joints if reference is PREVIOUS else reference
-        if ref is None or self.other_person_ratio <= 0:
+        if ref is None:
+            return uv, conf
+        uv, conf, _ = repair_left_right(self.session.rig, ref, uv, conf, self.min_confidence)
+        if self.other_person_ratio <= 0:
             return uv, conf
         other = other_person_views(self.session.rig, ref, uv, conf, self.other_person_ratio, self.min_confidence)
         names = self.session.camera_names

@@ -17,7 +17,8 @@ diagnostics.csv by the tracker):
 the tracker then re-initializes from that frame's landmarks (see
 :mod:`pfmocap.tracking.tracker`). While the silhouettes say the estimate is on the person, a
 camera whose detection lies far from it is another person (:func:`other_person_views`): its
-landmarks are left out of that frame's measure, keypoint term and re-initialization. A keypoint term of the likelihood would use the same 2D joints
+landmarks are left out of that frame's measure, keypoint term and re-initialization; before
+that, a view's left/right exchange of the arms or legs is undone (:func:`repair_left_right`). A keypoint term of the likelihood would use the same 2D joints
 (:meth:`pfmocap.tracking.initialize.DetectedJoints.joints_2d`) as one more error term.
 """
 
@@ -29,8 +30,8 @@ import numpy as np
 
 from pfmocap.io.joints import JOINT_NAMES
 
-__all__ = ["HEALTH_COLUMNS", "Health", "assess", "landmark_residual", "other_person_views", "silhouette_ratio",
-           "view_residuals"]
+__all__ = ["HEALTH_COLUMNS", "Health", "assess", "landmark_residual", "other_person_views", "repair_left_right",
+           "silhouette_ratio", "view_residuals"]
 
 #: diagnostics.csv columns written from a :class:`Health`.
 HEALTH_COLUMNS = ("silhouette_ratio", "landmark_px", "landmark_ratio", "status")
@@ -104,6 +105,53 @@ def view_residuals(rig, joints_world: np.ndarray, uv: np.ndarray, confidence: np
         if height > 0:
             out[c] = float(np.median(d)) / height
     return out
+
+
+#: The 15 joints' left/right limbs (indices into JOINT_NAMES): arms, legs. A detector may
+#: exchange one limb pair or both in a view (a person seen from behind).
+_LIMBS = tuple(tuple((JOINT_NAMES.index(f"l_{j}"), JOINT_NAMES.index(f"r_{j}")) for j in names)
+               for names in (("shoulder", "elbow", "wrist"), ("hip", "knee", "ankle")))
+
+
+def repair_left_right(rig, joints_world: np.ndarray, uv: np.ndarray, confidence: np.ndarray,
+                      min_confidence: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Undo a detector's left/right exchange of the arms or the legs in each view.
+
+    Per camera and limb pair (arms, legs): when the detected joints with left and right
+    exchanged lie closer to the projected ``joints_world`` (the subject's estimate) than as
+    detected, by more than half, the exchanged ones are taken. The multi-view triangulation
+    repairs exchanges between views (:func:`pfmocap.body.landmarks.triangulate_joints`); the
+    2D joints of one view (keypoint term, landmark measure) need this.
+
+    Parameters
+    ----------
+    rig : CameraRig (C cameras), world frame
+    joints_world : (15, 3) float, the reference (an estimate of the subject)
+    uv : (C, 15, 2) detected 2D joints, NaN = not detected; confidence : (C, 15) float
+
+    Returns
+    -------
+    uv, confidence : the repaired copies; swapped : (C, 2) bool, arms / legs exchanged per view
+    """
+    uv = np.array(uv, np.float64)
+    conf = np.array(confidence, np.float64)
+    swapped = np.zeros((len(rig), len(_LIMBS)), bool)
+    for c, cam in enumerate(rig):
+        proj = cam.project(np.asarray(joints_world, float))
+        for g, pairs in enumerate(_LIMBS):
+            a = np.array([i for i, _ in pairs] + [j for _, j in pairs])
+            b = np.array([j for _, j in pairs] + [i for i, _ in pairs])
+            ok = (conf[c, a] >= min_confidence) & (conf[c, b] >= min_confidence) & np.all(np.isfinite(uv[c, a]), 1) \
+                & np.all(np.isfinite(uv[c, b]), 1)
+            if ok.sum() < 2:
+                continue
+            as_detected = np.linalg.norm(uv[c, a[ok]] - proj[a[ok]], axis=1).sum()
+            exchanged = np.linalg.norm(uv[c, b[ok]] - proj[a[ok]], axis=1).sum()
+            if exchanged < 0.5 * as_detected:
+                uv[c, a], uv[c, b] = uv[c, b].copy(), uv[c, a].copy()
+                conf[c, a], conf[c, b] = conf[c, b].copy(), conf[c, a].copy()
+                swapped[c, g] = True
+    return uv, conf, swapped
 
 
 def other_person_views(rig, joints_world: np.ndarray, uv: np.ndarray, confidence: np.ndarray,
