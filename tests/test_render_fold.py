@@ -135,7 +135,10 @@ def test_fold_edge_extents_equal_all_edges(body, cams):
                 assert (r0, r1) == row_range(ymin, ymax, H)
                 np.testing.assert_array_equal(xl[r0:r1 + 1], wl[r0:r1 + 1])
                 np.testing.assert_array_equal(xr[r0:r1 + 1], wr[r0:r1 + 1])
-                n_fold += int((prod[:ee - es] <= 0).sum())
+                # the candidates: edges whose two triangles' orientations (``sign`` as the kernel
+                # left it; sign[-1] = sign[T] = 0 for a missing second triangle) do not agree
+                agree = sign[topo.edge_t0[es:ee]] * sign[topo.edge_t1[es:ee]] * topo.edge_flip[es:ee]
+                n_fold += int((agree <= 0).sum())
     assert 0 < n_fold < 0.5 * 2 * 3 * len(topo.edges)  # the fold edges are a small subset
 
 
