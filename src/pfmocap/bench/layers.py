@@ -218,26 +218,12 @@ def figures(run_dir: Path, session_dir: Path, compare_dir: Path, out_dir: Path, 
 @click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (one thread each).")
 def command(out_dir, frames, fps, scale, seeds, budget, presets, modes, jobs):
     """Ablation of the observation layers at equal budget; writes results.md, results.json, a PNG."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    from pfmocap._progress import progress_bar
-    from pfmocap.io.session import load_session
-    from pfmocap.observe.segment import segment_session
-    from pfmocap.synth import generate
-    from pfmocap.synth import preset as synth_preset
+    from pfmocap.bench._runs import preset_sessions, run_in_workers
 
     presets = presets or PRESETS
     modes = modes or MODES
     out_dir.mkdir(parents=True, exist_ok=True)
-    sessions = {}
-    for p in presets:
-        sd = out_dir / "sessions" / p
-        if not (sd / "session.toml").exists():
-            click.echo(f"synthesizing {p} ({frames} frames at {fps:g} Hz, scale {scale:g}) -> {sd}")
-            generate(sd, synth_preset(p, frames=frames, fps=fps, scale=scale), progress=False)
-        segment_session(load_session(sd), progress=False)
-        sessions[p] = sd
+    sessions = preset_sessions(out_dir, presets, frames, fps, scale)
     tasks = [(sessions[p], out_dir / "runs" / f"{p}_{m}_s{s}", p, m, s, budget, 1)
              for s in range(seeds) for p in presets for m in modes]
     results: list[dict] = []
@@ -254,11 +240,9 @@ def command(out_dir, frames, fps, scale, seeds, budget, presets, modes, jobs):
         plot(results, out_dir / "error_per_frame.png")
         return header + table
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
-        futures = [ex.submit(_worker, t) for t in tasks]
-        for fut in progress_bar(as_completed(futures), total=len(tasks), desc="bench layers"):
-            results.append(fut.result())
-            write(final=False)
+    for r in run_in_workers(_worker, tasks, jobs, "bench layers"):
+        results.append(r)
+        write(final=False)
     click.echo(write(final=True))
     if "kitchen-busy" in presets and "full" in modes:
         other = "shape" if "shape" in modes else modes[0]
