@@ -218,7 +218,7 @@ SESSION_CASES = [
     # no init_joints.csv is not a breakage: the automatic start (tests/test_tracking_autostart.py)
     ("init-joints-bad-header", lambda s: _edit(s / "init_joints.csv", "pelvis_x", "hip_x"), "line 1: bad header"),
     ("init-joints-not-utf8", lambda s: (s / "init_joints.csv").write_bytes(NOT_UTF8), "init_joints.csv: cannot read"),
-    ("init-joints-residual", _init_shuffled, "median joint residual"),
+    ("init-joints-residual", _init_shuffled, "75th-percentile joint residual"),
     ("frames-gray-plates-colour", _frames_gray, "frames are grayscale but the background plates are colour"),
     ("frames-colour-plates-gray", _plates_gray, "frames are colour but the background plates are grayscale"),
     ("foreground-empty", _first_frame_is_plate, "no person is seen"),
@@ -264,7 +264,7 @@ def test_each_gate_names_its_override_and_the_override_passes(gate, breakage, se
 
 
 def test_good_session_passes_check(good):
-    out = expect(run("session", "check", good), 0, "init fit: median joint residual", "foreground")
+    out = expect(run("session", "check", good), 0, "init fit: 75th-percentile joint residual", "foreground")
     assert out.rstrip().endswith("OK")
 
 

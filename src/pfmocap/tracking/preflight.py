@@ -15,8 +15,10 @@ contract) and the tracking config and refuses what would give silent garbage:
   ``foreground``     a camera whose first-frame foreground fraction is outside
                      :data:`FOREGROUND_RANGE` (no person seen, or the whole image changed:
                      no plates and a near-static person, wrong plates, a light switched);
-  ``init-residual``  the body fit to init_joints.csv leaves a median joint residual above
-                     :data:`MAX_INIT_RESIDUAL_M` (joints of another person, order or unit).
+  ``init-residual``  the body fit to init_joints.csv leaves a 75th-percentile joint residual
+                     above :data:`MAX_INIT_RESIDUAL_M` (joints of another person, order or
+                     unit; not the median: a contorted fit to reversed joints can match half
+                     of them within 10 cm, and a few wrong clicks should still pass).
 
 Every problem is collected; the :class:`~pfmocap.errors.SessionError` names each with its
 file or camera and the ``--accept`` that overrides it.
@@ -37,7 +39,7 @@ log = logging.getLogger(__name__)
 
 #: Plausible foreground fraction of one camera's first frame (a person, not nothing or everything).
 FOREGROUND_RANGE = (0.001, 0.6)
-#: Largest plausible median joint residual (m) of the initial body fit.
+#: Largest plausible 75th-percentile joint residual (m) of the initial body fit.
 MAX_INIT_RESIDUAL_M = 0.10
 #: Joints the body fit needs in the first init_joints.csv row.
 MIN_INIT_JOINTS = 4
@@ -175,9 +177,9 @@ def preflight(session, config, frames=None, accept=(), foreground: bool = True) 
                             f">= {MIN_INIT_JOINTS} (an unknown joint is three empty cells)")
         else:
             res = init_residual(session, config, row)
-            report.notes.append(f"init fit: median joint residual {1e3 * res:.0f} mm")
+            report.notes.append(f"init fit: 75th-percentile joint residual {1e3 * res:.0f} mm")
             if res > MAX_INIT_RESIDUAL_M:
-                gate("init-residual", f"init_joints.csv: the body fit leaves a median joint residual of "
+                gate("init-residual", f"init_joints.csv: the body fit leaves a 75th-percentile joint residual of "
                                       f"{1e3 * res:.0f} mm (> {1e3 * MAX_INIT_RESIDUAL_M:.0f} mm): wrong joint "
                                       "order, units or person?")
 
@@ -222,7 +224,7 @@ def automatic_start_views(session, config, frame: int) -> list[str]:
 
 
 def init_residual(session, config, row: np.ndarray) -> float:
-    """Median joint residual (m) of the tracker's body fit to one init row (world frame)."""
+    """75th percentile of the joint residuals (m) of the tracker's body fit to one init row (world frame)."""
     from pfmocap.body.fit import fit_to_joints
     from pfmocap.body.skeleton import make_skeleton
     from pfmocap.tracking.frames import world_to_model
@@ -231,7 +233,7 @@ def init_residual(session, config, row: np.ndarray) -> float:
     subject = session.subject or {}
     fit = fit_to_joints(make_skeleton(config.dof), row @ A.T, height_m=subject.get("height_m"),
                         sex=subject.get("sex"))
-    return float(np.nanmedian(fit.residual_m))
+    return float(np.nanpercentile(fit.residual_m, 75))
 
 
 def first_frame_foreground(session, segment_config, frame: int, methods: dict | None = None) -> dict[str, float]:
