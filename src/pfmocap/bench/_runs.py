@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
@@ -39,3 +40,15 @@ def run_in_workers(worker: Callable, tasks: list, jobs: int, desc: str) -> Itera
         futures = [ex.submit(worker, t) for t in tasks]
         for fut in progress_bar(as_completed(futures), total=len(tasks), desc=desc):
             yield fut.result()
+
+
+def write_results(out_dir: Path, header: str, results: list[dict], summarize: Callable, plot: Callable) -> str:
+    """``results.md`` (``header`` + the markdown table of ``summarize(results)``), ``results.json``
+    (the summary and every run) and ``error_per_frame.png`` (``plot``) in ``out_dir``; returns
+    the markdown."""
+    table, summary = summarize(results)
+    out_dir = Path(out_dir)
+    (out_dir / "results.md").write_text(header + table + "\n")
+    (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
+    plot(results, out_dir / "error_per_frame.png")
+    return header + table

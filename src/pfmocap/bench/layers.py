@@ -15,7 +15,6 @@ mean, median and offset-corrected error, lost frames (> 100 mm), the head-top jo
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from pathlib import Path
@@ -218,7 +217,7 @@ def figures(run_dir: Path, session_dir: Path, compare_dir: Path, out_dir: Path, 
 @click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (one thread each).")
 def command(out_dir, frames, fps, scale, seeds, budget, presets, modes, jobs):
     """Ablation of the observation layers at equal budget; writes results.md, results.json, a PNG."""
-    from pfmocap.bench._runs import preset_sessions, run_in_workers
+    from pfmocap.bench._runs import preset_sessions, run_in_workers, write_results
 
     presets = presets or PRESETS
     modes = modes or MODES
@@ -230,15 +229,11 @@ def command(out_dir, frames, fps, scale, seeds, budget, presets, modes, jobs):
     t0 = time.perf_counter()
 
     def write(final: bool) -> str:
-        table, summary = summarize(results)
         header = (f"# Observation layers at equal budget\n\nsessions: {', '.join(presets)} ({frames} frames at "
                   f"{fps:g} Hz, image scale 1/{scale:g}); budget {budget} evaluations per frame; "
                   f"{seeds} seeds; wall {time.perf_counter() - t0:.0f} s; {jobs} worker(s) x 1 thread"
                   f"{'' if final else f'; PARTIAL: {len(results)} of {len(tasks)} runs'}\n\n")
-        (out_dir / "results.md").write_text(header + table + "\n")
-        (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
-        plot(results, out_dir / "error_per_frame.png")
-        return header + table
+        return write_results(out_dir, header, results, summarize, plot)
 
     for r in run_in_workers(_worker, tasks, jobs, "bench layers"):
         results.append(r)

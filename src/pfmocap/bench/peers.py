@@ -20,7 +20,6 @@ detections times only what was left to detect). Writes ``results.md``, ``results
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from pathlib import Path
@@ -265,7 +264,7 @@ def plot(results: list[dict], path: Path) -> None:
 @click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (one thread each).")
 def command(out_dir, frames, fps, scale, seeds, budget, keypoint_weight, presets, methods, jobs):
     """pfmocap vs a MediaPipe + triangulation pipeline (Pose2Sim's method) on synthetic sessions."""
-    from pfmocap.bench._runs import preset_sessions, run_in_workers
+    from pfmocap.bench._runs import preset_sessions, run_in_workers, write_results
     from pfmocap.io.session import load_session
     from pfmocap.observe.person import PersonConfig, detect_session
 
@@ -286,15 +285,11 @@ def command(out_dir, frames, fps, scale, seeds, budget, keypoint_weight, presets
     t0 = time.perf_counter()
 
     def write(final: bool) -> str:
-        table, summary = summarize(results)
         header = (f"# pfmocap vs 2D keypoints + triangulation\n\nsessions: {', '.join(presets)} ({frames} frames "
                   f"at {fps:g} Hz, image scale 1/{scale:g}); pfmocap budget "
                   f"{budget or 'default'}; {seeds} seed(s); wall {time.perf_counter() - t0:.0f} s; {jobs} "
                   f"worker(s) x 1 thread{'' if final else f'; PARTIAL: {len(results)} of {len(tasks)} runs'}\n\n")
-        (out_dir / "results.md").write_text(header + table + "\n")
-        (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
-        plot(results, out_dir / "error_per_frame.png")
-        return header + table
+        return write_results(out_dir, header, results, summarize, plot)
 
     for r in run_in_workers(_worker, tasks, jobs, "bench peers"):
         if r["method"] == "keypoints":  # the detector ran here (cached for the workers): add its time

@@ -282,6 +282,49 @@ class OutputFolder:
         return table, joints
 
 
+@dataclass(frozen=True)
+class TrackedRun:
+    """What a ``pfmocap track`` output holds, read back from OUT alone.
+
+    Attributes
+    ----------
+    config : the TrackConfig in run.toml; size : the body size in state.npz
+    poses : pose.csv (model frame); joints : joints.csv (world frame)
+    rows : (F, 2) int64, the (pose.csv row, joints.csv row) of every frame in both files (an
+        interrupted run may hold a row in one file and not yet in the other)
+    """
+
+    config: TrackConfig
+    size: BodySize
+    poses: PoseTable
+    joints: JointTable
+    rows: np.ndarray
+
+
+def read_tracked_run(out_dir, need_joints: bool = True) -> TrackedRun:
+    """Read a ``pfmocap track`` output (run.toml, state.npz, pose.csv and joints.csv).
+
+    Raises
+    ------
+    OutputError
+        When a file is missing ("not a pfmocap track output") or no frame is in both files.
+    """
+    out = Path(out_dir)
+    names = ("run.toml", "state.npz", "pose.csv") + (("joints.csv",) if need_joints else ())
+    if not all((out / n).is_file() for n in names):
+        raise OutputError(f"{out}: not a pfmocap track output ({', '.join(names[:-1])} and {names[-1]} needed)")
+    run = out / "run.toml"
+    cfg = from_dict(TrackConfig, load_toml(run).get("config", {}), where=str(run))
+    folder = OutputFolder(out, cfg, {})
+    size = folder.read_state().size()
+    table, joints = folder.read_rows()
+    jrow = {int(f): i for i, f in enumerate(joints.frames)}
+    rows = np.array([(i, jrow[int(f)]) for i, f in enumerate(table.frames) if int(f) in jrow], np.int64)
+    if not len(rows):
+        raise OutputError(f"{out}: no tracked frame in both pose.csv and joints.csv")
+    return TrackedRun(cfg, size, table, joints, rows.reshape(-1, 2))
+
+
 def read_neck_top(out_dir) -> tuple[np.ndarray, np.ndarray]:
     """The tracked model's neck top (:func:`pfmocap.body.kinematics.neck_top`) in every frame
     of a ``pfmocap track`` output, from OUT alone (run.toml: the body model; state.npz: the
@@ -306,20 +349,9 @@ def read_neck_top(out_dir) -> tuple[np.ndarray, np.ndarray]:
     from pfmocap.tracking.frames import _UP, world_to_model
 
     out = Path(out_dir)
-    need = [out / n for n in ("run.toml", "state.npz", "pose.csv", "joints.csv")]
-    if not all(p.is_file() for p in need):
-        raise OutputError(f"{out}: not a pfmocap track output (run.toml, state.npz, pose.csv and "
-                          "joints.csv needed for the model's neck top)")
-    run = out / "run.toml"
-    cfg = from_dict(TrackConfig, load_toml(run).get("config", {}), where=str(run))
-    folder = OutputFolder(out, cfg, {})
-    size = folder.read_state().size()
-    table, joints = folder.read_rows()
-    jrow = {int(f): i for i, f in enumerate(joints.frames)}
-    rows = [(i, jrow[int(f)]) for i, f in enumerate(table.frames) if int(f) in jrow]
-    if not rows:
-        raise OutputError(f"{out}: no frame in both pose.csv and joints.csv")
-    ip, ij = (np.array(r, np.int64) for r in zip(*rows))
+    tracked = read_tracked_run(out)
+    cfg, size, table, joints = tracked.config, tracked.size, tracked.poses, tracked.joints
+    ip, ij = tracked.rows[:, 0], tracked.rows[:, 1]
     skeleton = make_skeleton(cfg.dof)
     T = forward_kinematics(skeleton, size, np.asarray(table.poses, float)[ip])
     model_joints = joint_positions(skeleton, size, T)  # (F, 15, 3) model frame

@@ -99,29 +99,21 @@ def write_overlay_videos(session, out_dir, progress: bool = True, fps: float | N
     -------
     The video paths, in camera order.
     """
-    from pfmocap._config import from_dict, load_toml
     from pfmocap._progress import progress_bar
     from pfmocap.body.skeleton import make_skeleton
-    from pfmocap.errors import SessionError
+    from pfmocap.errors import OutputError, SessionError
     from pfmocap.io.video import VideoWriter
-    from pfmocap.tracking.config import TrackConfig
     from pfmocap.tracking.frames import ObservationSource, model_cameras, world_to_model
-    from pfmocap.tracking.output import OutputFolder
+    from pfmocap.tracking.output import read_tracked_run
     from pfmocap.tracking.scoring import BodyModel
 
     out = Path(out_dir)
-    run = out / "run.toml"
-    if not run.is_file() or not (out / "state.npz").is_file() or not (out / "pose.csv").is_file():
-        raise SessionError("not a pfmocap track output (run.toml, state.npz and pose.csv needed)", out)
-    cfg = from_dict(TrackConfig, load_toml(run).get("config", {}), where=str(run))
-    folder = OutputFolder(out, cfg, {})
-    size = folder.read_state().size()
-    table, joints = folder.read_rows()
-    # an interrupted run may hold a row in one file and not yet in the other: frames in both
-    jrow = {int(f): i for i, f in enumerate(joints.frames)}
-    rows = [(i, jrow[int(f)]) for i, f in enumerate(table.frames) if int(f) in jrow]
-    if not rows:
-        raise SessionError("no tracked frames in pose.csv and joints.csv", out)
+    try:
+        tracked = read_tracked_run(out, need_joints=False)
+    except OutputError as exc:
+        raise SessionError(str(exc).removeprefix(f"{out}: "), out) from None
+    cfg, size, table, joints = tracked.config, tracked.size, tracked.poses, tracked.joints
+    rows = [(int(i), int(j)) for i, j in tracked.rows]
     missing = sorted(set(table.frames.tolist()) - set(np.asarray(session.frame_indices).tolist()))
     if missing:
         raise SessionError(f"frame {missing[0]} of pose.csv is not in session {session.root}", out / "pose.csv")
