@@ -15,23 +15,16 @@ from pfmocap.observe.blocking import BlockingLayer
 from pfmocap.observe.silhouette import group_representatives
 from pfmocap.render import CameraArrays, reference_masks
 from pfmocap.render.spans import PartTopology
-from pfmocap.render.synthetic import assemble, convex_solid, random_poses, ring_rig, standin_body
+from pfmocap.render.synthetic import (
+    assemble,
+    convex_solid,
+    grouped_poses,
+    random_poses,
+    ring_rig,
+    standin_body,
+)
 
 SIZE = (161, 121)
-
-
-def _grouped(rng, v, pr, n_groups, per_group, moving):
-    """Poses in groups: static parts shared within a group, moving parts per pose."""
-    base = random_poses(rng, v, pr, n_groups, sigma_root=0.3)
-    P = n_groups * per_group
-    groups = np.repeat(np.arange(n_groups), per_group)
-    rng.shuffle(groups)
-    wv = base[groups].copy()
-    own = random_poses(rng, v, pr, P, sigma_root=0.3)
-    for q in moving:
-        s, e = pr[q]
-        wv[:, s:e] = own[:, s:e]
-    return wv, groups
 
 
 def _frame(rng, fg, block, Q, scale=1):
@@ -56,7 +49,7 @@ def test_incremental_equals_full_and_reference(setup, moving):
     v, pr, tri, cams, fg, topo = setup
     Q = len(pr)
     rng = np.random.default_rng(len(moving))
-    wv, groups = _grouped(rng, v, pr, 3, 3, moving)
+    wv, groups = grouped_poses(rng, v, pr, 3, 3, moving)
     block = BlockingLayer.from_cameras(cams, [(0, np.array([[60.0, 40.0], [120.0, 45.0], [110.0, 110.0]]))]).mask
     for frame in (_frame(rng, fg, np.ones_like(fg), Q), _frame(rng, fg, block, Q), _frame(rng, fg, block, Q, 2)):
         full = appearance_errors(wv, pr, cams, frame, topology=topo)
@@ -72,7 +65,7 @@ def test_incremental_many_groups_and_chunks(setup):
 
     v, pr, tri, cams, fg, topo = setup
     rng = np.random.default_rng(3)
-    wv, groups = _grouped(rng, v, pr, 2, 15, [9, 11])
+    wv, groups = grouped_poses(rng, v, pr, 2, 15, [9, 11])
     groups[:5] = 10 + np.arange(5)
     frame = _frame(rng, fg, np.ones_like(fg), len(pr))
     full = appearance_errors(wv, pr, cams, frame, topology=topo)
@@ -128,7 +121,7 @@ def test_incremental_ties_integer_lattice():
 def test_only_the_representatives_static_rows_are_read(setup):
     v, pr, _tri, cams, fg, topo = setup
     rng = np.random.default_rng(4)
-    wv, groups = _grouped(rng, v, pr, 3, 5, [3])
+    wv, groups = grouped_poses(rng, v, pr, 3, 5, [3])
     frame = _frame(rng, fg, np.ones_like(fg), len(pr))
     want = appearance_errors(wv, pr, cams, frame, topology=topo)
     static = np.concatenate([np.arange(*pr[q]) for q in range(len(pr)) if q != 3])
@@ -142,7 +135,7 @@ def test_only_the_representatives_static_rows_are_read(setup):
 def test_incremental_checks(setup):
     v, pr, _tri, cams, fg, topo = setup
     rng = np.random.default_rng(1)
-    wv, groups = _grouped(rng, v, pr, 2, 2, [3])
+    wv, groups = grouped_poses(rng, v, pr, 2, 2, [3])
     frame = _frame(rng, fg, np.ones_like(fg), len(pr))
     with pytest.raises(ShapeError, match="static part"):
         appearance_errors_incremental(wv, pr, cams, frame, [4], groups, topology=topo, check=True)

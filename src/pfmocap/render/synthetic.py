@@ -116,3 +116,25 @@ def random_poses(rng: np.random.Generator, vertices, part_ranges, n: int, sigma_
         R = Rotation.from_rotvec(rng.normal(0, sigma_rot, (n, 3))).as_matrix()
         out[:, s:e] = np.einsum("nij,vj->nvi", R, v - c) + c + rng.normal(0, sigma_pos, (n, 1, 3)) + root[:, None]
     return out
+
+
+def grouped_poses(rng: np.random.Generator, vertices, part_ranges, n_groups: int, per_group: int,
+                  moving) -> tuple[np.ndarray, np.ndarray]:
+    """Poses in groups, as a partitioned layer makes them: the parts not in ``moving`` are
+    shared by the poses of a group (one random pose per group), the ``moving`` parts differ per
+    pose.
+
+    Returns
+    -------
+    wv : (n_groups * per_group, V, 3) float, shuffled; groups : (P,) int, each pose's group
+    """
+    base = random_poses(rng, vertices, part_ranges, n_groups, sigma_root=0.3)
+    P = n_groups * per_group
+    groups = np.repeat(np.arange(n_groups), per_group)
+    rng.shuffle(groups)
+    wv = base[groups].copy()
+    own = random_poses(rng, vertices, part_ranges, P, sigma_root=0.3)
+    for q in moving:
+        s, e = part_ranges[q]
+        wv[:, s:e] = own[:, s:e]
+    return wv, groups
