@@ -13,14 +13,11 @@ from pfmocap.observe.silhouette import (
     work_items,
 )
 from pfmocap.render import CameraArrays, reference_masks
-from pfmocap.render.spans import PartTopology
 from pfmocap.render.synthetic import (
     assemble,
     convex_solid,
     grouped_poses,
-    random_poses,
-    ring_rig,
-    standin_body,
+    standin_scene,
 )
 
 SIZE = (161, 121)
@@ -28,12 +25,7 @@ SIZE = (161, 121)
 
 @pytest.fixture(scope="module")
 def setup():
-    v, pr, tri = standin_body(n_ring=8)
-    cams = ring_rig(3, size=SIZE, focal=190.0, rng=np.random.default_rng(7))
-    rng = np.random.default_rng(8)
-    fg = reference_masks(random_poses(rng, v, pr, 1)[:1], pr, tri, cams)[0]
-    fg[:, 5:20, 5:30] = True
-    return v, pr, tri, cams, fg, PartTopology.build(tri, pr)
+    return standin_scene(SIZE)
 
 
 @pytest.mark.parametrize("moving", [[3, 5, 7], [0], [], list(range(14)), [13, 2]])

@@ -138,3 +138,22 @@ def grouped_poses(rng: np.random.Generator, vertices, part_ranges, n_groups: int
         s, e = part_ranges[q]
         wv[:, s:e] = own[:, s:e]
     return wv, groups
+
+
+def standin_scene(size=(161, 121), seed: int = 8):
+    """A small scene for the incremental-kernel tests: the stand-in body (8-vertex rings), a
+    3-camera ring rig of ``size``, a foreground of one random pose plus a box in every camera,
+    and the body's part topology.
+
+    Returns
+    -------
+    (vertices (V, 3), part_ranges (Q, 2), triangles (T, 3), cams, fg (C, H, W) bool, PartTopology)
+    """
+    from pfmocap.render.reference import reference_masks
+    from pfmocap.render.spans import PartTopology
+
+    v, pr, tri = standin_body(n_ring=8)
+    cams = ring_rig(3, size=size, focal=190.0, rng=np.random.default_rng(7))
+    fg = reference_masks(random_poses(np.random.default_rng(seed), v, pr, 1)[:1], pr, tri, cams)[0]
+    fg[:, 5:20, 5:30] = True
+    return v, pr, tri, cams, fg, PartTopology.build(tri, pr)
