@@ -85,6 +85,111 @@ def show(calib_path, src_format, size, check) -> None:
         _sanity(rig, centroid)
 
 
+@calib.command()
+@click.argument("session_dir", metavar="SESSION", type=click.Path(exists=True, file_okay=False))
+@click.option("--cache", "cache_dir", type=click.Path(file_okay=False), default=None,
+              help="Folder of the session's caches (default SESSION/cache), as for track.")
+@click.option("--frames", "frames", default=None, metavar="A:B",
+              help="Frames whose landmarks enter, A:B (B exclusive; default: every frame).")
+@click.option("--cameras", default=None, metavar="A,B",
+              help="Cameras to refine (default: every camera not --fixed).")
+@click.option("--fixed", default=None, metavar="A,B",
+              help="Cameras kept as calibrated (default: the two that agree best with the others, "
+                   "by the leave-one-out residual; with --cameras: every other camera).")
+@click.option("--translation", is_flag=True,
+              help="Also refine the camera centres (needs a subject moving through the volume).")
+@click.option("--select-px", type=float, default=40.0, show_default=True,
+              help="Observations farther than this from their triangulated landmark are left out.")
+@click.option("--output", "output", type=click.Path(dir_okay=False), default=None,
+              help="Write the refined calibration here instead of into the session.")
+@click.option("--dry-run", is_flag=True, help="Only print the residuals; write nothing.")
+def refine(session_dir, cache_dir, frames, cameras, fixed, translation, select_px, output, dry_run) -> None:
+    """Refine the camera extrinsics of SESSION from the subject's detected landmarks.
+
+    The person detector's 2D landmarks (cached, as track uses them) are triangulated robustly
+    in every frame; the refined cameras' orientations (and with --translation their centres)
+    and the landmarks' 3D positions are then adjusted together to minimize the pixel error (a
+    small bundle adjustment; intrinsics and distortion kept; pfmocap.cameras.refine).
+
+    \b
+    Which cameras: each camera's leave-one-out residual (its landmarks against the points the
+    OTHER cameras triangulate) says how well it agrees; by default the two that agree best are
+    kept as calibrated and the others refined (two fixed cameras fix the world frame: with every
+    camera free the whole subject can drift by centimetres). Prints, per camera, the
+    leave-one-out residual and offset, the residual before and after, and how far it turned.
+
+    Unless --output or --dry-run: SESSION/calibration.toml is replaced by the refined one, and
+    the one it replaces is kept as SESSION/calibration.unrefined.toml (the first time only: a
+    second refinement starts from the refined file and still keeps the original). The refined
+    file's [metadata] records the residuals. Caches stay valid (the person detections and masks
+    do not depend on the calibration); track into a new OUT.
+    """
+    import shutil
+    from pathlib import Path
+
+    import numpy as np
+
+    from pfmocap.cameras.calibration import write_calibration_toml
+    from pfmocap.cameras.refine import leave_one_out_offsets, refine_extrinsics
+    from pfmocap.cli.segment import parse_range, select_frames
+    from pfmocap.errors import SessionError
+    from pfmocap.io.session import load_session
+    from pfmocap.observe.person import PersonConfig, detect_session
+
+    def names(text):
+        return None if text is None else [n.strip() for n in text.split(",") if n.strip()]
+
+    try:
+        session = load_session(session_dir, cache_dir=cache_dir)
+    except (SessionError, CalibrationError) as exc:
+        raise click.ClickException(str(exc)) from None
+    rng = parse_range(frames, "--frames")
+    idx = select_frames(session.frame_indices, rng)
+    lm = detect_session(session, PersonConfig(), frames=idx, progress=True)
+    rig, C = session.rig, len(session.rig)
+    uv, vis = lm.landmarks.reshape(C, -1, 2), lm.visibility.reshape(C, -1)
+    try:
+        loo, loo_off = leave_one_out_offsets(rig, uv, vis, select_px=select_px)
+        fixed_names, refine_names = names(fixed), names(cameras)
+        if fixed_names is None and refine_names is None:
+            order = np.argsort(np.where(np.isfinite(loo), loo, np.inf), kind="stable")
+            fixed_names = [rig.names[c] for c in order[:2]]
+            click.echo(f"kept as calibrated: {', '.join(fixed_names)} (the two smallest leave-one-out "
+                       "residuals; --fixed / --cameras to choose)")
+        res = refine_extrinsics(rig, uv, vis, cameras=refine_names, fixed=fixed_names or (),
+                                translation=translation, select_px=select_px)
+    except CalibrationError as exc:
+        raise click.ClickException(f"{session.root}: {exc}") from None
+    w = max(6, *(len(n) for n in rig.names))
+    click.echo(f"{len(idx)} frames, {res.points} landmarks seen by >= 2 cameras; gauge: {res.gauge}")
+    click.echo(f"{'camera':<{w}}  {'obs':>6}  {'leave-one-out px (x, y)':>24}  {'before px':>9}  "
+               f"{'after px':>8}  {'turned deg':>10}  {'moved m':>7}")
+    for c, n in enumerate(rig.names):
+        lo = loo_off[c]
+        mark = "" if n in res.refined else "  (fixed)"
+        click.echo(f"{n:<{w}}  {int(res.observations[c]):>6}  {f'{loo[c]:.1f} ({lo[0]:+.1f}, {lo[1]:+.1f})':>24}  "
+                   f"{res.before_px[c]:9.2f}  {res.after_px[c]:8.2f}  {res.rotation_deg[c]:10.3f}  "
+                   f"{res.center_shift_m[c]:7.3f}{mark}")
+    if dry_run:
+        click.echo("dry run: nothing written")
+        return
+    meta = {"adjusted": True, "error": float(max(res.after_px)), "refined_by": "pfmocap calib refine",
+            "refined_frames": f"{int(idx[0])}..{int(idx[-1])} ({len(idx)})", **res.as_dict()}
+    for c, n in enumerate(rig.names):
+        meta["cameras"][n]["leave_one_out_px"] = round(float(loo[c]), 3)
+    if output is not None:
+        dst = write_calibration_toml(output, res.rig, metadata=meta)
+    else:
+        root = Path(session.root)
+        keep = root / "calibration.unrefined.toml"
+        if not keep.exists():
+            shutil.copy2(root / "calibration.toml", keep)
+        meta["unrefined"] = keep.name
+        dst = write_calibration_toml(root / "calibration.toml", res.rig, metadata=meta)
+        click.echo(f"the calibration it replaces: {keep}")
+    click.echo(f"refined calibration: {dst}")
+
+
 def _sanity(rig, centroid) -> None:
     """Triangulate points near the rig centroid seen by the cameras and report the errors."""
     import numpy as np
