@@ -146,3 +146,85 @@ def test_incremental_checks(setup):
         silhouette_errors_incremental(wv, pr, cams, obs, [99], groups, topology=topo)
     with pytest.raises(ShapeError, match="topology"):
         silhouette_errors_incremental(wv, pr, cams, obs, [3], groups)
+
+
+def _based_poses(rng, v, pr, bases, n_groups, per_group, base, moving):
+    """Poses in groups over a few bases: the ``base`` parts come from one of the ``bases`` (B, V, 3),
+    the other static parts from one pose per group, the ``moving`` parts per pose (shuffled)."""
+    which = rng.integers(0, len(bases), n_groups)
+    wv, groups = grouped_poses(rng, v, pr, n_groups, per_group, moving)
+    for q in base:
+        s, e = pr[q]
+        wv[:, s:e] = bases[which[groups], s:e]
+    keys = [np.int64(b).tobytes() for b in which]
+    return wv, groups, keys
+
+
+@pytest.mark.parametrize("base, moving", [([0, 1, 2, 4], [3, 5]), ([0], [13]), (list(range(1, 13)), [0]),
+                                          ([2, 6], [])])
+def test_based_equals_full_across_calls(setup, base, moving):
+    """The base parts from the cache's slots (filled in one call, hit in the next, the pool grown
+    past its capacity) give exactly the full render's errors, and the dense reference's."""
+    from pfmocap.observe.silhouette import BaseCache, silhouette_errors_based
+    from pfmocap.render.synthetic import random_poses
+
+    v, pr, tri, cams, fg, topo = setup
+    rng = np.random.default_rng(len(base) + 7)
+    bases = random_poses(rng, v, pr, 3, sigma_root=0.3)
+    obs = ObservationFrame.build(fg)
+    cache = BaseCache(capacity=1)
+    for call in range(3):
+        wv, groups, keys = _based_poses(rng, v, pr, bases, 5, 3, base, moving)
+        got = silhouette_errors_based(wv, pr, cams, obs, base, moving, groups, keys, cache, "sig",
+                                      topology=topo, check=True)
+        np.testing.assert_array_equal(got, silhouette_errors(wv, pr, cams, obs, topology=topo))
+        if call == 0:
+            np.testing.assert_array_equal(got[:3], silhouette_errors_reference(wv[:3], pr, tri, cams, obs))
+    assert cache.misses == len(cache.slots) <= 3 and cache.hits == 15 - cache.misses
+    assert cache.pool_bits.shape[0] >= len(cache.slots)
+    # a new signature (other base parts or observation) renders its keys again
+    obs2 = ObservationFrame.build(fg, scale=2)
+    wv, groups, keys = _based_poses(rng, v, pr, bases[:2], 4, 2, base, moving)
+    got = silhouette_errors_based(wv, pr, cams, obs2, base, moving, groups, keys, cache, "sig2", topology=topo)
+    np.testing.assert_array_equal(got, silhouette_errors(wv, pr, cams, obs2, topology=topo))
+    assert len(cache.slots) <= 2
+
+
+def test_based_checks(setup):
+    from pfmocap.observe.silhouette import BaseCache, silhouette_errors_based
+    from pfmocap.render.synthetic import random_poses
+
+    v, pr, _tri, cams, fg, topo = setup
+    rng = np.random.default_rng(2)
+    obs = ObservationFrame.build(fg)
+    wv, groups, keys = _based_poses(rng, v, pr, random_poses(rng, v, pr, 2), 3, 2, [0, 1], [3])
+    cache = BaseCache()
+    with pytest.raises(ShapeError, match="base_keys: groups with one key differ"):
+        silhouette_errors_based(wv, pr, cams, obs, [0, 1], [3], groups, [b"k"] * 3, cache, 0, topology=topo,
+                                check=True)
+    assert not cache.slots  # nothing assigned by a refused call
+    with pytest.raises(ShapeError, match="base_parts"):
+        silhouette_errors_based(wv, pr, cams, obs, [0, 3], [3], groups, keys, cache, 0, topology=topo)
+    with pytest.raises(ShapeError, match="expected 3 keys"):
+        silhouette_errors_based(wv, pr, cams, obs, [0, 1], [3], groups, keys[:2], cache, 0, topology=topo)
+
+
+def test_based_cache_bounded(setup):
+    """A cache of two slots: a call with three bases falls back to the incremental kernel, calls
+    with other bases drop the old slots; the errors stay exact."""
+    from pfmocap.observe.silhouette import BaseCache, silhouette_errors_based
+    from pfmocap.render.synthetic import random_poses
+
+    v, pr, _tri, cams, fg, topo = setup
+    rng = np.random.default_rng(5)
+    obs = ObservationFrame.build(fg)
+    C, Hm, NW = obs.bits.shape[:3]
+    cache = BaseCache(capacity=1, max_bytes=2 * (8 * C * Hm * (NW + 2) + 32 * C))
+    bases = random_poses(rng, v, pr, 4, sigma_root=0.3)
+    for sel in ([0, 1, 2], [0, 1], [2, 3], [3]):
+        wv, groups, keys = _based_poses(rng, v, pr, bases[sel], 6, 2, [0, 1, 2], [5])
+        keys = [np.int64(sel[int(np.frombuffer(k, np.int64)[0])]).tobytes() for k in keys]
+        got = silhouette_errors_based(wv, pr, cams, obs, [0, 1, 2], [5], groups, keys, cache, 0, topology=topo)
+        np.testing.assert_array_equal(got, silhouette_errors(wv, pr, cams, obs, topology=topo))
+        assert len(cache.slots) <= 2 and (cache.pool_bits is None or cache.pool_bits.shape[0] <= 2)
+        assert (len(set(keys)) > 2) == (not cache.slots)  # the fallback assigns nothing

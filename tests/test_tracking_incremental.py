@@ -15,6 +15,7 @@ from pfmocap.tracking.scoring import (
     BodyModel,
     PostureAnchor,
     SilhouetteScore,
+    base_parts,
     torso_dofs,
 )
 
@@ -69,6 +70,41 @@ def test_moving_hint_gives_the_full_errors(world, partition):
     off = SilhouetteScore(body, cams, obs, engine=EngineConfig(incremental=False))
     np.testing.assert_array_equal(off.per_camera(poses, moving=dofs), full)
     assert off.incremental_calls == 0
+
+
+def test_base_parts_are_outside_the_moving_limb_group(world):
+    sk, body, *_ = world
+    parts = dict(sk.partitions)
+    names = body.mesh.part_names
+    base, key = base_parts(body, parts["l_shank"])
+    assert {names[q] for q in base} >= {"pelvis", "head", "l_hand", "r_upper_arm"}
+    assert not any("thigh" in names[q] or "foot" in names[q] for q in base)
+    assert not np.isin(key, np.concatenate([parts[p] for p in ("l_thigh", "r_shank", "l_foot")])).any()
+    assert np.isin(parts["root"], key).all() and np.isin(parts["r_forearm"], key).all()
+    assert base_parts(body, parts["head"]) is None and base_parts(body, parts["root"]) is None
+    assert base_parts(body, np.r_[parts["l_thigh"], parts["l_forearm"]]) is None  # two groups
+
+
+def test_base_cache_across_the_layers_of_a_limb_group(world):
+    """The limb layers of a hierarchical step (ancestors shared by every layer of a group, groups of
+    several ancestors per layer): the score with the base cache gives exactly the errors without
+    it, and its later layers hit the slots of the earlier ones."""
+    sk, body, cams, obs, base, std = world
+    rng = np.random.default_rng(9)
+    parts = dict(sk.partitions)
+    anc = np.clip(base + rng.normal(0, 3 * std, (5, len(base))), sk.lower, sk.upper)
+    on = SilhouetteScore(body, cams, obs, engine=EngineConfig(max_group_fraction=1.0))
+    off = SilhouetteScore(body, cams, obs, engine=EngineConfig(max_group_fraction=1.0, base_cache=False))
+    poses = anc[rng.integers(0, 5, 30)]
+    for label in ("l_thigh", "r_thigh", "l_shank", "r_foot", "l_upper_arm", "r_forearm"):
+        dofs = parts[label]
+        poses = poses[rng.permutation(len(poses))]
+        poses[:, dofs] = np.clip(poses[:, dofs] + rng.normal(0, 3 * std[dofs], (len(poses), len(dofs))),
+                                 sk.lower[dofs], sk.upper[dofs])
+        np.testing.assert_array_equal(on.per_camera(poses, moving=dofs), off.per_camera(poses, moving=dofs))
+        if label == "r_foot":  # the legs' layers: the torso and arms of the 5 ancestors, rendered once each
+            assert on.base_cache.misses <= 5 < on.base_cache.hits
+    assert off.base_cache.hits == off.base_cache.misses == 0
 
 
 @pytest.mark.parametrize("partition", ["l_forearm", "r_thigh", "root"])

@@ -536,3 +536,154 @@ def silhouette_incremental_kernel(wv, part_ranges, tri, part_tris, edges, et0, e
                     out[p, c] = (scount[k, c, 0] + pb) + count_fb[c] - 2 * (scount[k, c, 1] + pfb)
             for c in range(C):
                 _clear_bits(srange[k, c, 0], srange[k, c, 1], sbits[k, c], swlo[k, c], swhi[k, c])
+
+
+# --- base parts cached across calls: the parts a run of layers keeps in place ----------------
+#
+# While the hierarchical sampler searches one limb group, the torso and the other limb groups
+# keep their DOFs through every layer of the group's pipelines, so their bit rows depend only on
+# those DOFs' values (the "base key"). They are rendered once per distinct key into a slot of a
+# pool kept by the caller across calls; a work item then copies its slot's rows, renders the
+# group's own static parts on top (counting the pixels they add) and the poses' moving parts as
+# in the incremental kernel. The union and the counts are those of the full render.
+
+
+@njit(cache=True, error_model="numpy")
+def _store_slot(r0, r1, rowbits, wlo, whi, slot_bits, slot_w):
+    """Move rows r0..r1 of rowbits (H, NW) (touched words wlo..whi) into slot_bits (H, NW) and
+    their word ranges into slot_w (H, 2); clears rowbits."""
+    NW = rowbits.shape[1]
+    for r in range(_U(r0), _U(r1 + 1)):
+        a = wlo[r]
+        b = whi[r]
+        slot_w[r, 0] = a
+        slot_w[r, 1] = b
+        for w in range(_U(a), _U(b + 1)):
+            slot_bits[r, w] = rowbits[r, w]
+            rowbits[r, w] = 0
+        wlo[r] = NW
+        whi[r] = -1
+
+
+@njit(cache=True, error_model="numpy")
+def _load_slot(r0, r1, slot_bits, slot_w, rowbits, wlo, whi):
+    """Copy rows r0..r1 of a slot (see :func:`_store_slot`) into the cleared rowbits (H, NW)."""
+    for r in range(_U(r0), _U(r1 + 1)):
+        a = slot_w[r, 0]
+        b = slot_w[r, 1]
+        wlo[r] = a
+        whi[r] = b
+        for w in range(_U(a), _U(b + 1)):
+            rowbits[r, w] = slot_bits[r, w]
+
+
+@njit(cache=True, error_model="numpy")
+def _merge_added_bits(rmin, rmax, bits, rowbits, wlo, whi, base, blo, bhi):
+    """(|M&~S&B|, |M&~S&F&B|) of the bit rows rowbits over base (H, NW) as
+    :func:`_count_added_bits`, then ORs them into base (widening blo..bhi); clears rowbits."""
+    pb = 0
+    pfb = 0
+    NW = rowbits.shape[1]
+    for r in range(_U(rmin), _U(rmax + 1)):
+        a = wlo[r]
+        b = whi[r]
+        for w in range(_U(a), _U(b + 1)):
+            m = rowbits[r, w]
+            add = m & ~base[r, w]
+            pb += popcount(add & bits[r, w, 0])
+            pfb += popcount(add & bits[r, w, 1])
+            base[r, w] |= m
+            rowbits[r, w] = 0
+        blo[r] = min(blo[r], a)
+        bhi[r] = max(bhi[r], b)
+        wlo[r] = NW
+        whi[r] = -1
+    return pb, pfb
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def silhouette_based_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                            K, dist, R, t, size, near, bits, count_fb, base_parts, static_parts, moving_parts,
+                            order, work, work_slot, fill_rep, fill_slot, pool_bits, pool_w, pool_range,
+                            pool_count, n_chunks, out):
+    """out (P, C) int64 errors as :func:`silhouette_incremental_kernel`, the base parts taken from a
+    pool of slots rendered once per distinct base.
+
+    base_parts (A,), static_parts (S,), moving_parts (M,) int64 part indices (together every
+    part once); order, work as :func:`silhouette_incremental_kernel`; work_slot (N,) int64 the
+    pool slot holding each work item's base parts. First the slots fill_slot (F,) are rendered
+    from the base parts of the poses fill_rep (F,) (parallel), then the work items. Pool (kept
+    by the caller): pool_bits (S_, C, Hm, NW) uint64 bit rows, pool_w (S_, C, Hm, 2) int64 their
+    touched words per row, pool_range (S_, C, 2) int64 rows, pool_count (S_, C, 2) int64
+    (|A&B|, |A&F&B|); only rows pool_range and words pool_w of a slot are ever read.
+    """
+    V = wv.shape[1]
+    C = K.shape[0]
+    T = tri.shape[0]
+    Hm = bits.shape[1]
+    NW = bits.shape[2]
+    E = edges.shape[0]
+    N = work.shape[0]
+    F = fill_rep.shape[0]
+    xyz = np.empty((n_chunks, 3, V))
+    uvz = np.empty((n_chunks, 3, V))
+    sign = np.zeros((n_chunks, T + 1))
+    prod = np.empty((n_chunks, max(E, 1)))
+    ext = np.empty((n_chunks, 2, Hm))
+    sbits = np.zeros((n_chunks, C, Hm, NW), np.uint64)
+    swlo = np.full((n_chunks, C, Hm), NW, np.int64)
+    swhi = np.full((n_chunks, C, Hm), -1, np.int64)
+    srange = np.empty((n_chunks, C, 2), np.int64)
+    scount = np.empty((n_chunks, C, 2), np.int64)
+    mbits = np.zeros((n_chunks, Hm, NW), np.uint64)
+    mwlo = np.full((n_chunks, Hm), NW, np.int64)
+    mwhi = np.full((n_chunks, Hm), -1, np.int64)
+    for k in prange(n_chunks):
+        for f in range((k * F) // n_chunks, ((k + 1) * F) // n_chunks):
+            s = fill_slot[f]
+            _split_parts(wv[fill_rep[f]], base_parts, part_ranges, xyz[k])
+            for c in range(C):
+                r0, r1 = _render_parts_into(xyz[k], base_parts, part_ranges, tri, part_tris, edges, et0, et1,
+                                            eflip, edir, part_edges, K[c], dist[c], R[c], t[c], size[c, 0],
+                                            size[c, 1], near, uvz[k], sign[k], prod[k], ext[k], mbits[k],
+                                            mwlo[k], mwhi[k])
+                pb, pfb = _count_bits_keep(r0, r1, bits[c], mbits[k], mwlo[k], mwhi[k])
+                pool_range[s, c, 0] = r0
+                pool_range[s, c, 1] = r1
+                pool_count[s, c, 0] = pb
+                pool_count[s, c, 1] = pfb
+                _store_slot(r0, r1, mbits[k], mwlo[k], mwhi[k], pool_bits[s, c], pool_w[s, c])
+    for k in prange(n_chunks):
+        for j in range((k * N) // n_chunks, ((k + 1) * N) // n_chunks):
+            a = work[j, 0]
+            b = work[j, 1]
+            if b <= a:
+                continue
+            s = work_slot[j]
+            _split_parts(wv[work[j, 2]], static_parts, part_ranges, xyz[k])
+            for c in range(C):
+                a0 = pool_range[s, c, 0]
+                a1 = pool_range[s, c, 1]
+                _load_slot(a0, a1, pool_bits[s, c], pool_w[s, c], sbits[k, c], swlo[k, c], swhi[k, c])
+                r0, r1 = _render_parts_into(xyz[k], static_parts, part_ranges, tri, part_tris, edges, et0, et1,
+                                            eflip, edir, part_edges, K[c], dist[c], R[c], t[c], size[c, 0],
+                                            size[c, 1], near, uvz[k], sign[k], prod[k], ext[k], mbits[k],
+                                            mwlo[k], mwhi[k])
+                pb, pfb = _merge_added_bits(r0, r1, bits[c], mbits[k], mwlo[k], mwhi[k], sbits[k, c],
+                                            swlo[k, c], swhi[k, c])
+                srange[k, c, 0] = min(a0, r0)
+                srange[k, c, 1] = max(a1, r1)
+                scount[k, c, 0] = pool_count[s, c, 0] + pb
+                scount[k, c, 1] = pool_count[s, c, 1] + pfb
+            for i in range(a, b):
+                p = order[i]
+                _split_parts(wv[p], moving_parts, part_ranges, xyz[k])
+                for c in range(C):
+                    r0, r1 = _render_parts_into(xyz[k], moving_parts, part_ranges, tri, part_tris, edges, et0,
+                                                et1, eflip, edir, part_edges, K[c], dist[c], R[c], t[c],
+                                                size[c, 0], size[c, 1], near, uvz[k], sign[k], prod[k], ext[k],
+                                                mbits[k], mwlo[k], mwhi[k])
+                    pb, pfb = _count_added_bits(r0, r1, bits[c], mbits[k], mwlo[k], mwhi[k], sbits[k, c])
+                    out[p, c] = (scount[k, c, 0] + pb) + count_fb[c] - 2 * (scount[k, c, 1] + pfb)
+            for c in range(C):
+                _clear_bits(srange[k, c, 0], srange[k, c, 1], sbits[k, c], swlo[k, c], swhi[k, c])

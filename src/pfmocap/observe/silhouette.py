@@ -309,6 +309,139 @@ def silhouette_errors_incremental(world_vertices, part_ranges, cams, obs: Observ
     return out
 
 
+class BaseCache:
+    """Bit rows of the base parts per distinct base key, kept by a caller across calls.
+
+    While a sampler searches one limb group, the other parts (the torso, the other limb
+    groups) keep their DOFs through every layer of the group's pipelines: their bit rows depend
+    only on those DOFs' values, the base key. :meth:`assign` maps a call's keys to pool slots;
+    a key seen before under the same ``signature`` (which base parts, which observation, which
+    mesh) keeps its slot (a hit, not rendered again), a new key gets a fresh slot; a new
+    signature drops every slot. The pool grows as needed up to ``max_bytes`` (then the slots
+    are dropped and refilled; :meth:`assign` returns None when one call's keys do not fit) and
+    is reused (never shrinks).
+    """
+
+    def __init__(self, capacity: int = 256, max_bytes: int = 256 * 2**20):
+        self.capacity = int(capacity)
+        self.max_bytes = int(max_bytes)
+        self.signature = None
+        self.slots: dict[bytes, int] = {}
+        self.pool_bits = self.pool_w = self.pool_range = self.pool_count = None
+        self.hits = 0
+        self.misses = 0
+
+    def _grow(self, n: int, shape) -> None:
+        """At least ``n`` slots of ``shape`` (C, Hm, NW), keeping the slots' contents."""
+        old = self.pool_bits
+        if old is not None and old.shape[0] >= n:
+            return
+        keep = 0 if old is None else old.shape[0]
+        C, Hm, NW = shape
+        m = max(n, min(max(2 * keep, self.capacity), self.max_bytes // (8 * C * Hm * (NW + 2) + 32 * C)))
+        bits = np.zeros((m, *shape), np.uint64)
+        w = np.zeros((m, *shape[:2], 2), np.int64)
+        rng = np.zeros((m, shape[0], 2), np.int64)
+        cnt = np.zeros((m, shape[0], 2), np.int64)
+        if keep:
+            bits[:keep] = old
+            w[:keep] = self.pool_w
+            rng[:keep] = self.pool_range
+            cnt[:keep] = self.pool_count
+        self.pool_bits, self.pool_w, self.pool_range, self.pool_count = bits, w, rng, cnt
+
+    def assign(self, signature, keys, shape) -> tuple[np.ndarray, np.ndarray] | None:
+        """(slot (G,) int64, fresh (G,) bool) of the G base ``keys`` (bytes; a repeated key gets
+        one slot, fresh at its first occurrence only); ``shape`` = (C, Hm, NW) of the bit rows.
+        None (nothing assigned) when the call's distinct keys exceed ``max_bytes`` of slots."""
+        shape = tuple(int(v) for v in shape)
+        C, Hm, NW = shape
+        max_slots = self.max_bytes // (8 * C * Hm * (NW + 2) + 32 * C)
+        if self.pool_bits is not None and self.pool_bits.shape[1:] != shape:
+            self.pool_bits = None
+            self.signature = None
+        if signature != self.signature:
+            self.slots = {}
+            self.signature = signature
+        new = len(set(keys) - self.slots.keys())
+        if len(self.slots) + new > max_slots:
+            if len(set(keys)) > max_slots:
+                return None
+            self.slots = {}
+        slot = np.empty(len(keys), np.int64)
+        fresh = np.zeros(len(keys), bool)
+        for g, k in enumerate(keys):
+            s = self.slots.get(k)
+            if s is None:
+                s = self.slots[k] = len(self.slots)
+                fresh[g] = True
+            slot[g] = s
+        self._grow(len(self.slots), shape)
+        self.misses += int(fresh.sum())
+        self.hits += len(keys) - int(fresh.sum())
+        return slot, fresh
+
+
+def silhouette_errors_based(world_vertices, part_ranges, cams, obs: ObservationFrame, base_parts, moving_parts,
+                            groups, base_keys, cache: BaseCache, signature, near: float = DEFAULT_NEAR, *,
+                            topology: PartTopology | None = None, triangles=None, check: bool = False) -> np.ndarray:
+    """:func:`silhouette_errors_incremental` with the base parts' bit rows kept in ``cache`` across
+    calls: exactly the same errors.
+
+    Parameters
+    ----------
+    world_vertices, part_ranges, cams, obs, moving_parts, groups, topology, triangles, check :
+        as :func:`silhouette_errors_incremental` (``groups`` labels 0..G-1).
+    base_parts : (A,) int parts, none of them moving, rendered once per distinct base key.
+    base_keys : G bytes, the base key of every group label: the CALLER guarantees that equal
+        keys (under one ``signature``) mean equal vertices of the base parts.
+    cache : BaseCache of the caller (e.g. one per frame's score).
+    signature : hashable, equal only for calls whose keys mean the same base vertices.
+
+    Returns
+    -------
+    (P, C) int64 errors.
+    """
+    from pfmocap.observe import _kernels
+
+    cs = _check_obs(as_camera_arrays(cams), obs)
+    wv, pr, topo, st, mv, order, work = incremental_plan(world_vertices, part_ranges, moving_parts, groups,
+                                                         topology, triangles, check, "silhouette_errors_based")
+    P = wv.shape[0]
+    out = np.zeros((P, cs.n), np.int64)
+    if P == 0:
+        return out
+    base = np.unique(check_array("base_parts", base_parts, (None,), "iu").astype(np.int64))
+    if np.setdiff1d(base, st).size:
+        raise ShapeError("base_parts: must be static parts (not in moving_parts, within [0, Q))")
+    g = np.asarray(groups, np.int64)
+    G = int(g.max()) + 1
+    if len(base_keys) != G:
+        raise ShapeError(f"base_keys: expected {G} keys (one per group label), got {len(base_keys)}")
+    labels, first = np.unique(g, return_index=True)
+    if len(labels) != G:
+        raise ShapeError(f"groups: labels must be 0..{G - 1}, each used")
+    if check and base.size:  # within this call: groups of one key share their base vertices
+        rows = np.concatenate([np.arange(*pr[q]) for q in base])
+        seen: dict = {}
+        same = np.array([seen.setdefault(k, i) for i, k in enumerate(base_keys)])
+        if not np.array_equal(wv[first][:, rows], wv[first[same]][:, rows], equal_nan=True):
+            raise ShapeError("base_keys: groups with one key differ in a base part's vertices")
+    bits = obs.bits
+    assigned = cache.assign(signature, list(base_keys), bits.shape[:3])
+    if assigned is None:  # more distinct bases than the cache holds
+        return silhouette_errors_incremental(wv, pr, cams, obs, mv, g, near, topology=topo)
+    gslot, fresh = assigned
+    reps = first  # each label's first pose
+    fill = np.flatnonzero(fresh)
+    _kernels.silhouette_based_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size,
+                                     float(near), bits, obs.count_fb, base, np.setdiff1d(st, base), mv, order,
+                                     work, gslot[g[work[:, 2]]], reps[fill], gslot[fill], cache.pool_bits,
+                                     cache.pool_w, cache.pool_range, cache.pool_count,
+                                     min(_n_chunks(P), max(1, len(work))), out)
+    return out
+
+
 def dense_errors(masks, obs: ObservationFrame) -> np.ndarray:
     """COUNT((M XOR F) AND B) of dense silhouettes ``masks (P, C, H, W)`` -> (P, C) int64."""
     m = check_array("masks", masks, (None, obs.n_cameras, None, None), "b")

@@ -230,7 +230,11 @@ class EngineConfig:
     sampler's ``moving`` hint), render the other parts once per group of poses that share
     them, exactly (used when the groups number at most
     ``max_group_fraction`` of the poses; measured on a 143-pose layer of 4 cameras, 1 thread:
-    1.8-2.3x faster than the full render at 45 groups, 1.3x at 79 groups).
+    1.8-2.3x faster than the full render at 45 groups, 1.3x at 79 groups). ``base_cache``: in
+    those layers, when the moving DOFs lie in one limb group, the parts outside it (torso, other
+    limb groups: the hierarchical sampler keeps them through the group's pipelines) are rendered
+    once per distinct value of their DOFs per frame and their bit rows kept (exact; with
+    ``incremental`` only).
     ``torso_scale``: layers that move only torso DOFs (the hierarchical torso stage, ``ps``'s
     torso partitions) are scored on masks downsampled by 1, 2 or 4 (coarse-to-fine; limbs and
     all-DOF layers stay at ``likelihood.scale``).
@@ -243,6 +247,7 @@ class EngineConfig:
 
     device: Literal["cpu", "cuda"] = "cpu"
     incremental: bool = True
+    base_cache: bool = True
     max_group_fraction: float = 0.9
     torso_scale: int = 1
     torso_mesh: Literal["full", "low"] = "full"

@@ -26,8 +26,10 @@ from pfmocap.body.surface import BodyMesh, build_mesh, posed_vertices
 from pfmocap.cameras.arrays import CameraArrays
 from pfmocap.errors import check_array
 from pfmocap.observe.silhouette import (
+    BaseCache,
     ObservationFrame,
     silhouette_errors,
+    silhouette_errors_based,
     silhouette_errors_incremental,
 )
 from pfmocap.render.spans import PartTopology, render_masks
@@ -121,6 +123,36 @@ def incremental_groups(body: BodyModel, engine, poses: np.ndarray, moving) -> tu
     return np.flatnonzero(mparts), labels.astype(np.int64)
 
 
+def base_parts(body: BodyModel, moving) -> tuple[np.ndarray, np.ndarray] | None:
+    """(base parts (A,), base key DOFs (k,)) of a batch moving the DOFs ``moving``, or None.
+
+    When every moving DOF belongs to one limb group of the skeleton's hierarchy, the parts no DOF
+    of that group moves (the torso, the other limb groups) are the base: the hierarchical
+    sampler keeps their DOFs through all the group's pipelines, so their bit rows can be kept
+    per distinct value of the DOFs they depend on (the key; :class:`pfmocap.observe.silhouette.
+    BaseCache`). None when the moving DOFs span groups or the torso, or nothing would be left.
+    """
+    sk = body.skeleton
+    h = getattr(sk, "hierarchy", None)
+    if h is None or moving is None:
+        return None
+    parts = dict(sk.partitions)
+    mv = np.asarray(moving, np.int64)
+    dp = body.dof_parts
+    for g in h.limb_groups:
+        names = [s for limb in g for s in limb if s in parts]
+        if not names:
+            continue
+        gd = np.concatenate([np.asarray(parts[s], np.int64) for s in names])
+        if np.all(np.isin(mv, gd)):
+            base = ~np.any(dp[gd], axis=0)
+            key = np.flatnonzero(np.any(dp[:, base], axis=1))
+            if not base.any() or np.isin(key, mv).any():
+                return None
+            return np.flatnonzero(base), key
+    return None
+
+
 class SilhouetteScore:
     """``score_fn`` for one frame: silhouette XOR error summed over cameras.
 
@@ -148,7 +180,10 @@ class SilhouetteScore:
     moving DOFs leave some body parts in place, the poses are grouped by the values of the
     DOFs those parts depend on and the static parts are rendered once per group
     (:func:`pfmocap.observe.silhouette.silhouette_errors_incremental`, exactly the full
-    render's errors); layers that move only torso DOFs are scored on ``coarse_obs`` with
+    render's errors); with ``engine.base_cache``, the parts outside the moving DOFs' limb group
+    (:func:`base_parts`) are rendered once per distinct value of their DOFs in this score's
+    lifetime (one frame) and kept (:func:`pfmocap.observe.silhouette.silhouette_errors_based`,
+    exactly the same errors); layers that move only torso DOFs are scored on ``coarse_obs`` with
     ``torso_body``.
     """
 
@@ -178,6 +213,8 @@ class SilhouetteScore:
         self.seconds = {"fk": 0.0, "render": 0.0}
         self._gpu = None
         self._buffers: dict[int, np.ndarray] = {}
+        self.base_cache = BaseCache()
+        self._bases: dict[tuple, tuple | None] = {}
 
     def is_torso_layer(self, moving) -> bool:
         """Whether a batch with this ``moving`` hint moves only torso DOFs."""
@@ -195,6 +232,15 @@ class SilhouetteScore:
         if self.torso_body is None or not self.is_torso_layer(moving):
             return self.body
         return self.torso_body
+
+    def _base(self, moving) -> tuple[np.ndarray, np.ndarray] | None:
+        """:func:`base_parts` of this ``moving`` hint (memoized), None with ``engine.base_cache`` off."""
+        if not self.engine.base_cache or moving is None:
+            return None
+        k = tuple(np.asarray(moving, np.int64).tolist())
+        if k not in self._bases:
+            self._bases[k] = base_parts(self.body, k)
+        return self._bases[k]
 
     def _groups(self, poses: np.ndarray, moving) -> tuple[np.ndarray, np.ndarray] | None:
         """(moving parts, group labels) for the incremental path, or None (render everything)."""
@@ -221,6 +267,15 @@ class SilhouetteScore:
                 if grp is None:
                     out[s:s + self.chunk] = silhouette_errors(wv, body.mesh.part_ranges, self.cams, obs,
                                                               topology=body.topology, **kw)
+                elif (bp := self._base(moving)) is not None:
+                    self.incremental_calls += 1
+                    first = np.unique(grp[1], return_index=True)[1]
+                    keys = [r.tobytes() for r in np.ascontiguousarray(p[first][:, bp[1]])]
+                    # obs and body live as long as this score (and its cache): their ids are unique
+                    sig = (tuple(bp[0].tolist()), tuple(bp[1].tolist()), id(obs), id(body))
+                    out[s:s + self.chunk] = silhouette_errors_based(
+                        wv, body.mesh.part_ranges, self.cams, obs, bp[0], grp[0], grp[1], keys,
+                        self.base_cache, sig, topology=body.topology, **kw)
                 else:
                     self.incremental_calls += 1
                     out[s:s + self.chunk] = silhouette_errors_incremental(
