@@ -28,10 +28,10 @@ import click
 import numpy as np
 
 from pfmocap.errors import check_array
+from pfmocap.export.filtering import FILTER_ORDER, lowpass  # noqa: F401  (re-exported: bench peers' filter)
 
 PRESETS = ("humaneva-walk", "kitchen-reach", "kitchen-busy")
 METHODS = ("pfmocap", "pfmocap+keypoints", "keypoints")
-FILTER_ORDER = 4
 
 
 def fill_gaps(x: np.ndarray, max_gap: int) -> np.ndarray:
@@ -62,40 +62,6 @@ def fill_gaps(x: np.ndarray, max_gap: int) -> np.ndarray:
         for a, b in zip(starts, ends):
             if a > 0 and b < len(v) - 1 and b - a + 1 <= max_gap:
                 v[a:b + 1] = filled[a:b + 1]
-    return out.reshape(x.shape)
-
-
-def lowpass(x: np.ndarray, fps: float, cutoff_hz: float, order: int = FILTER_ORDER) -> np.ndarray:
-    """Zero-phase Butterworth low-pass of each series over its known runs (NaN runs break it).
-
-    A run too short for the filter's padding, or a cut-off at or above the Nyquist frequency,
-    is left as it is.
-
-    Parameters
-    ----------
-    x : (F, J, 3) float joints, NaN = unknown
-    fps : frame rate (Hz)
-    cutoff_hz : cut-off frequency (Hz)
-
-    Returns
-    -------
-    (F, J, 3) float, a new array
-    """
-    from scipy.signal import butter, filtfilt
-
-    x = check_array("x", x, (None, None, 3), "f").astype(np.float64)
-    out = x.reshape(x.shape[0], -1).copy()
-    if not 0 < cutoff_hz < 0.5 * fps:
-        return out.reshape(x.shape)
-    b, a = butter(order, cutoff_hz / (0.5 * fps))
-    pad = 3 * max(len(a), len(b))
-    for k in range(out.shape[1]):
-        v = out[:, k]
-        ok = np.isfinite(v)
-        edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))
-        for s, e in zip(edges[::2], edges[1::2]):
-            if e - s > pad:
-                v[s:e] = filtfilt(b, a, v[s:e])
     return out.reshape(x.shape)
 
 

@@ -61,6 +61,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "segment": ("pfmocap.cli.segment:segment", "Compute foreground masks of a session."),
     "track": ("pfmocap.cli.track:track", "Track the person of a session frame by frame."),
     "viz": ("pfmocap.cli.viz:viz", "Pictures of a tracked output (overlay videos per camera)."),
+    "filter": ("pfmocap.cli.filtering:filter_", "Low-pass a tracked output's joints (raw files kept)."),
     "eval": ("pfmocap.cli.evaluate:evaluate", "HumanEva error of tracked joints against ground truth."),
     "batch": ("pfmocap.cli.batch:batch", "Track many sessions, one Ray task each (local or a cluster)."),
     "bench": ("pfmocap.cli.bench:bench", "Benchmarks: likelihood engine, sampling strategies."),

@@ -37,7 +37,13 @@ def check_writable_file(path, option: str, suffixes: tuple[str, ...] = ()) -> No
               help="Against a Pose2Sim .trc: compare its Neck (the upper neck) with the tracked "
                    "model's neck top (PRED an OUT folder), or with the thorax joint (the neck base) "
                    "as joints.csv holds it.")
-def evaluate(pred: str, gt: str, as_json: bool, plot: str | None, lost_mm: float, neck: str) -> None:
+@click.option("--filter", "filter_hz", type=float, default=None, metavar="HZ",
+              help="Low-pass PRED first (zero-phase Butterworth at HZ, as `pfmocap filter`; "
+                   "GT untouched).")
+@click.option("--fps", type=float, default=None,
+              help="Frame rate for --filter (default: PRED's joints.trc).")
+def evaluate(pred: str, gt: str, as_json: bool, plot: str | None, lost_mm: float, neck: str,
+             filter_hz: float | None, fps: float | None) -> None:
     """HumanEva error of PRED against GT.
 
     PRED and GT are joints.csv files, TRC files (pfmocap's joints.trc or a Pose2Sim
@@ -51,7 +57,7 @@ def evaluate(pred: str, gt: str, as_json: bool, plot: str | None, lost_mm: float
     if plot:
         check_writable_file(plot, "--plot", suffixes=(".png", ".pdf", ".svg", ".jpg"))
     try:
-        res = evaluate_files(pred, gt, lost_mm=lost_mm, neck=neck)
+        res = evaluate_files(pred, gt, lost_mm=lost_mm, neck=neck, filter_hz=filter_hz, fps=fps)
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from exc
     if plot:

@@ -207,7 +207,7 @@ NECK_CHOICES = ("top", "thorax")
 
 
 def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float = LOST_MM,
-                   neck: str = "top") -> EvalResult:
+                   neck: str = "top", filter_hz: float | None = None, fps: float | None = None) -> EvalResult:
     """:func:`humaneva_error` of two joints.csv files (or OUT / SESSION folders holding them) or
     TRC files (pfmocap's joints.trc, or Pose2Sim's keypoints: :func:`pfmocap.io.trc.read_trc_joints`).
 
@@ -222,6 +222,10 @@ def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float
     same name (Pose2Sim's ``Head`` is the head top, as the model's ``head``; its hips are the
     detector's hip keypoints, which sit above / outside the hip joint centres: no model point
     is defined for them, the offset-corrected error removes that part).
+
+    ``filter_hz``: the prediction (neck top included) is low-passed first
+    (:func:`pfmocap.export.filtering.filter_joints`, zero-phase Butterworth) at ``fps`` (default:
+    the OUT folder's joints.trc rate); the ground truth is not touched.
     """
     from pfmocap.io.joints import JOINT_NAMES, JointTable, read_joints_csv
     from pfmocap.io.trc import is_pose2sim_trc, read_trc_joints
@@ -253,6 +257,15 @@ def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float
             pred = JointTable(pred.frames, pos)
             names = names[:th] + ("neck_top",) + names[th + 1:]
             note = "Pose2Sim's Neck (upper neck) vs the model's neck top (not its thorax, the neck base)"
+    if filter_hz:
+        from pfmocap.export.filtering import filter_joints, output_fps
+
+        if fps is None:
+            if not Path(pred_path).is_dir():
+                raise EvalError(f"{pp}: give the frame rate to filter a joints file (fps=...)")
+            fps = output_fps(pred_path)
+        pred = filter_joints(pred, fps, filter_hz)
+        note = "; ".join(x for x in (note, f"prediction low-passed at {filter_hz:g} Hz (zero-phase Butterworth)") if x)
     try:
         res = humaneva_error(pred.positions, gt.positions, pred.frames, gt.frames,
                              lost_mm=lost_mm, joint_names=names)
