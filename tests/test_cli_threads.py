@@ -1,5 +1,7 @@
 """PFMOCAP_THREADS / --threads is honoured by every command: the CLI configures numba once."""
 
+import os
+
 import numba
 import pytest
 from click.testing import CliRunner
@@ -28,3 +30,16 @@ def test_threads_set_before_any_subcommand(restore_threads, how, monkeypatch):
 def test_threads_must_be_positive():
     res = CliRunner().invoke(main, ["--threads", "0", "calib", "--help"])
     assert res.exit_code == 2 and "threads" in res.output.lower()
+
+
+def test_wait_policy_passive_only_when_oversubscribed(monkeypatch):
+    from pfmocap._threads import default_wait_policy
+
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    assert default_wait_policy(load=0.5, cores=2) is None
+    assert "OMP_WAIT_POLICY" not in os.environ
+    assert default_wait_policy(load=2.0, cores=2) == "PASSIVE"
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")  # the user's choice is kept
+    assert default_wait_policy(load=9.0, cores=2) is None
+    assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"

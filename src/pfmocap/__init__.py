@@ -12,3 +12,7 @@ The data flow, one subpackage per stage (imports only point down this list)::
 """
 
 __version__ = "0.1.0"
+
+from pfmocap._threads import default_wait_policy as _default_wait_policy
+
+_default_wait_policy()  # before numba starts its OpenMP threads
