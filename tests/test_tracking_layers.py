@@ -319,3 +319,64 @@ def test_colour_layers_at_the_likelihood_scale(session, tmp_path):
     poses = np.stack([pose, pose + 0.03])
     np.testing.assert_array_equal(score(poses)[:, 0], SilhouetteScore(full.body, full.cams, obs.silhouette)(poses))
     assert obs.silhouette_at(1).fg.shape == obs.foreground.shape  # another scale: the plain masks
+
+
+def test_learning_at_the_likelihood_scale_uses_the_coarse_images(session, tmp_path):
+    """With likelihood.scale 2 the model learns from what the colour layers see: the centre pixels
+    of the coarse images, the majority-downsampled masks and the estimate rendered by the coarse
+    cameras, eroded by erode_px in full-resolution pixels (ceil(erode_px / scale) coarse ones)."""
+    from pfmocap.observe.appearance import AppearanceModel
+    from pfmocap.observe.silhouette import downsample_mask
+    from pfmocap.render.reference import triangle_parts
+    from pfmocap.render.zbuffer import facing_cameras, render_triangle_ids
+    from pfmocap.tracking.appearance import coarse_images
+    from pfmocap.tracking.config import LikelihoodConfig
+
+    full, pose = _tracker(session, tmp_path, "full", likelihood=LikelihoodConfig(scale=2))
+    info = full.learn_appearance(0, pose, initial=True)
+    learned = full.source.appearance.model
+    assert info["added"] > 0
+    obs = full.observation(0)
+    mesh, cfg = full.body.mesh, full.config.appearance
+    cams2 = full.cams.scaled(2)
+    wv = full.body.vertices(pose[None])[0]
+    imgs2 = coarse_images(np.stack([np.asarray(im) for im in obs.images]), 2)
+    ref = AppearanceModel(mesh.triangles, triangle_parts(mesh.triangles, mesh.part_ranges), mesh.part_ranges.shape[0],
+                          cfg)
+    ref.learn(imgs2, render_triangle_ids(wv, mesh.part_ranges, mesh.triangles, cams2).ids,
+              facing_cameras(wv, mesh.triangles, cams2, cfg.facing_cos), downsample_mask(obs.foreground, 2),
+              downsample_mask(obs.blocking, 2), initial=True, erode_px=1)
+    np.testing.assert_array_equal(learned.count, ref.count)
+    np.testing.assert_array_equal(learned.samples, ref.samples)
+    np.testing.assert_array_equal(learned.part_lut, ref.part_lut)
+    # a full-resolution learner sees other pixels
+    one, pose1 = _tracker(session, tmp_path / "one", "full")
+    one.learn_appearance(0, pose1, initial=True)
+    assert not np.array_equal(one.source.appearance.model.samples, learned.samples)
+
+
+@pytest.mark.parametrize("kind", ["black", "saturated"])
+def test_a_black_or_saturated_frame_after_learning_is_scored_on_shape(session, tmp_path, caplog, kind):
+    """Every camera's image of a later frame black (or white): logged once per camera, the frame is
+    scored as ``static`` (I_F and I_B unchanged, no colour evidence) with finite errors, and the
+    model neither learns from it nor changes."""
+    from pfmocap.observe.appearance import AppearanceConfig
+
+    full, pose = _tracker(session, tmp_path, "full", appearance=AppearanceConfig(refine_every=1))
+    full.learn_appearance(0, pose, initial=True)
+    version = full.source.appearance.version
+    obs = full.observation(1)
+    bad = [np.zeros_like(np.asarray(session.read_frame(c, 1))) for c in session.camera_names]
+    obs._images = bad if kind == "black" else [b + 255 for b in bad]
+    with caplog.at_level(logging.WARNING):
+        lay = obs.layered
+        info = full.learn_appearance(1, pose)
+    for cam in session.camera_names:
+        assert f"camera {cam}, frame 1: {kind} image" in caplog.text
+    assert not lay.use.any() and lay.appearance.count_a.sum() == 0
+    np.testing.assert_array_equal(lay.fg, obs.foreground)
+    np.testing.assert_array_equal(lay.block, obs.blocking)
+    terms = full.score_fn(1)(np.stack([pose, pose + 0.02]))
+    assert np.all(np.isfinite(terms)) and np.all(terms[:, 1] == 0)
+    assert info["added"] == 0 and full.source.appearance.version == version
+

@@ -16,7 +16,9 @@ off from the subject by their own shirt, are blocked instead of pulling a limb.
 
 :class:`AppearanceLayer` keeps the run's :class:`~pfmocap.observe.appearance.AppearanceModel`:
 learned from the first frame's estimate and refined every ``appearance.refine_every`` frames
-from a confident estimate (:meth:`AppearanceLayer.learn`, called by the tracker). Until
+from a confident estimate (:meth:`AppearanceLayer.learn`, called by the tracker), at the
+likelihood's scale like the layers (with ``likelihood.scale`` > 1 from the centre pixels of the
+coarse images and the estimate rendered by the coarse cameras). Until
 anything is learned the frame is scored as ``static``. Per camera and frame, an image that
 cannot be trusted for colour (grayscale, black, saturated) or where too few foreground pixels
 look like the person falls back to shape with static blocking there (logged once per camera
@@ -254,15 +256,21 @@ class AppearanceLayer:
         if not first and not confident:
             return {"added": 0, "cameras": (), "hidden": (), "confident": False}
         imgs = image_stack(images, self.static.size, self.names)
-        zb = render_triangle_ids(wv[0], self.body.mesh.part_ranges, self.body.mesh.triangles, self.cams, **kw)
-        face = facing_cameras(wv[0], self.body.mesh.triangles, self.cams, cfg.facing_cos)
         problems = self.problems(imgs)
         for cam, problem in zip(self.names, problems):
             if problem is not None:
                 self._fallback(cam, frame, f"{problem} image")
         ok = np.array([p is None for p in problems])
-        info = self.model.learn(imgs, zb.ids, face, fg, self.static.mask, frame=frame, confident=True,
-                                initial=first, cameras_ok=ok)
+        static, cams, erode = self.static, self.cams, cfg.erode_px
+        if self.scale > 1:  # learn where the colours are used: the centre pixels at the likelihood's scale
+            imgs = coarse_images(imgs, self.scale)
+            fg = downsample_mask(fg, self.scale)
+            static, cams = self._coarse
+            erode = -(-erode // self.scale)  # erode_px is in full-resolution pixels: coarse ones, rounded up
+        zb = render_triangle_ids(wv[0], self.body.mesh.part_ranges, self.body.mesh.triangles, cams, **kw)
+        face = facing_cameras(wv[0], self.body.mesh.triangles, cams, cfg.facing_cos)
+        info = self.model.learn(imgs, zb.ids, face, fg, static.mask, frame=frame, confident=True,
+                                initial=first, cameras_ok=ok, erode_px=erode)
         info["confident"] = confident
         if first and not self.model.is_learned:
             log.warning("appearance: nothing learned from frame %d (no camera showed the estimate in "

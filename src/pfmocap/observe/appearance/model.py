@@ -47,7 +47,8 @@ class AppearanceConfig:
     min_samples : a triangle with fewer colours uses its part's cluster.
     facing_cos : a triangle learns from a camera when cos(normal, direction to the camera)
         exceeds this.
-    erode_px : mesh silhouette and foreground are eroded by this many pixels before learning.
+    erode_px : mesh silhouette and foreground are eroded by this many (full-resolution) pixels
+        before learning (the tracker learns at ``likelihood.scale``: ceil(erode_px / scale) coarse pixels).
     min_overlap : a camera learns only when this fraction of the rendered estimate (outside
         the static blocking layer) is foreground; otherwise the person is taken as hidden
         there and the camera learns later.
@@ -194,17 +195,19 @@ class AppearanceModel:
         return self.samples[t, :min(int(self.count[t]), self.config.max_samples)]
 
     # ---- learning --------------------------------------------------------------------------
-    def visible_colours(self, hls, ids, facing, fg, block, cams_ok):
+    def visible_colours(self, hls, ids, facing, fg, block, cams_ok, erode_px: int | None = None):
         """Per camera the (pixel triangle, HLS colour) pairs that may teach the model.
 
         hls (C, H, W, 3) uint8; ids (C, H, W) int32 (-1: no triangle); facing (C, T) bool;
-        fg, block (C, H, W) bool; cams_ok (C,) bool. Returns a list of (tri (N,), colours (N, 3)).
+        fg, block (C, H, W) bool; cams_ok (C,) bool; erode_px: the erosion of mesh silhouette
+        and foreground (default ``config.erode_px``). Returns a list of (tri (N,), colours (N, 3)).
         """
         import cv2
 
         out = []
         C = ids.shape[0]
-        k = 2 * self.config.erode_px + 1
+        erode_px = self.config.erode_px if erode_px is None else int(erode_px)
+        k = 2 * erode_px + 1
         kernel = np.ones((k, k), np.uint8)
         for c in range(C):
             if not cams_ok[c]:
@@ -214,7 +217,7 @@ class AppearanceModel:
             idc = ids[c, :H, :W]
             model = (idc >= 0).astype(np.uint8)
             good = fg[c, :H, :W].astype(np.uint8)
-            if self.config.erode_px:
+            if erode_px:
                 model = cv2.erode(model, kernel)
                 good = cv2.erode(good, kernel)
             sel = (model > 0) & (good > 0) & block[c, :H, :W]
@@ -316,7 +319,7 @@ class AppearanceModel:
         self.version += 1
 
     def learn(self, frame_bgr, ids, facing, fg, block, frame: int = 0, confident: bool = True,
-              initial: bool = False, cameras_ok=None) -> dict:
+              initial: bool = False, cameras_ok=None, erode_px: int | None = None) -> dict:
         """Learn (``initial``) or refine from one frame; rebuilds the lookup tables if anything changed.
 
         Parameters
@@ -329,6 +332,8 @@ class AppearanceModel:
         initial : accept any colour (the first pose); else only colours close to the mean.
         cameras_ok : (C,) bool cameras that may teach (default all; the others, e.g. with an
             untrustworthy image, are skipped without being reported as hidden).
+        erode_px : erosion of mesh silhouette and foreground in these images' pixels (default
+            ``config.erode_px``; the tracker passes it in coarse pixels at the likelihood's scale).
 
         Returns
         -------
@@ -359,7 +364,7 @@ class AppearanceModel:
                 cams_ok[c] = True
             else:
                 hidden.append(names[c])
-        pairs = self.visible_colours(hls, ids, facing, fg, block, cams_ok)
+        pairs = self.visible_colours(hls, ids, facing, fg, block, cams_ok, erode_px)
         added = 0
         taught = []
         for c, (t, col) in enumerate(pairs):
