@@ -380,3 +380,38 @@ def test_a_black_or_saturated_frame_after_learning_is_scored_on_shape(session, t
     assert np.all(np.isfinite(terms)) and np.all(terms[:, 1] == 0)
     assert info["added"] == 0 and full.source.appearance.version == version
 
+
+def test_keypoint_term_also_on_the_appearance_score(session, tmp_path):
+    """With keypoints.weight > 0 the full model keeps the keypoint term (it was dropped once the
+    appearance model was learned): ``add`` joins e_S and keeps (alpha, beta); ``terms`` appends
+    a third term weighed alpha x weight."""
+    from types import SimpleNamespace
+
+    from pfmocap.tracking.config import KeypointConfig
+    from pfmocap.tracking.scoring import KeypointTerm
+
+    full, pose = _tracker(session, tmp_path, "full")
+    full.learn_appearance(0, pose, initial=True)
+    app = full.score_fn(0)
+    assert isinstance(app, AppearanceScore)
+    J = full.body.joints(pose[None])[0]
+    uv = np.stack([cam.project(J @ full.A) for cam in session.rig]) + 6.0  # 6 px off in x and y
+    conf = np.ones((len(session.rig), 15))
+    obs = SimpleNamespace(appearance=full.observation(0).appearance, keypoints=(uv, conf))
+    poses = np.stack([pose, pose + 0.02])
+    for combine in ("add", "terms"):
+        cfg = TrackConfig(**{**SMALL, "observation": "full", "keypoints": KeypointConfig(weight=2.0, combine=combine)})
+        score = make_score(full.body, full.cams, obs, cfg)
+        assert isinstance(score, KeypointTerm) and isinstance(score.score, AppearanceScore)
+        e, base, pen = score(poses), app(poses), score.penalty(poses)
+        assert np.all(pen > 0)
+        if combine == "add":
+            assert score.term_weights == app.term_weights and e.shape == (2, 2)
+            np.testing.assert_allclose(e[:, 0], base[:, 0] + pen)
+            np.testing.assert_allclose(e[:, 1], base[:, 1])
+        else:
+            assert score.term_weights == (0.7, 0.3, 0.7 * 2.0) and e.shape == (2, 3)
+            np.testing.assert_allclose(e[:, :2], base)
+            np.testing.assert_allclose(e[:, 2], pen)
+    plain = make_score(full.body, full.cams, obs, TrackConfig(**{**SMALL, "observation": "full"}))
+    assert isinstance(plain, AppearanceScore)  # weight 0: no keypoint term

@@ -190,7 +190,9 @@ class KeypointConfig:
     weights ``(1, weight)`` for (silhouettes, keypoints). ``cap``: per-joint distance cap
     (relative), what a wrong detection can cost at most. ``head``: the head joint counts too
     (the detector's head top is extrapolated from the ears and shoulders). Needs the person
-    detector (the automatic start, or ``health.landmarks = "on"``).
+    detector (the automatic start, or ``health.landmarks = "on"``). With the colour term
+    (``observation`` ``appearance`` / ``full``) ``add`` joins e_S and ``terms`` is a third term
+    weighed ``alpha x weight``.
     """
 
     weight: float = 0.0

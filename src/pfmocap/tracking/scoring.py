@@ -491,9 +491,13 @@ class KeypointTerm:
     that), averaged; the mean costs ``weight`` x |F & B| (the frame's foreground pixels that
     count), so it is in the silhouette error's unit. ``weight = 0`` is the silhouettes alone.
 
+    On an :class:`AppearanceScore` (terms [e_S, appearance error], ``term_weights = (alpha,
+    beta)``) ``"add"`` adds the keypoint cost to e_S and keeps the weights; ``"terms"`` appends
+    it as a third term weighed ``alpha x weight``.
+
     Parameters
     ----------
-    score : SilhouetteScore
+    score : SilhouetteScore or AppearanceScore
     cams : CameraArrays, model frame
     uv : (C, 15, 2) detected joints (pixels), conf : (C, 15) their confidence
     weight, cap, min_confidence : float
@@ -524,11 +528,15 @@ class KeypointTerm:
         self.inv_h = np.where(h > 0, 1.0 / np.maximum(h, 1e-9), 0.0)
         self.cap = float(cap)
         self.combine = combine
+        base = getattr(score, "term_weights", None)  # the appearance score's (alpha, beta)
+        self.terms = base is not None
         if combine == "terms":
-            self.term_weights = (1.0, float(weight))
+            self.term_weights = (*(base or (1.0,)), float(weight) * (base[0] if base else 1.0))
             self.px = 1.0
         elif combine == "add":
             self.px = float(weight) * float(np.sum(score.obs.count_fb))
+            if base is not None:
+                self.term_weights = tuple(base)
         else:
             raise ValueError(f"combine must be 'add' or 'terms', got {combine!r}")
 
@@ -560,7 +568,12 @@ class KeypointTerm:
         if self.combine == "terms":
             return np.column_stack([self.score(poses, moving), self.penalty(poses)])
         s = self.score.observation_for(moving).scale / self.score.obs.scale
-        return self.score(poses, moving) + self.penalty(poses) / (s * s)
+        e = self.score(poses, moving)
+        if self.terms:  # [e_S, appearance error]: the keypoint cost joins e_S
+            e = np.array(e, float)
+            e[:, 0] += self.penalty(poses) / (s * s)
+            return e
+        return e + self.penalty(poses) / (s * s)
 
 
 def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
@@ -583,19 +596,24 @@ def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
         likelihood's scale); ``keypoints``)
 
     With ``keypoints.weight > 0`` and the frame's detector joints (``obs.keypoints``), the
-    silhouette error gets the keypoint term (:class:`KeypointTerm`; not with the appearance score).
+    silhouette error gets the keypoint term (:class:`KeypointTerm`, also on the appearance score).
     """
     near = config.likelihood.near
     frame = obs.appearance
+    kp = config.keypoints
     if frame is not None:
         a = config.appearance
-        return AppearanceScore(body, cams, frame, a.alpha, a.beta, config.chunk, near=near, engine=config.engine)
+        score = AppearanceScore(body, cams, frame, a.alpha, a.beta, config.chunk, near=near, engine=config.engine)
+        found = obs.keypoints if kp.weight > 0 else None
+        if found is None:
+            return score
+        return KeypointTerm(score, cams, found[0], found[1], kp.weight, kp.cap, config.init.min_confidence,
+                            combine=kp.combine, head=kp.head)
     eng = config.engine
     coarse = obs.silhouette_at(eng.torso_scale) if eng.torso_scale > config.likelihood.scale else None
     sil = SilhouetteScore(body, cams, obs.silhouette, config.chunk, near=near,
                           engine=eng, coarse_obs=coarse, torso_dofs=torso_dofs(body.skeleton),
                           torso_body=body.low_detail if eng.torso_mesh == "low" else None)
-    kp = config.keypoints
     if kp.weight > 0:
         found = obs.keypoints
         if found is not None:
