@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pfmocap.cameras import Camera, CameraRig, rodrigues, rodrigues_to_matrix
-from pfmocap.cameras.refine import leave_one_out_offsets, refine_extrinsics
+from pfmocap.cameras.refine import choose_cameras, refine_extrinsics
 from pfmocap.errors import CalibrationError
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "pose2sim_demo"
@@ -43,6 +43,12 @@ def _turned(cam: Camera, deg, axis=(0.3, 1.0, 0.2)) -> Camera:
     return cam.replace(R=R, t=-R @ cam.center)  # turned about its own centre
 
 
+def _panned(cam: Camera, tilt_deg=0.0, pan_deg=0.0, roll_deg=0.0) -> Camera:
+    """``cam`` turned in its own frame (x: tilt, y: pan, z: roll) about its centre."""
+    R = rodrigues_to_matrix(np.radians([tilt_deg, pan_deg, roll_deg])) @ cam.R
+    return cam.replace(R=R, t=-R @ cam.center)
+
+
 def _angle(A, B) -> float:
     return float(np.degrees(np.linalg.norm(rodrigues(A @ B.T))))
 
@@ -73,7 +79,7 @@ def test_one_turned_camera_is_found_with_the_others_fixed(observed):
     given = CameraRig((true[0], true[1], _turned(true[2], 1.2), true[3]))
     before = np.linalg.norm(given.project(X)[2] - uv[2], axis=-1)
     assert np.median(before) > 20  # 1.2 degrees is ~30 px at f = 1500
-    res = refine_extrinsics(given, uv, fixed=("cam0", "cam1", "cam3"))
+    res = refine_extrinsics(given, uv, fixed=("cam0", "cam1", "cam3"), roll=True)
     assert res.refined == ("cam2",)
     for c in (0, 1, 3):  # fixed cameras are exactly the given ones
         assert res.rig[c].allclose(given[c], rtol=0, atol=0)
@@ -95,7 +101,7 @@ def test_all_cameras_free(observed, translation):
     true, _, uv, _ = observed
     given = CameraRig(tuple(_turned(c, d, axis=ax) for c, d, ax in
                             zip(true, (0.6, -0.4, 1.0, 0.3), ((1, 0, 0), (0, 1, 0), (0.3, 1, 0.2), (0, 0, 1)))))
-    res = refine_extrinsics(given, uv, translation=translation)
+    res = refine_extrinsics(given, uv, translation=translation, roll=True)
     assert res.refined == tuple(true.names)
     assert ("similarity" in res.gauge) == translation
     for a, b, g in zip(res.rig, true, given):
@@ -114,7 +120,7 @@ def test_all_cameras_free(observed, translation):
 def test_one_fixed_camera_keeps_the_scale(observed):
     true, _, uv, _ = observed
     given = CameraRig((true[0], _turned(true[1], 0.5), _turned(true[2], -0.8), true[3]))
-    res = refine_extrinsics(given, uv, fixed=("cam0",), translation=True)
+    res = refine_extrinsics(given, uv, fixed=("cam0",), translation=True, roll=True)
     assert "scale" in res.gauge
     dist_true = [np.linalg.norm(true[c].center - true[0].center) for c in (1, 2, 3)]
     dist_ref = [np.linalg.norm(res.rig[c].center - res.rig[0].center) for c in (1, 2, 3)]
@@ -132,25 +138,39 @@ def test_noise_free_observations_give_the_true_rig_back(observed, fixed, transla
     exact = true.project(X)
     exact[np.isnan(uv)] = np.nan
     given = CameraRig(tuple(c if c.name in fixed else _turned(c, 0.7) for c in true))
-    res = refine_extrinsics(given, exact, fixed=fixed, translation=translation)
+    res = refine_extrinsics(given, exact, fixed=fixed, translation=translation, roll=True)
     for a, b in zip(res.rig, true):
         assert _angle(a.R, b.R) < 1e-4
         assert np.linalg.norm(a.center - b.center) < 1e-5
     assert np.all(res.after_px < 1e-3)
 
 
-def test_leave_one_out_names_the_turned_camera(observed):
-    true, X, uv, _ = observed
+def test_default_turns_pan_and_tilt_only(observed):
+    """Without roll a panned and tilted camera turns back exactly; a rolled one keeps its roll."""
+    true, X, _, _ = observed
+    exact = true.project(X)
+    given = CameraRig((true[0], true[1], _panned(true[2], tilt_deg=0.4, pan_deg=-1.1), true[3]))
+    res = refine_extrinsics(given, exact, cameras=("cam2",))
+    assert _angle(res.rig[2].R, true[2].R) < 1e-4 and res.after_px[2] < 1e-3
+    rolled = CameraRig((true[0], true[1], _panned(true[2], pan_deg=-1.1, roll_deg=0.8), true[3]))
+    res = refine_extrinsics(rolled, exact, cameras=("cam2",))
+    d = np.degrees(rodrigues(res.rig[2].R @ true[2].R.T))  # what is left, in the camera frame
+    assert abs(d[2] - 0.8) < 0.05 and np.hypot(d[0], d[1]) < 0.1
+    res = refine_extrinsics(rolled, exact, cameras=("cam2",), roll=True)
+    assert _angle(res.rig[2].R, true[2].R) < 1e-4
+
+
+def test_choose_cameras_names_the_turned_camera_and_none_of_a_true_rig(observed):
+    true, _, uv, _ = observed
     given = CameraRig((true[0], true[1], _turned(true[2], 1.0), true[3]))
-    med, off = leave_one_out_offsets(given, uv)
-    shift = np.median(uv[2] - given[2].project(X), axis=0)  # what the turn did to cam2's image
-    assert int(np.argmax(med)) == 2 and med[2] > 20
-    # cam1 and cam3 agree with the others (1 px noise); cam0 does NOT look clean without cam2:
-    # cam1 and cam3 are almost opposite, their points are poorly placed along cam0's image
-    assert med[1] < 3.0 and med[3] < 3.0
-    np.testing.assert_allclose(off[2], shift, atol=1.5)
-    with pytest.raises(CalibrationError, match=">= 3 cameras"):
-        leave_one_out_offsets(true.subset(["cam0", "cam1"]), uv[:2])
+    choice = choose_cameras(given, uv, roll=True)
+    assert choice.cameras == ("cam2",)
+    first = choice.steps[0]
+    assert min(first, key=first.get) == "cam2" and first["cam2"] < 0.85 * choice.baseline_px
+    assert len(choice.steps) == 2  # a second camera was tried and not taken
+    none = choose_cameras(true, uv, roll=True)
+    assert none.cameras == () and len(none.steps) == 1
+    assert min(none.steps[0].values()) > 0.85 * none.baseline_px
 
 
 def test_refine_refuses_unknown_and_unseen_cameras(observed):
@@ -190,7 +210,8 @@ def test_calib_refine_on_the_real_recording(tmp_path):
     assert out.exit_code == 0, out.output
     for name in given.names:
         assert name in out.output
-    assert "kept as calibrated" in out.output and out.output.count("(fixed)") == 2
+    # the trial's cam03 disagrees with the other views (README): it is refined first
+    assert "refining cam03" in out.output and out.output.count("(fixed)") >= 2
     kept = read_calibration(bal / "calibration.unrefined.toml")
     assert kept.allclose(given)
     refined = read_calibration(bal / "calibration.toml")

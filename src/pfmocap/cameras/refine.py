@@ -11,8 +11,8 @@ every observation of ``N`` unknown 3D points over the rotations and translations
    outlier before it is corrected); an observation farther than ``select_px`` from its point
    (a left/right exchange, another person, a guessed hidden limb) is left out.
 2. ``scipy.optimize.least_squares`` (trust-region reflective, sparse Jacobian by finite
-   differences) over every free camera's Rodrigues vector (and, with ``translation``, its
-   centre) and every point, with
+   differences) over every free camera's turn in its own frame (pan and tilt; roll only with
+   ``roll``), with ``translation`` its centre, and every point, with
    a soft-L1 loss of scale ``loss_px`` (an observation error of a few pixels counts squared,
    a larger one linearly). The observations are selected again at ``select_px`` around the
    result and the problem solved once more.
@@ -33,7 +33,7 @@ every observation of ``N`` unknown 3D points over the rotations and translations
    so noise and the detector's view-dependent biases decide where the world goes (measured on
    the Pose2Sim demo with every camera free: the subject moved 5 cm against the given
    calibration's world). Two ``fixed`` cameras triangulate the points and remove it: refine
-   the camera(s) that disagree (:func:`leave_one_out_offsets` names them), keep the others.
+   the camera(s) that disagree (:func:`choose_cameras` names them), keep the others.
 
 The result reports, per camera, the robust residuals before and after and how far each camera
 turned and moved, so a change is never silent.
@@ -50,7 +50,7 @@ from pfmocap.cameras.camera import CameraRig, rodrigues, rodrigues_to_matrix
 from pfmocap.cameras.triangulation import triangulate_robust
 from pfmocap.errors import CalibrationError, check_array
 
-__all__ = ["ExtrinsicRefinement", "leave_one_out_offsets", "refine_extrinsics"]
+__all__ = ["CameraChoice", "ExtrinsicRefinement", "choose_cameras", "refine_extrinsics"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,11 +152,12 @@ def _similarity(src: np.ndarray, dst: np.ndarray):
     return s, R, md - s * R @ ms
 
 
-def _solve(rig, free, uv, ok, X0, loss_px, max_nfev, translation):
+def _solve(rig, free, uv, ok, X0, loss_px, max_nfev, translation, roll=True):
     """One least-squares solve: refined (R, t) per free camera and points (N, 3) (module step 2).
 
-    A free camera's parameters are its Rodrigues vector and, with ``translation``, its centre
-    (``t = -R c``); without, the centre stays the given one.
+    A free camera's parameters are a turn ``d`` in its own frame (``R = rodrigues(d) R0``: ``d_x``
+    tilts, ``d_y`` pans, ``d_z`` rolls; without ``roll`` only the first two) and, with
+    ``translation``, its centre (``t = -R c``); without, the centre stays the given one.
     """
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
@@ -165,14 +166,15 @@ def _solve(rig, free, uv, ok, X0, loss_px, max_nfev, translation):
     has = ok.sum(axis=0) >= 2
     pts = np.flatnonzero(has)
     P = pts.size
-    k_cam = 6 if translation else 3
+    k_rot = 3 if roll else 2
+    k_cam = k_rot + (3 if translation else 0)
     col_of = {c: k_cam * k for k, c in enumerate(free)}
     n_cam = k_cam * len(free)
     obs_c, obs_p = np.nonzero(ok[:, pts])  # observation (camera, point-in-pts)
     M = obs_c.size
     target = uv[:, pts][obs_c, obs_p]  # (M, 2)
     cams = list(rig)
-    x_cam = [np.r_[rodrigues(cams[c].R), cams[c].center][:k_cam] for c in free]
+    x_cam = [np.r_[np.zeros(k_rot), cams[c].center if translation else []] for c in free]
     x0 = np.concatenate(x_cam + [X0[pts].ravel()])
     sel = [np.flatnonzero(obs_c == c) for c in range(C)]
 
@@ -180,8 +182,9 @@ def _solve(rig, free, uv, ok, X0, loss_px, max_nfev, translation):
         Rt = {}
         for c in free:
             p = x[col_of[c]:col_of[c] + k_cam]
-            R = rodrigues_to_matrix(p[:3])
-            Rt[c] = (R, -R @ (p[3:6] if translation else cams[c].center))
+            d = np.r_[p[:k_rot], 0.0][:3]
+            R = rodrigues_to_matrix(d) @ cams[c].R
+            Rt[c] = (R, -R @ (p[k_rot:k_rot + 3] if translation else cams[c].center))
         return Rt, x[n_cam:].reshape(P, 3)
 
     def fun(x):
@@ -213,55 +216,8 @@ def _solve(rig, free, uv, ok, X0, loss_px, max_nfev, translation):
     return Rt, X
 
 
-def leave_one_out_offsets(rig: CameraRig, uv, weights=None, *, threshold_px: float = 10.0,
-                          select_px: float = 60.0, min_confidence: float = 0.5):
-    """How well each camera agrees with the others: its observations against the points the
-    OTHER cameras triangulate (robustly, at a tight ``threshold_px``: with four cameras of which
-    one is off by 25 px, a generous threshold lets it into the others' points and the camera
-    left out looks off too).
-
-    A camera that turned shows a large residual with a constant signed offset; a camera that
-    agrees shows the detector's noise. (With every camera in the triangulation a bad camera
-    pulls the points and its error spreads over the others.)
-
-    Parameters
-    ----------
-    rig : CameraRig of ``C`` cameras (``C >= 3``)
-    uv : (C, N, 2) float pixels, NaN = not seen
-    weights : (C, N) float detector confidences, optional (below ``min_confidence``: unused)
-
-    Returns
-    -------
-    median_px : (C,) float
-        Median pixel error of the camera's observations that lie within ``select_px`` of the
-        others' point (NaN: none).
-    offset_px : (C, 2) float
-        Their median signed error, observed - projected.
-    """
-    C = len(rig)
-    uv = check_array("uv", uv, (C, None, 2), "fiu").astype(np.float64)
-    N = uv.shape[1]
-    ok = np.all(np.isfinite(uv), axis=2)
-    if weights is not None:
-        w = check_array("weights", weights, (C, N), "fiu").astype(np.float64)
-        ok &= np.isfinite(w) & (w >= float(min_confidence))
-    if C < 3:
-        raise CalibrationError(f"leave-one-out needs >= 3 cameras, the calibration has {C}")
-    med, off = np.full(C, np.nan), np.full((C, 2), np.nan)
-    for c in range(C):
-        others = ok.copy()
-        others[c] = False
-        X = np.asarray(triangulate_robust(rig, uv, valid=others, threshold_px=float(threshold_px)).points)
-        e = _errors(rig, X, uv, ok)[c]
-        keep = np.linalg.norm(np.nan_to_num(e, nan=np.inf), axis=1) < select_px
-        if keep.any():
-            med[c] = float(np.median(np.linalg.norm(e[keep], axis=1)))
-            off[c] = np.median(e[keep], axis=0)
-    return readonly(med), readonly(off)
-
-
 def refine_extrinsics(rig: CameraRig, uv, weights=None, *, cameras=None, fixed=(), translation: bool = False,
-                      select_px: float = 40.0, loss_px: float = 4.0, min_confidence: float = 0.5,
+                      roll: bool = False, select_px: float = 40.0, loss_px: float = 4.0, min_confidence: float = 0.5,
                       max_nfev: int = 200) -> ExtrinsicRefinement:
     """Refine the rotations and translations of ``rig``'s cameras from observations of ``N`` points.
 
@@ -283,6 +239,12 @@ def refine_extrinsics(rig: CameraRig, uv, weights=None, *, cameras=None, fixed=(
         calibrated). The centres need landmarks spread through the volume (a subject that
         moves around): for one person standing in one place they trade against the
         orientations (module docstring, step 3).
+    roll : bool
+        Also turn the cameras about their optical axes (default: pan and tilt only). One
+        person near the image centre barely shows a roll (1 degree moves a point 100 px from the
+        centre by 1.7 px), so the detector's biases decide it: measured on a synthetic
+        HumanEva rig with one camera panned by 1.4 degrees, refining with roll left a 1.3
+        degree roll error.
     select_px : float
         An observation farther than this from its point (robust triangulation with the given
         rig, then the refined solution) is left out.
@@ -327,7 +289,7 @@ def refine_extrinsics(rig: CameraRig, uv, weights=None, *, cameras=None, fixed=(
 
     cur = rig
     for _ in range(2):
-        Rt, X = _solve(cur, free, uv, used, X, loss_px, max_nfev, translation)
+        Rt, X = _solve(cur, free, uv, used, X, loss_px, max_nfev, translation, roll)
         cur = CameraRig(tuple(cam.replace(R=Rt[c][0], t=Rt[c][1]) if c in Rt else cam for c, cam in enumerate(cur)))
         e = _errors(cur, X, uv, ok)
         used = ok & (np.linalg.norm(np.nan_to_num(e, nan=np.inf), axis=2) < select_px)
@@ -367,3 +329,75 @@ def refine_extrinsics(rig: CameraRig, uv, weights=None, *, cameras=None, fixed=(
     return ExtrinsicRefinement(cur, tuple(names[c] for c in free), gauge, readonly(used.sum(axis=1)),
                                int((used.sum(axis=0) >= 2).sum()), readonly(before), readonly(after),
                                readonly(off_before), readonly(off_after), readonly(rot), readonly(shift))
+
+
+@dataclass(frozen=True)
+class CameraChoice:
+    """Result of :func:`choose_cameras`.
+
+    Attributes
+    ----------
+    cameras : tuple of str
+        The cameras to refine (empty: none lowers the error enough).
+    baseline_px : float
+        Mean over the cameras of the median residual with no camera refined (points re-fitted).
+    steps : tuple of dict
+        Per greedy step, ``{camera name: mean residual px with it refined too}`` for every
+        candidate tried.
+    """
+
+    cameras: tuple[str, ...]
+    baseline_px: float
+    steps: tuple[dict, ...]
+
+
+def _mean_residual(rig, free, uv, ok, select_px, loss_px, max_nfev, translation, roll) -> float:
+    """Mean over cameras of the median residual after refining ``free`` (indices; may be empty)."""
+    X = np.asarray(triangulate_robust(rig, uv, valid=ok, threshold_px=float(select_px)).points)
+    e = _errors(rig, X, uv, ok)
+    used = ok & (np.linalg.norm(np.nan_to_num(e, nan=np.inf), axis=2) < select_px)
+    cur = rig
+    for _ in range(2):
+        Rt, X = _solve(cur, free, uv, used, X, loss_px, max_nfev, translation, roll)
+        cur = CameraRig(tuple(cam.replace(R=Rt[c][0], t=Rt[c][1]) if c in Rt else cam for c, cam in enumerate(cur)))
+        e = _errors(cur, X, uv, ok)
+        used = ok & (np.linalg.norm(np.nan_to_num(e, nan=np.inf), axis=2) < select_px)
+    med, _ = _camera_stats(e, used)
+    return float(np.nanmean(med))
+
+
+def choose_cameras(rig: CameraRig, uv, weights=None, *, min_gain: float = 0.15, translation: bool = False,
+                   roll: bool = False, select_px: float = 40.0, loss_px: float = 4.0, min_confidence: float = 0.5,
+                   max_nfev: int = 200) -> CameraChoice:
+    """Which cameras to refine: greedily, the one whose refinement (the others fixed) lowers the
+    mean residual most, while it lowers it by at least ``min_gain`` (relative), keeping two
+    cameras fixed.
+
+    Why not the camera with the largest residual: one turned camera pulls the points and its
+    error spreads over the others, and with four cameras the leave-one-out residual of a GOOD
+    camera can be the largest (measured on a synthetic HumanEva rig with one camera turned by
+    1.5 degrees: the leave-one-out named two good cameras, refining them turned them by 3 degrees
+    and moved the subject 10 cm; refining one camera at a time names the turned one: 3.9 px
+    against 5.1-5.4 px for the others).
+
+    Parameters are those of :func:`refine_extrinsics`.
+    """
+    C = len(rig)
+    uv = check_array("uv", uv, (C, None, 2), "fiu").astype(np.float64)
+    ok = np.all(np.isfinite(uv), axis=2)
+    if weights is not None:
+        w = check_array("weights", weights, (C, uv.shape[1]), "fiu").astype(np.float64)
+        ok &= np.isfinite(w) & (w >= float(min_confidence))
+    args = (select_px, loss_px, max_nfev, translation, roll)
+    base = cur = _mean_residual(rig, [], uv, ok, *args)
+    chosen: list[int] = []
+    steps = []
+    while len(chosen) < C - 2:
+        trial = {c: _mean_residual(rig, chosen + [c], uv, ok, *args) for c in range(C) if c not in chosen}
+        steps.append({rig.names[c]: round(v, 3) for c, v in trial.items()})
+        best = min(trial, key=trial.get)
+        if not trial[best] <= (1.0 - float(min_gain)) * cur:
+            break
+        chosen.append(best)
+        cur = trial[best]
+    return CameraChoice(tuple(rig.names[c] for c in chosen), base, tuple(steps))

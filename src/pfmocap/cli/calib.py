@@ -94,8 +94,13 @@ def show(calib_path, src_format, size, check) -> None:
 @click.option("--cameras", default=None, metavar="A,B",
               help="Cameras to refine (default: every camera not --fixed).")
 @click.option("--fixed", default=None, metavar="A,B",
-              help="Cameras kept as calibrated (default: the two that agree best with the others, "
-                   "by the leave-one-out residual; with --cameras: every other camera).")
+              help="Cameras kept as calibrated (default: every camera not chosen or not --cameras).")
+@click.option("--min-gain", type=float, default=0.15, show_default=True,
+              help="Without --cameras: refine a camera only if it lowers the mean residual by this "
+                   "fraction.")
+@click.option("--roll", is_flag=True,
+              help="Also turn cameras about their optical axes (default: pan and tilt only; one "
+                   "person near the image centre hardly shows a roll).")
 @click.option("--translation", is_flag=True,
               help="Also refine the camera centres (needs a subject moving through the volume).")
 @click.option("--select-px", type=float, default=40.0, show_default=True,
@@ -103,20 +108,22 @@ def show(calib_path, src_format, size, check) -> None:
 @click.option("--output", "output", type=click.Path(dir_okay=False), default=None,
               help="Write the refined calibration here instead of into the session.")
 @click.option("--dry-run", is_flag=True, help="Only print the residuals; write nothing.")
-def refine(session_dir, cache_dir, frames, cameras, fixed, translation, select_px, output, dry_run) -> None:
+def refine(session_dir, cache_dir, frames, cameras, fixed, min_gain, roll, translation, select_px, output,
+           dry_run) -> None:
     """Refine the camera extrinsics of SESSION from the subject's detected landmarks.
 
     The person detector's 2D landmarks (cached, as track uses them) are triangulated robustly
-    in every frame; the refined cameras' orientations (and with --translation their centres)
+    in every frame; the refined cameras' pan and tilt (with --roll also the roll, with
+    --translation also their centres)
     and the landmarks' 3D positions are then adjusted together to minimize the pixel error (a
     small bundle adjustment; intrinsics and distortion kept; pfmocap.cameras.refine).
 
     \b
-    Which cameras: each camera's leave-one-out residual (its landmarks against the points the
-    OTHER cameras triangulate) says how well it agrees; by default the two that agree best are
-    kept as calibrated and the others refined (two fixed cameras fix the world frame: with every
-    camera free the whole subject can drift by centimetres). Prints, per camera, the
-    leave-one-out residual and offset, the residual before and after, and how far it turned.
+    Which cameras (without --cameras / --fixed): greedily the camera whose refinement, the
+    others fixed, lowers the mean residual most, while it lowers it by --min-gain, keeping two
+    cameras fixed (they fix the world frame: with every camera free the subject drifted 5 cm
+    on the Pose2Sim demo). When no camera qualifies, nothing is written. Prints each step's
+    candidates, then per camera the residual before and after and how far it turned.
 
     Unless --output or --dry-run: SESSION/calibration.toml is replaced by the refined one, and
     the one it replaces is kept as SESSION/calibration.unrefined.toml (the first time only: a
@@ -127,10 +134,8 @@ def refine(session_dir, cache_dir, frames, cameras, fixed, translation, select_p
     import shutil
     from pathlib import Path
 
-    import numpy as np
-
     from pfmocap.cameras.calibration import write_calibration_toml
-    from pfmocap.cameras.refine import leave_one_out_offsets, refine_extrinsics
+    from pfmocap.cameras.refine import choose_cameras, refine_extrinsics
     from pfmocap.cli.segment import parse_range, select_frames
     from pfmocap.errors import SessionError
     from pfmocap.io.session import load_session
@@ -149,34 +154,39 @@ def refine(session_dir, cache_dir, frames, cameras, fixed, translation, select_p
     rig, C = session.rig, len(session.rig)
     uv, vis = lm.landmarks.reshape(C, -1, 2), lm.visibility.reshape(C, -1)
     try:
-        loo, loo_off = leave_one_out_offsets(rig, uv, vis, select_px=select_px)
         fixed_names, refine_names = names(fixed), names(cameras)
         if fixed_names is None and refine_names is None:
-            order = np.argsort(np.where(np.isfinite(loo), loo, np.inf), kind="stable")
-            fixed_names = [rig.names[c] for c in order[:2]]
-            click.echo(f"kept as calibrated: {', '.join(fixed_names)} (the two smallest leave-one-out "
-                       "residuals; --fixed / --cameras to choose)")
+            choice = choose_cameras(rig, uv, vis, min_gain=min_gain, translation=translation, roll=roll,
+                                    select_px=select_px)
+            click.echo(f"mean residual with no camera refined: {choice.baseline_px:.2f} px")
+            for k, step in enumerate(choice.steps):
+                cand = ", ".join(f"{n} {v:.2f}" for n, v in step.items())
+                click.echo(f"step {k + 1}: refining one more camera gives (px) {cand}")
+            if not choice.cameras:
+                click.echo(f"no camera lowers the mean residual by {100 * min_gain:g} %: the calibration "
+                           "agrees with the detections; nothing written")
+                return
+            refine_names = list(choice.cameras)
+            click.echo(f"refining {', '.join(refine_names)} (--cameras / --fixed to choose)")
         res = refine_extrinsics(rig, uv, vis, cameras=refine_names, fixed=fixed_names or (),
-                                translation=translation, select_px=select_px)
+                                translation=translation, roll=roll, select_px=select_px)
     except CalibrationError as exc:
         raise click.ClickException(f"{session.root}: {exc}") from None
     w = max(6, *(len(n) for n in rig.names))
     click.echo(f"{len(idx)} frames, {res.points} landmarks seen by >= 2 cameras; gauge: {res.gauge}")
-    click.echo(f"{'camera':<{w}}  {'obs':>6}  {'leave-one-out px (x, y)':>24}  {'before px':>9}  "
-               f"{'after px':>8}  {'turned deg':>10}  {'moved m':>7}")
+    click.echo(f"{'camera':<{w}}  {'obs':>6}  {'before px':>9}  {'after px':>8}  {'offset before (x, y)':>21}  "
+               f"{'turned deg':>10}  {'moved m':>7}")
     for c, n in enumerate(rig.names):
-        lo = loo_off[c]
+        ob = res.offset_before_px[c]
         mark = "" if n in res.refined else "  (fixed)"
-        click.echo(f"{n:<{w}}  {int(res.observations[c]):>6}  {f'{loo[c]:.1f} ({lo[0]:+.1f}, {lo[1]:+.1f})':>24}  "
-                   f"{res.before_px[c]:9.2f}  {res.after_px[c]:8.2f}  {res.rotation_deg[c]:10.3f}  "
+        click.echo(f"{n:<{w}}  {int(res.observations[c]):>6}  {res.before_px[c]:9.2f}  {res.after_px[c]:8.2f}  "
+                   f"{f'({ob[0]:+.1f}, {ob[1]:+.1f})':>21}  {res.rotation_deg[c]:10.3f}  "
                    f"{res.center_shift_m[c]:7.3f}{mark}")
     if dry_run:
         click.echo("dry run: nothing written")
         return
     meta = {"adjusted": True, "error": float(max(res.after_px)), "refined_by": "pfmocap calib refine",
             "refined_frames": f"{int(idx[0])}..{int(idx[-1])} ({len(idx)})", **res.as_dict()}
-    for c, n in enumerate(rig.names):
-        meta["cameras"][n]["leave_one_out_px"] = round(float(loo[c]), 3)
     if output is not None:
         dst = write_calibration_toml(output, res.rig, metadata=meta)
     else:
