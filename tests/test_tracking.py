@@ -196,6 +196,10 @@ def test_engine_speed_settings_keep_the_result_and_stages_add_up(session, tmp_pa
     np.testing.assert_array_equal(inc.poses, full.poses)
     assert set(inc.stage_seconds) == set(STAGES) and min(inc.stage_seconds.values()) >= 0
     assert inc.stage_seconds["render"] > 0 and inc.stage_seconds["fk"] > 0
+    # the render stage split by batch kind: limb layers ran incrementally, the torso in full
+    assert inc.render_seconds["limbs"] > 0 and inc.render_seconds["full"] > 0
+    assert sum(inc.render_seconds.values()) == pytest.approx(inc.stage_seconds["render"], rel=1e-9)
+    assert full.render_seconds["limbs"] == 0
     import csv
 
     with open(tmp_path / "i" / "diagnostics.csv") as fh:

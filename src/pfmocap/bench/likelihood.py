@@ -78,7 +78,9 @@ def limb_layer(rng: np.random.Generator, cams, particles: int, ancestors: int, p
 def run_layers(particles: int = 800, layers: int = 10, repeats: int = 3, size=(656, 490), threads=(1, 2),
                seed: int = 0, ancestor_fraction: float = 0.25, partition: str = "l_thigh") -> dict:
     """The tracker's score on one moving-limb layer: full render vs incremental (static parts once per
-    ancestor) vs coarse masks (1/2, 1/4); FK + posing timed apart. Microseconds per render."""
+    ancestor) vs the incremental render with the base parts (outside the limb's group) already cached
+    (``base cached``: a later layer of the group, :class:`pfmocap.observe.silhouette.BaseCache`) vs
+    coarse masks (1/2, 1/4); FK + posing timed apart. Microseconds per render."""
     import numba
 
     from pfmocap.observe.silhouette import ObservationFrame
@@ -120,6 +122,10 @@ def run_layers(particles: int = 800, layers: int = 10, repeats: int = 3, size=(6
     from pfmocap.observe.silhouette import silhouette_errors, silhouette_errors_incremental
 
     pr = body.mesh.part_ranges
+    from pfmocap.observe.silhouette import BaseCache, silhouette_errors_based
+    from pfmocap.tracking.scoring import base_parts
+
+    bp = base_parts(body, dofs)
     res = {}
     for n in sorted({min(t, max_threads) for t in threads}):
         numba.set_num_threads(n)
@@ -135,6 +141,18 @@ def run_layers(particles: int = 800, layers: int = 10, repeats: int = 3, size=(6
                     return silhouette_errors(wv, pr, cams, sc.obs, topology=body.topology)
             fn()
             row[name] = _median_time(lambda fn=fn: [fn() for _ in range(layers)], repeats) / renders * 1e6
+        if bp is not None:  # the base parts' bit rows already cached (a later layer of the group)
+            cache = BaseCache()
+            sc = score["incremental"]
+
+            def based(sc=sc, cache=cache):
+                grp = sc._groups(poses, dofs)
+                first = np.unique(grp[1], return_index=True)[1]
+                keys = [r.tobytes() for r in np.ascontiguousarray(poses[first][:, bp[1]])]
+                return silhouette_errors_based(wv, pr, cams, sc.obs, bp[0], grp[0], grp[1], keys, cache, "bench",
+                                               topology=body.topology)
+            out["based_equals_full"] = bool(np.array_equal(based(), full) and np.array_equal(based(), full))
+            row["base cached"] = _median_time(lambda: [based() for _ in range(layers)], repeats) / renders * 1e6
         res[str(n)] = row
     numba.set_num_threads(max_threads)
     out["us_per_render"] = res
@@ -301,7 +319,8 @@ def command(particles, layers, repeats, naive_poses, reference_poses, size, brea
     for n, row in L["us_per_render"].items():
         click.echo(f"  {n:<8}" + "".join(f"{row[k]:>14.2f} us" for k in names)
                    + f"   ({row['full'] / row['incremental']:.2f}x incremental vs full)")
-    click.echo(f"  incremental == full render: {'yes' if L['incremental_equals_full'] else 'NO'} "
+    click.echo(f"  incremental == full render: {'yes' if L['incremental_equals_full'] else 'NO'}; "
+               f"base cached == full: {'yes' if L.get('based_equals_full') else 'NO'} "
                f"(1/2 scale: {'yes' if L['incremental_2_equals_full_2'] else 'NO'}); naive cv2 per render "
                f"{r['naive_us_per_render']:.0f} us")
 

@@ -209,8 +209,10 @@ class SilhouetteScore:
         self.calls = 0
         self.evaluations = 0
         self.incremental_calls = 0
-        #: seconds in this score: ``fk`` (FK + posed vertices), ``render`` (projection, spans, counts)
-        self.seconds = {"fk": 0.0, "render": 0.0}
+        #: seconds in this score: ``fk`` (FK + posed vertices), ``render`` (projection, spans, counts),
+        #: the latter split into ``render_full`` (batches rendering every part: torso, all-DOF and
+        #: GPU batches) and ``render_limbs`` (incremental batches: limb layers)
+        self.seconds = {"fk": 0.0, "render": 0.0, "render_full": 0.0, "render_limbs": 0.0}
         self._gpu = None
         self._buffers: dict[int, np.ndarray] = {}
         self.base_cache = BaseCache()
@@ -254,7 +256,9 @@ class SilhouetteScore:
         kw = {} if self.near is None else {"near": self.near}
         body = self.body_for(moving)
         if self.engine.device == "cuda":
+            t0 = time.perf_counter()
             out[:] = self._gpu_errors(poses, obs, body)
+            self.seconds["render_full"] += time.perf_counter() - t0
         else:
             for s in range(0, poses.shape[0], self.chunk):
                 p = poses[s:s + self.chunk]
@@ -281,8 +285,10 @@ class SilhouetteScore:
                     out[s:s + self.chunk] = silhouette_errors_incremental(
                         wv, body.mesh.part_ranges, self.cams, obs, grp[0], grp[1],
                         topology=body.topology, **kw)
+                dt = time.perf_counter() - t1
                 self.seconds["fk"] += t1 - t0
-                self.seconds["render"] += time.perf_counter() - t1
+                self.seconds["render"] += dt
+                self.seconds["render_full" if grp is None else "render_limbs"] += dt
         self.calls += 1
         self.evaluations += poses.shape[0]
         return out

@@ -67,6 +67,9 @@ class TrackResult:
         (masks read / segmented), ``prepare`` (bit rows, prefix sums, coarse masks), ``fk``
         (FK + posed vertices), ``render`` (projection, spans, XOR counts), ``sampling`` (the
         rest of a frame: resampling, diffusion, weights, the estimate)
+    render_seconds : dict, the ``render`` stage split by batch kind (scores that report it):
+        ``full`` (every part rendered: the torso and all-DOF layers), ``limbs`` (incremental:
+        the limb layers)
     """
 
     out_dir: Path
@@ -76,6 +79,7 @@ class TrackResult:
     seconds_per_frame: float
     resumed_from: int | None
     stage_seconds: dict = field(default_factory=dict)
+    render_seconds: dict = field(default_factory=dict)
 
 
 STAGES = ("io", "prepare", "fk", "render", "sampling")
@@ -292,6 +296,7 @@ class Tracker:
 
         times = []
         stages = dict.fromkeys(STAGES, 0.0)
+        split = {"full": 0.0, "limbs": 0.0}
         last_reinit = -10**9
         hc = self.config.health
         bar = progress_bar(todo, progress, desc="track", unit="frame")
@@ -336,6 +341,9 @@ class Tracker:
             dt = time.perf_counter() - t0
             times.append(dt)
             self._account(stages, dt, self.observation(frame), score)
+            sec = getattr(score, "seconds", {})
+            for k in split:
+                split[k] += float(sec.get("render_" + k, 0.0))
             ran = info.plan
             out.append(frame, joints_w, est, self.skeleton.dof_names,
                        {"seconds": f"{dt:.4f}", "evaluations": evaluations, "particles": ran.particles,
@@ -358,8 +366,10 @@ class Tracker:
         spf = float(np.median(times)) if times else float("nan")
         if times:
             log.info("seconds per stage over %d frames: %s", len(times),
-                     ", ".join(f"{k} {v:.2f}" for k, v in stages.items()))
-        return TrackResult(self.out, table.frames, joints.positions, table.poses, spf, resumed_from, stages)
+                     ", ".join(f"{k} {v:.2f}" for k, v in stages.items())
+                     + f" (render: full {split['full']:.2f}, limbs {split['limbs']:.2f})")
+        return TrackResult(self.out, table.frames, joints.positions, table.poses, spf, resumed_from, stages,
+                           split)
 
     @staticmethod
     def _account(stages: dict, dt: float, obs, score) -> None:
