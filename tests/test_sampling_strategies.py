@@ -271,3 +271,52 @@ def test_repeated_sir_and_early_torso_stop_keep_the_budget():
     assert d["evaluations"] == sum(calls) and len(d["estimate"]) == BODY.dim
     with pytest.raises(ValueError):
         info.estimate[0] = 1.0
+
+
+def _limb_motion_spread(**kw):
+    """Std over the particles of a limb partition's DOFs (in sigmas) in its first layer, from a
+    state of one pose (every limb DOF equal before its partition moves)."""
+    strat = make_strategy("hierarchical", budget=3000, torso_min_spread=0.0, pipelines=("forward",), **kw)
+    start = np.clip(BODY.space.lower + 0.5 * (BODY.space.upper - BODY.space.lower), BODY.space.lower,
+                    BODY.space.upper)
+    dofs = BODY.space.dofs(BODY.space.hierarchy.limb_groups[1][0][0])
+    seen = []
+
+    def flat(poses):  # equal errors: the weights stay uniform, the spread is the diffusion's
+        seen.append(poses.copy())
+        return np.ones(len(poses))
+
+    strat.step(np.random.default_rng(3), ParticleSet.from_pose(start, 40), flat, BODY.space)
+    moved = [p for p in seen if np.any(p[:, dofs] != start[dofs])]
+    dev = (moved[0][:, dofs] - start[dofs]) / BODY.space.sigma[dofs]
+    return np.abs(dev), float(np.std(dev))
+
+
+def test_motion_tail_widens_a_fraction_of_the_limb_diffusion():
+    _, plain = _limb_motion_spread()
+    _, wide = _limb_motion_spread(motion_tail=1.0, tail_scale=3.0)
+    assert plain == pytest.approx(1.0, rel=0.15) and wide == pytest.approx(3.0, rel=0.15)
+    dev, _ = _limb_motion_spread(motion_tail=0.3, tail_scale=4.0)
+    far = np.mean(np.max(dev, axis=1) > 4.0)  # beyond 4 sigma: the tail (4.0/4 = 1 sd of it) only
+    assert 0.1 < far < 0.35, far
+    with pytest.raises(ConfigError, match="motion_tail"):
+        make_strategy("hierarchical", motion_tail=1.5)
+    with pytest.raises(ConfigError, match="tail_scale"):
+        make_strategy("ps", tail_scale=0.0)
+
+
+def test_group_particles_scale_a_limb_groups_particles_within_the_budget():
+    strat = make_strategy("hierarchical", budget=1900, group_particles=(1.0, 2.0), torso_min_spread=0.0)
+    plan = strat.plan(BODY.space)
+    # 1 motion + 6 torso + 4 leg layers of P, 4 arm layers of 2P
+    assert plan.particles == 1900 // (1 + 6 + 4 + 2 * 4) and plan.layers == 15
+    assert strat.group_counts(BODY.space, plan.particles) == [plan.particles, 2 * plan.particles]
+    assert plan.evaluations == plan.particles * 11 + 2 * plan.particles * 4 <= 1900
+    _, info, calls = _step("hierarchical", 0, budget=1900, group_particles=(1.0, 2.0), torso_min_spread=0.0)
+    arms = [p for p in info.pipelines if p.group == 1]
+    assert sum(p.particles for p in arms) == 2 * plan.particles
+    assert sum(calls) == info.evaluations <= 1900
+    with pytest.raises(ConfigError, match="group_particles has 1"):
+        make_strategy("hierarchical", group_particles=(2.0,)).plan(BODY.space)
+    with pytest.raises(ConfigError, match="group_particles must be > 0"):
+        make_strategy("hierarchical", group_particles=(1.0, 0.0))

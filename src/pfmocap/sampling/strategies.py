@@ -44,6 +44,9 @@ partition's DOFs diffused by ``sigma`` in the first layer that samples them (DOF
 partition are diffused up front). The prior is the same as diffusing every DOF first (the
 diffusions are independent); the difference is that each weighting sees noise only in the DOFs
 it is choosing. With ``factorized_motion = False`` they start with an all-DOF motion layer.
+``motion_tail``: in those first layers a random fraction of the particles is diffused by
+``tail_scale * sigma`` instead of ``sigma`` (a wider tail of the motion model: a limb that the
+track lost in one frame has particles that reach the observation again; 0 = off).
 
 Defaults (target_ess 0.2, constant noise with alpha 0.9, torso_layers 6, ...) were chosen on
 the 38-DOF toy problem of :mod:`pfmocap.sampling.toy` (per strategy, at budgets 400-2000);
@@ -105,6 +108,9 @@ class _StrategyConfig:
         if self.beta is not None and not self.beta >= 0:
             raise ConfigError(f"{type(self).__name__}.beta must be >= 0 or None (adaptive)")
         _positive(self, *self._POSITIVE)
+        tail = getattr(self, "motion_tail", 0.0)
+        if not 0.0 <= tail <= 1.0:
+            raise ConfigError(f"{type(self).__name__}.motion_tail must be in [0, 1], got {tail}")
         self._check()
 
     def _check(self):
@@ -148,10 +154,15 @@ class ApfConfig(_StrategyConfig):
 
 @dataclass(frozen=True)
 class PsConfig(_StrategyConfig):
-    """Partitioned sampling with ``layers_per_partition`` annealing layers per partition."""
+    """Partitioned sampling with ``layers_per_partition`` annealing layers per partition.
+
+    ``motion_tail``, ``tail_scale``: see the module docstring (factorized motion).
+    """
 
     layers_per_partition: int = 2
     factorized_motion: bool = True
+    motion_tail: float = 0.0
+    tail_scale: float = 3.0
     variant: Variant = "constant"
     alpha: float = 0.9
     scale: float = 1.0
@@ -161,7 +172,7 @@ class PsConfig(_StrategyConfig):
     resampler: Resampler = "systematic"
     estimate: Estimate = "mean"
 
-    _POSITIVE = ("layers_per_partition", "alpha", "scale")
+    _POSITIVE = ("layers_per_partition", "alpha", "scale", "tail_scale")
 
 
 @dataclass(frozen=True)
@@ -172,6 +183,12 @@ class HierarchicalConfig(_StrategyConfig):
     group's order, one partition each), ``reverse``, ``joint`` (all limbs of the group in one
     partition), ``segments`` (every limb segment its own partition); duplicates (e.g. for a
     one-limb group) run once. Particles are split evenly between a group's pipelines.
+    ``motion_tail``, ``tail_scale``: see the module docstring (factorized motion).
+
+    ``group_particles``: particles per layer of each limb group (in the hierarchy's order) as a
+    factor of the torso's ``P``; ``()`` = 1 for every group. The budget holds: ``P = budget //
+    (1 + torso_layers + sum_g factor_g * layers_g)``, e.g. ``(1, 2)`` gives the arms of the body
+    model twice the particles of the torso and the legs.
     """
 
     torso_layers: int = 6
@@ -179,6 +196,9 @@ class HierarchicalConfig(_StrategyConfig):
     layers_per_segment: int = 1
     factorized_motion: bool = True
     pipelines: tuple[str, ...] = _PIPELINES
+    group_particles: tuple[float, ...] = ()
+    motion_tail: float = 0.0
+    tail_scale: float = 3.0
     torso_variant: Variant = "constant"
     variant: Variant = "constant"
     alpha: float = 0.9
@@ -190,7 +210,7 @@ class HierarchicalConfig(_StrategyConfig):
     resampler: Resampler = "systematic"
     estimate: Estimate = "mean"
 
-    _POSITIVE = ("layers_per_segment", "alpha", "scale")
+    _POSITIVE = ("layers_per_segment", "alpha", "scale", "tail_scale")
 
     def _check(self):
         if self.torso_layers < 0:
@@ -198,6 +218,9 @@ class HierarchicalConfig(_StrategyConfig):
         bad = [p for p in self.pipelines if p not in _PIPELINES]
         if bad or not self.pipelines:
             raise ConfigError(f"HierarchicalConfig.pipelines: unknown {bad}; known: {list(_PIPELINES)}")
+        object.__setattr__(self, "group_particles", tuple(float(f) for f in self.group_particles))
+        if any(not f > 0 for f in self.group_particles):
+            raise ConfigError(f"HierarchicalConfig.group_particles must be > 0, got {self.group_particles}")
 
 
 class _Run:
@@ -238,6 +261,19 @@ class _Run:
         e, lw = self.evaluate(poses, "motion", "all" if dofs is self.free else "torso", dofs)
         return poses, e, lw
 
+    def motion(self, poses, dofs):
+        """The motion model on ``dofs`` of a partition's first layer: diffusion by ``sigma``; with
+        ``motion_tail > 0`` that fraction of the particles (drawn at random) by ``tail_scale *
+        sigma`` (a wider tail that lets a lost limb find its way back)."""
+        sp, c = self.space, self.cfg
+        new = diffuse(self.rng, poses, sp.sigma[dofs], dofs, sp.lower, sp.upper)
+        tail = getattr(c, "motion_tail", 0.0)
+        if tail > 0:
+            wide = self.rng.random(len(poses)) < tail
+            if wide.any():
+                new[wide] = diffuse(self.rng, poses[wide], sp.sigma[dofs] * c.tail_scale, dofs, sp.lower, sp.upper)
+        return new
+
     def anneal(self, poses, weights, n, dofs, layers, stage, partition, min_spread=None,
                motion_first=False, variant=None, n_last=None):
         """``layers`` annealing layers of ``n`` particles on ``dofs``, starting from a weighted set.
@@ -251,7 +287,7 @@ class _Run:
         for m in range(1, layers + 1):
             idx = self.resample(weights, n_last if (m == layers and n_last) else n, self.rng)
             if motion_first and m == 1:
-                new = diffuse(self.rng, poses[idx], sp.sigma[dofs], dofs, sp.lower, sp.upper)
+                new = self.motion(poses[idx], dofs)
             else:
                 new = layer_noise(self.rng, variant or c.variant, poses[idx], weights, poses, dofs, sp.sigma,
                                   m - 1 if motion_first else m, sp.lower, sp.upper, c.alpha,
@@ -409,6 +445,11 @@ class Ps:
         return run.finish(poses, w, e, n, n_layers)
 
 
+def _longest(pipes) -> int:
+    """Sequential layers of a limb group's stage: its longest pipeline's."""
+    return max(sum(s[2] for s in v) for v in pipes.values())
+
+
 def _limb_pipelines(group, kinds):
     """Pipelines of one limb group: name -> ordered list of (partition label, names, n_segments)."""
     out = {}
@@ -441,9 +482,29 @@ class Hierarchical:
 
     def plan(self, space: SearchSpace) -> Plan:
         """``1 + torso_layers + (per limb group, its longest pipeline's layers)`` sequential
-        layers of ``budget // layers`` particles (a group's pipelines share them)."""
-        _, _, n, n_layers = self.stages(space)
-        return Plan(self.name, self.budget, n, n_layers, n * n_layers)
+        layers of ``P`` particles (a group's pipelines share them; ``group_particles`` scales a
+        group's ``P``)."""
+        _, groups, n, n_layers = self.stages(space)
+        torso_layers = n_layers - sum(_longest(p) for p in groups)
+        evals = n * torso_layers + sum(m * _longest(p) for m, p in zip(self.group_counts(space, n), groups))
+        if evals > self.budget:
+            raise ConfigError(f"hierarchical: budget {self.budget} is too small for one particle per "
+                              f"pipeline at group_particles {self.config.group_particles}")
+        return Plan(self.name, self.budget, n, n_layers, evals)
+
+    def _factors(self, space: SearchSpace, n_groups: int) -> list[float]:
+        f = self.config.group_particles
+        if not f:
+            return [1.0] * n_groups
+        if len(f) != n_groups:
+            raise ConfigError(f"hierarchical: group_particles has {len(f)} factors for {n_groups} limb "
+                              "groups (one per limb group of the hierarchy, in its order)")
+        return list(f)
+
+    def group_counts(self, space: SearchSpace, n: int) -> list[int]:
+        """Particles per layer of each limb group's stage (``group_particles`` x ``P``)."""
+        groups = self.stages(space)[1]
+        return [max(len(p), int(f * n)) for f, p in zip(self._factors(space, len(groups)), groups)]
 
     def stages(self, space: SearchSpace):
         """The stage plan: (torso dofs, [per group: {pipeline: [(label, dofs, layers)]}], P, layers)."""
@@ -475,9 +536,13 @@ class Hierarchical:
                     pipes[kind] = steps
             if pipes:
                 groups.append(pipes)
-                longest += max(sum(s[2] for s in v) for v in pipes.values())
+                longest += _longest(pipes)
         n_layers = 1 + (c.torso_layers if torso.size else 0) + longest
-        n = self.budget // n_layers
+        if c.group_particles:
+            seq = n_layers - longest + sum(f * _longest(p) for f, p in zip(self._factors(space, len(groups)), groups))
+            n = int(self.budget // seq)
+        else:
+            n = self.budget // n_layers
         if n < max([1] + [len(p) for p in groups]):
             raise ConfigError(f"hierarchical: budget {self.budget} is too small for {n_layers} layers "
                               "and one particle per pipeline")
@@ -487,6 +552,7 @@ class Hierarchical:
              space: SearchSpace) -> tuple[ParticleSet, StepInfo]:
         c = self.config
         torso, groups, n, _ = self.stages(space)
+        group_n = self.group_counts(space, n)
         run = _Run(self.name, rng, state, score_fn, space, c, self.budget)
         fact = c.factorized_motion
         poses, e, lw = run.propagate(n, torso if fact else None)
@@ -498,8 +564,8 @@ class Hierarchical:
         n_seq = len(run.layers)  # motion + torso layers run (an early stop runs fewer)
         infos = []
         for gi, pipes in enumerate(groups):
-            k = len(pipes)
-            counts = [n // k + (1 if i < n % k else 0) for i in range(k)]
+            k, ng = len(pipes), group_n[gi]
+            counts = [ng // k + (1 if i < ng % k else 0) for i in range(k)]
             sets = []
             n_seq += max(sum(s[2] for s in steps) for steps in pipes.values())
             for (kind, steps), m in zip(pipes.items(), counts):
