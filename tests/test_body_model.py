@@ -294,6 +294,15 @@ def test_posed_vertices_matches_per_vertex_transform(full, reduced):
     T40 = forward_kinematics(reduced, size, q40)
     np.testing.assert_allclose(posed_vertices(mesh, T40), posed_vertices_numpy(mesh, T40), atol=1e-12, rtol=0)
     np.testing.assert_allclose(posed_vertices_numpy(mesh, T), ref, atol=1e-12, rtol=0)
+    # bit for bit: the elementwise formula in the kernels' operation order (both kernel paths,
+    # and a subset of rows out of bone order)
+    Tv = T40[:, mesh.vertex_bone]  # (P, V, 4, 4)
+    x, y, z = (mesh.vertices[None, :, k] for k in range(3))
+    exact = np.stack([Tv[..., r, 0] * x + Tv[..., r, 1] * y + Tv[..., r, 2] * z + Tv[..., r, 3] for r in range(3)], -1)
+    np.testing.assert_array_equal(posed_vertices(mesh, T40), exact)
+    np.testing.assert_array_equal(posed_vertices(mesh, T40[:3]), exact[:3])
+    rows = np.r_[np.arange(mesh.n_vertices - 5, mesh.n_vertices), np.arange(7)]
+    np.testing.assert_array_equal(posed_vertices(mesh, T40, rows=rows), exact[:, rows])
     # rest pose: body stands on the floor and is as tall as the size says
     W0 = posed_vertices(mesh, forward_kinematics(full, size, full.default[None]))[0]
     J0 = joint_positions(full, size, forward_kinematics(full, size, full.default[None]))[0]

@@ -82,15 +82,36 @@ def fk_kernel_serial(full, offsets, parents, bone_start, dof_order, dof_axis, do
 
 @njit(cache=True, inline="always")
 def _posed_one(p, transforms, vertices, vertex_bone, out):
-    """World vertices of particle ``p`` (see :func:`posed_kernel`)."""
-    for v in range(vertices.shape[0]):
-        b = vertex_bone[v]
-        x = vertices[v, 0]
-        y = vertices[v, 1]
-        z = vertices[v, 2]
-        for r in range(3):
-            out[p, v, r] = (transforms[p, b, r, 0] * x + transforms[p, b, r, 1] * y
-                            + transforms[p, b, r, 2] * z + transforms[p, b, r, 3])
+    """World vertices of particle ``p`` (see :func:`posed_kernel`): per run of vertices of one
+    bone, its transform is read once and the run's loop has no gathers (the same operations
+    per vertex as a per-vertex lookup, so the same bits)."""
+    V = vertices.shape[0]
+    v0 = 0
+    while v0 < V:
+        b = vertex_bone[v0]
+        v1 = v0 + 1
+        while v1 < V and vertex_bone[v1] == b:
+            v1 += 1
+        r00 = transforms[p, b, 0, 0]
+        r01 = transforms[p, b, 0, 1]
+        r02 = transforms[p, b, 0, 2]
+        t0 = transforms[p, b, 0, 3]
+        r10 = transforms[p, b, 1, 0]
+        r11 = transforms[p, b, 1, 1]
+        r12 = transforms[p, b, 1, 2]
+        t1 = transforms[p, b, 1, 3]
+        r20 = transforms[p, b, 2, 0]
+        r21 = transforms[p, b, 2, 1]
+        r22 = transforms[p, b, 2, 2]
+        t2 = transforms[p, b, 2, 3]
+        for v in range(v0, v1):
+            x = vertices[v, 0]
+            y = vertices[v, 1]
+            z = vertices[v, 2]
+            out[p, v, 0] = r00 * x + r01 * y + r02 * z + t0
+            out[p, v, 1] = r10 * x + r11 * y + r12 * z + t1
+            out[p, v, 2] = r20 * x + r21 * y + r22 * z + t2
+        v0 = v1
 
 
 @njit(cache=True, parallel=True)
