@@ -92,9 +92,9 @@ def show(calib_path, src_format, size, check) -> None:
 @click.option("--frames", "frames", default=None, metavar="A:B",
               help="Frames whose landmarks enter, A:B (B exclusive; default: every frame).")
 @click.option("--cameras", default=None, metavar="A,B",
-              help="Cameras to refine (default: every camera not --fixed).")
+              help="Cameras to refine (default: chosen, see above; with --fixed: every other camera).")
 @click.option("--fixed", default=None, metavar="A,B",
-              help="Cameras kept as calibrated (default: every camera not chosen or not --cameras).")
+              help="Cameras kept as calibrated (default: every camera not refined).")
 @click.option("--min-gain", type=float, default=0.15, show_default=True,
               help="Without --cameras: refine a camera only if it lowers the mean residual by this "
                    "fraction.")
