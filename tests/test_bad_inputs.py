@@ -330,7 +330,7 @@ SEGMENT_CASES = [
 def test_segment_option_is_refused(case, sess, tmp_path):
     _, args, code, snippet = case
     expect(run("segment", sess, "--no-progress", *args(tmp_path)), code, snippet)
-    assert not (sess / "cache" / "masks" / "manifest.json").exists()  # refused before any mask
+    assert not any((sess / "cache").rglob("manifest.json"))  # refused before any mask
 
 
 def _nonempty(t: Path) -> Path:
@@ -420,7 +420,7 @@ def test_read_only_session_with_cache_dir(sess, tmp_path):
     (cache / "unrelated.txt").write_text("kept")
     out = expect(run("segment", sess, "--no-progress", "--cache", cache), 0, f"masks in {cache / 'masks'}")
     assert "foreground" in out
-    assert (cache / "masks" / "manifest.json").is_file() and (cache / "unrelated.txt").read_text() == "kept"
+    assert any((cache / "masks").rglob("manifest.json")) and (cache / "unrelated.txt").read_text() == "kept"
 
 
 def test_read_only_session_check_with_cache_dir(sess, tmp_path):

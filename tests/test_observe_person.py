@@ -25,6 +25,7 @@ from pfmocap.observe.person import (
     detect_session,
     landmarks_to_joints,
     person_cache_dir,
+    person_camera_cache_dir,
     read_person_mask,
     read_person_observation,
 )
@@ -221,8 +222,10 @@ def test_detect_session_caches_landmarks_and_masks(tmp_path, monkeypatch):
     base = person_cache_dir(s)
     assert base == s.root / "cache" / "person"
     for cam in s.camera_names:
+        d = person_camera_cache_dir(s, cam)
+        assert d.parent == base and d.name.startswith(f"{cam}-")
         for f in range(2):
-            assert (base / cam / f"{f:06d}.npz").is_file() and (base / cam / f"{f:06d}.png").is_file()
+            assert (d / f"{f:06d}.npz").is_file() and (d / f"{f:06d}.png").is_file()
 
     # a second run reads the cache: the model is not called
     def boom(self, image):

@@ -46,7 +46,7 @@ def test_tiny_session_loads_and_reads_exact(tiny_session):
     np.testing.assert_array_equal(frames[1], tiny_frame(1, 1))
     assert s.read_backgrounds("c1") == []
     assert s.read_gt_mask("c1", 0) is None
-    assert s.mask_cache_dir == tiny_session / "cache" / "masks"
+    assert s.mask_cache_dir.parent == tiny_session / "cache" / "masks"  # one folder per input source
 
 
 def test_missing_optional_parts_log_one_info_line_each(tiny_session, caplog):

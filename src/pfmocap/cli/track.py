@@ -159,7 +159,8 @@ def _print_config(ctx, _param, value):
                                  "the body size on (the person detector's joints over its frames).")
 @click.option("--restart", is_flag=True, help="Discard an earlier run in OUT instead of resuming it.")
 @click.option("--cache", "cache_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Folder of the session's caches (default SESSION/cache): for a read-only session.")
+              help="Folder of the caches (default SESSION/cache): for a read-only session; one DIR may serve "
+                   "several sessions (each input source has its own folder in it).")
 @click.option("--accept", "accept", multiple=True, type=click.Choice(GATES),
               help="Override one plausibility gate (repeatable): " + ", ".join(GATES) + ".")
 @click.option("--no-progress", is_flag=True, help="No progress bar (none is drawn when stderr is not a terminal).")

@@ -3,13 +3,21 @@
 A cache folder (``SESSION/cache/masks``, ``SESSION/cache/person``, or the same under
 ``--cache DIR``) holds a ``manifest.json`` written by :func:`open_cache`: the cache ``kind``,
 a code/model ``version``, the resolved ``config`` (a dict) and a fingerprint of every input
-file (size and modification time in ns, or a content hash). Opening the cache again with a
-:class:`CacheKey` built from the current inputs compares the two:
+file (:func:`file_fingerprint`: its size and a digest of sampled bytes, head, middle and tail,
+not its path or modification time, so a touched, re-extracted or copied file with the same bytes
+still matches; or a hash of all its bytes). Opening the cache again with a :class:`CacheKey`
+built from the current inputs compares the two:
 
 - same key: the entries in the folder are valid and are reused;
 - a different key: ``on_stale="rebuild"`` deletes the entries (files matching ``entries``)
   and writes the new manifest; ``on_stale="refuse"`` raises :class:`CacheError` naming what
   changed (which config key, which input file) so the user can decide.
+
+Which folder: a cache root shared by several sessions (``--cache DIR``) holds one folder per
+input *source* (:func:`source_slot`: a digest of the inputs' resolved real paths, e.g. the
+videos a session links to), so two sessions never share (and never rebuild) each other's
+folder, while a session re-imported from the same videos (links to the same files) finds its
+cache again; a copied session is another source (recomputed once).
 
 A folder with entries but no manifest (written before manifests existed) is stale. Files
 that do not match ``entries`` are never deleted, so pointing ``--cache`` at a folder that
@@ -17,7 +25,7 @@ holds other files loses nothing. Usage::
 
     key = CacheKey.build("masks", version="segment-1", config=to_dict(cfg),
                          files={"frames": frame_paths, "plates": plate_paths}, root=session.root)
-    folder = open_cache(session.cache_path("masks"), key)      # rebuilds when stale
+    folder = open_cache(session.cache_path("masks") / source_slot(frame_paths), key)  # rebuilds when stale
     # ... read / write entries under folder ...
 """
 
@@ -55,8 +63,32 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
+#: Bytes read at each of a file's head, middle and tail for its fingerprint.
+SAMPLE_BYTES = 4096
+
+
+def file_samples(path: str | Path) -> tuple[int, bytes]:
+    """``(size, sampled bytes)`` of a file: :data:`SAMPLE_BYTES` at its head, middle and tail
+    (the whole file when it is small). Raises ``OSError`` (``FileNotFoundError`` when absent).
+
+    The identity of an input file in pfmocap (caches, ``run.toml``'s identity): a rewrite to
+    the same size is caught wherever the format puts a checksum or an index at the ends (a PNG's
+    CRCs and zlib checksum, an mp4's sample table), at three reads per file.
+    """
+    p = Path(path)
+    size = p.stat().st_size
+    out = []
+    with open(p, "rb") as fh:
+        for at in sorted({0, max(0, size // 2 - SAMPLE_BYTES // 2), max(0, size - SAMPLE_BYTES)}):
+            fh.seek(at)
+            out.append(fh.read(SAMPLE_BYTES))
+    return size, b"".join(out)
+
+
 def file_fingerprint(path: str | Path, content: bool = False) -> str:
-    """``"size:mtime_ns"`` of a file (or ``"sha256:<hex>"`` of its bytes); ``"missing"`` if absent."""
+    """``"size:<digest of the sampled bytes>"`` of a file (:func:`file_samples`; or
+    ``"sha256:<hex>"`` of all its bytes); ``"missing"`` if absent. Independent of the file's
+    path and modification time."""
     p = Path(path)
     try:
         if content:
@@ -65,12 +97,27 @@ def file_fingerprint(path: str | Path, content: bool = False) -> str:
                 for block in iter(lambda: fh.read(1 << 20), b""):
                     h.update(block)
             return "sha256:" + h.hexdigest()
-        st = p.stat()
+        size, sample = file_samples(p)
     except FileNotFoundError:
         return "missing"
     except OSError as exc:
         raise CacheError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    return f"{st.st_size}:{st.st_mtime_ns}"
+    return f"{size}:{hashlib.sha256(sample).hexdigest()[:16]}"
+
+
+def source_slot(paths: Iterable[str | Path], extra: Any = None) -> str:
+    """Folder name (12 hex digits) of a cache of the inputs ``paths``: a digest of their resolved
+    real paths (symbolic links followed) and ``extra`` (e.g. a frame range).
+
+    Not their contents: a source edited in place keeps its folder, whose manifest then says
+    what changed (rebuilt or refused by :func:`open_cache`).
+    """
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(os.path.realpath(p).encode("utf-8", "surrogateescape") + b"\n")
+    if extra is not None:
+        h.update(json.dumps(_jsonable(extra), sort_keys=True).encode())
+    return h.hexdigest()[:12]
 
 
 @dataclass(frozen=True)
@@ -233,5 +280,5 @@ def open_cache(folder: str | Path, key: CacheKey, on_stale: str = "rebuild",
     return folder
 
 
-__all__ = ["MANIFEST", "CacheError", "CacheKey", "file_fingerprint", "open_cache", "read_manifest",
-           "write_manifest"]
+__all__ = ["MANIFEST", "SAMPLE_BYTES", "CacheError", "CacheKey", "file_fingerprint", "file_samples", "open_cache",
+           "read_manifest", "source_slot", "write_manifest"]

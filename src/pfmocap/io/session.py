@@ -312,8 +312,18 @@ class Session:
 
     @property
     def mask_cache_dir(self) -> Path:
-        """Folder for cached foreground masks: ``<cache_root>/masks/<cam>/NNNNNN.png``."""
-        return self.cache_path("masks")
+        """Folder for cached foreground masks: ``<cache_root>/masks/<source>/<cam>/NNNNNN.png``.
+
+        ``<source>`` (:func:`pfmocap.io.cache.source_slot`): the resolved real paths of the
+        frame files or videos and plates, and the frame range (a temporal-median background
+        depends on it), so sessions sharing one ``--cache DIR`` keep apart and a session
+        re-imported from the same (linked) videos finds its masks again.
+        """
+        from pfmocap.io.cache import source_slot
+
+        files = self.input_files()
+        return self.cache_path("masks") / source_slot(files["frames"] + files["plates"],
+                                                      {"first": self.first, "count": self.count})
 
     @property
     def person_cache_dir(self) -> Path:

@@ -9,7 +9,7 @@ it on the subject when other people walk through the background: use one
 
 - :class:`PersonDetector` (context manager): ``detect(image_bgr) -> PersonObservation``.
 - :func:`detect_session`: every camera and frame of a session, cached per camera and frame under
-  :func:`person_cache_dir` (``SESSION/cache/person/<cam>/NNNNNN.npz`` with the landmarks,
+  :func:`person_camera_cache_dir` (``SESSION/cache/person/<cam>-<source>/NNNNNN.npz`` with the landmarks,
   ``NNNNNN.png`` with the mask as 0..255); :func:`read_person_mask` reads one cached mask.
 - :func:`landmarks_to_joints`: the 33 landmarks -> pfmocap's 15 HumanEva joints by the one
   MediaPipe rule, :data:`pfmocap.body.landmarks.MEDIAPIPE_POSE`, in 2D or 3D.
@@ -310,12 +310,22 @@ def person_cache_key(session, cam: str, config: PersonConfig):
                           {"frames": _camera_files(session, cam)}, root=getattr(session, "root", None))
 
 
+def person_camera_cache_dir(session, cam: str) -> Path:
+    """One camera's person cache: ``<person_cache_dir>/<cam>-<source>/`` (``<source>``:
+    :func:`pfmocap.io.cache.source_slot` of the camera's video or frame files, i.e. their real
+    paths), so sessions sharing one ``--cache DIR`` keep apart and a session re-imported from
+    the same (linked) videos finds its detections again."""
+    from pfmocap.io.cache import source_slot
+
+    return person_cache_dir(session) / f"{cam}-{source_slot(_camera_files(session, cam))}"
+
+
 def _cam_cache(session, cam: str, config: PersonConfig) -> Path:
     """The camera's cache folder (its manifest.json says what it holds); stale entries (other
     frames, settings or mediapipe) are deleted with one warning."""
     from pfmocap.io.cache import open_cache
 
-    d = person_cache_dir(session) / cam
+    d = person_camera_cache_dir(session, cam)
     open_cache(d, person_cache_key(session, cam, config), "rebuild", entries=("[0-9]*.npz", "[0-9]*.png"))
     (d / "config.json").unlink(missing_ok=True)  # the manifest of earlier pfmocap versions
     return d
@@ -456,9 +466,10 @@ def detect_session(session, config: PersonConfig = PersonConfig(), cameras=None,
     """Run the detector over the frames of a session's cameras; read / write the cache.
 
     Each camera gets its own :class:`PersonDetector`, fed the frames that are not cached yet in
-    increasing order. The landmarks go to ``<cache>/<cam>/NNNNNN.npz``, the mask to
-    ``NNNNNN.png`` (0..255); ``<cache>/<cam>/config.json`` names the configuration, and a cache
-    of another configuration is recomputed.
+    increasing order. The landmarks go to ``<cam folder>/NNNNNN.npz``
+    (:func:`person_camera_cache_dir`), the mask to ``NNNNNN.png`` (0..255); the folder's
+    ``manifest.json`` names the inputs and configuration, and a cache of other inputs or
+    another configuration is recomputed.
 
     Parameters
     ----------
@@ -518,6 +529,7 @@ __all__ = [
     "detect_session",
     "landmarks_to_joints",
     "person_cache_dir",
+    "person_camera_cache_dir",
     "read_person_mask",
     "read_person_observation",
 ]

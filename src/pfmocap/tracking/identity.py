@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from pfmocap.errors import OutputError
+from pfmocap.io.cache import file_samples
 
 #: Session files whose bytes are part of the identity (absent files count as absent).
 IDENTITY_FILES = ("session.toml", "calibration.toml", "init_joints.csv", "subject.toml", "occluders.toml")
@@ -47,20 +48,14 @@ def _digest_files(paths) -> str:
     for p in paths:
         p = Path(p)
         try:
-            size = p.stat().st_size
+            size, sample = file_samples(p)
             h.update(f"{p.parent.name}/{p.name}:{size}\n".encode())
-            with open(p, "rb") as fh:
-                for at in sorted({0, max(0, size // 2 - _SAMPLE // 2), max(0, size - _SAMPLE)}):
-                    fh.seek(at)
-                    h.update(fh.read(_SAMPLE))
+            h.update(sample)
         except FileNotFoundError:
             h.update(f"{p.parent.name}/{p.name}:absent\n".encode())
         except OSError as exc:
             raise OutputError(f"{p}: cannot read: {exc.strerror or exc}") from None
     return h.hexdigest()[:16]
-
-
-_SAMPLE = 4096
 
 
 def run_identity(session, frames: tuple[int, int], masks: str = "segment") -> dict:
