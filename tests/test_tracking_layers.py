@@ -290,7 +290,8 @@ def test_cli_observation_option_reaches_the_config():
     from pfmocap.cli.track import build_config
 
     assert build_config(None, observation="full").observation == "full"
-    assert build_config(None, observation=None).observation == "static"
+    assert build_config(None, observation=None).observation == "full"  # the default
+    assert build_config(None, observation="static").observation == "static"
 
 
 def test_colour_layers_at_the_likelihood_scale(session, tmp_path):
@@ -415,3 +416,4 @@ def test_keypoint_term_also_on_the_appearance_score(session, tmp_path):
             np.testing.assert_allclose(e[:, 2], pen)
     plain = make_score(full.body, full.cams, obs, TrackConfig(**{**SMALL, "observation": "full"}))
     assert isinstance(plain, AppearanceScore)  # weight 0: no keypoint term
+

@@ -151,7 +151,7 @@ def _print_config(ctx, _param, value):
               help="Foreground masks: background subtraction, or the session's ground truth (ablation).")
 @click.option("--observation", type=click.Choice(["shape", "static", "appearance", "full"]), default=None,
               help="Observation layers: silhouettes / + static blocking / + colour appearance / + blocking of "
-                   "non-human foreground [default: static].")
+                   "non-human foreground [default: full].")
 @click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               default=None, help="TOML file overriding the defaults (see docs/configuration.md).")
 @click.option("--size-from", "size_from", type=click.Path(exists=True, file_okay=False, path_type=Path),

@@ -313,7 +313,7 @@ class TrackConfig:
     seed: int = 0
     masks: Literal["segment", "groundtruth"] = "segment"
     chunk: int = 4096
-    observation: Literal["shape", "static", "appearance", "full"] = "static"
+    observation: Literal["shape", "static", "appearance", "full"] = "full"
     likelihood: LikelihoodConfig = field(default_factory=LikelihoodConfig)
     appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
