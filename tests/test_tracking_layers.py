@@ -417,3 +417,14 @@ def test_keypoint_term_also_on_the_appearance_score(session, tmp_path):
     plain = make_score(full.body, full.cams, obs, TrackConfig(**{**SMALL, "observation": "full"}))
     assert isinstance(plain, AppearanceScore)  # weight 0: no keypoint term
 
+
+def test_cuda_device_with_the_colour_term_is_logged(session, tmp_path, caplog):
+    """The colour score has no CUDA kernels: with engine.device = 'cuda' and a colour observation
+    the tracker says that it scores on the CPU (no GPU is needed to build the body)."""
+    from pfmocap.tracking.config import EngineConfig
+
+    for observation, logged in (("full", True), ("static", False)):
+        caplog.clear()
+        with caplog.at_level(logging.WARNING):
+            _tracker(session, tmp_path / observation, observation, engine=EngineConfig(device="cuda"))
+        assert ("runs on the CPU" in caplog.text) is logged
