@@ -32,14 +32,12 @@ def test_threads_must_be_positive():
     assert res.exit_code == 2 and "threads" in res.output.lower()
 
 
-def test_wait_policy_passive_only_when_oversubscribed(monkeypatch):
+def test_wait_policy_passive_unless_the_user_chose(monkeypatch):
     from pfmocap._threads import default_wait_policy
 
     monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
-    assert default_wait_policy(load=0.5, cores=2) is None
-    assert "OMP_WAIT_POLICY" not in os.environ
-    assert default_wait_policy(load=2.0, cores=2) == "PASSIVE"
+    assert default_wait_policy() == "PASSIVE"
     assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
     monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")  # the user's choice is kept
-    assert default_wait_policy(load=9.0, cores=2) is None
+    assert default_wait_policy() is None
     assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"

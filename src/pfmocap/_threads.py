@@ -2,8 +2,7 @@
 
 ``PFMOCAP_THREADS`` (or numba's own ``NUMBA_NUM_THREADS``) sets how many threads the
 parallel kernels use; the default is every core numba sees. :func:`default_wait_policy` (run
-when ``pfmocap`` is imported) makes idle OpenMP threads sleep instead of spin on a machine
-that is already busy.
+when ``pfmocap`` is imported) makes idle OpenMP threads sleep instead of spin.
 """
 
 from __future__ import annotations
@@ -23,26 +22,20 @@ def configure_threads(n: int | None = None) -> int:
     return n
 
 
-def default_wait_policy(load: float | None = None, cores: int | None = None) -> str | None:
-    """``OMP_WAIT_POLICY=PASSIVE`` when the machine is oversubscribed and the user chose none.
+def default_wait_policy() -> str | None:
+    """``OMP_WAIT_POLICY=PASSIVE`` unless the user chose a policy; returns the policy set, or None.
 
     numba's ``omp`` threading layer (libgomp) lets idle threads spin for a while at every
-    barrier; when other processes want the cores (1-minute load average ``load`` >= ``cores``)
-    the spinning threads take the time the working ones need. Measured on 2 cores at load 4-6,
-    2 threads, a replayed tracked frame: 1.0-4.4 s with spinning, 0.9-1.2 s passive. On an
-    idle machine nothing changes (libgomp's default). Must run before numba starts its threads;
-    an ``OMP_WAIT_POLICY`` already set is kept. Returns the policy set, or None.
+    barrier; when other processes want the cores the spinning threads take the time the
+    working ones need. Measured on 2 cores shared with other jobs, 2 threads, the tracker at the
+    default budget: 2.0-4.9 s per frame spinning vs 0.8-2.1 passive (load 4-7, same poses); a
+    run started spinning in a quiet minute went from 1.0 to 4.7 s per frame when the load came
+    back (the policy is fixed when the threads start, so it cannot follow the load). On an idle
+    machine passive waiting costs a thread wake-up per parallel region (~100-150 regions per
+    frame), not measured. Must run before numba starts its threads; ``OMP_WAIT_POLICY=ACTIVE``
+    (or any value) set by the user is kept.
     """
     if "OMP_WAIT_POLICY" in os.environ:
-        return None
-    if load is None:
-        try:
-            load = os.getloadavg()[0]
-        except OSError:
-            return None
-    if cores is None:
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    if load < cores:
         return None
     os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
     return "PASSIVE"
