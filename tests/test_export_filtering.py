@@ -82,3 +82,63 @@ def test_filter_command(out):
     expect(run_cli("filter", o, "--cutoff", "0"), 2, "--cutoff")
     (o / "joints.trc").unlink()
     expect(run_cli("filter", o), 1, "no joints.trc")
+
+
+# ---- [output] filter_hz: written at the end of pfmocap track ------------------------------------
+
+def test_filter_track_output_follows_the_config(out):
+    from pfmocap.export.filtering import filter_track_output
+    from pfmocap.tracking.config import OutputConfig, TrackConfig
+
+    o, _, noisy, _ = out
+    assert filter_track_output(o, TrackConfig(output=OutputConfig(filter_hz=0.0))) == []
+    assert not (o / "joints_filtered.csv").exists()
+    paths = filter_track_output(o, TrackConfig(output=OutputConfig(filter_hz=5.0)))
+    assert [p.name for p in paths] == ["joints_filtered.csv", "joints_filtered.trc"]
+    np.testing.assert_allclose(read_joints_csv(o / "joints_filtered.csv").positions, lowpass(noisy, FPS, 5.0),
+                               atol=1e-6)  # joints.csv holds mm-rounded text
+    np.testing.assert_allclose(read_joints_csv(o / "joints.csv").positions, noisy, atol=1e-6)  # raw kept
+    assert TrackConfig().output.filter_hz == 6.0  # the default: the filtered files are written
+
+
+TRACK_FAST = """strategy = "sir"
+budget = 60
+masks = "groundtruth"
+[sir]
+rounds = 2
+[init]
+passes = 1
+[output]
+overlays = false
+"""
+
+
+def test_track_writes_the_filtered_joints_and_records_the_cut_off(tmp_path):
+    from pfmocap._config import load_toml
+    from pfmocap.synth import generate, preset
+
+    s = tmp_path / "s"
+    generate(s, preset("test", frames=3, seed=1))
+    cfg = tmp_path / "fast.toml"
+    cfg.write_text(TRACK_FAST)
+    o = tmp_path / "o"
+    expect(run_cli("track", s, "-o", o, "--config", cfg, "--no-progress"), 0,
+           "low-passed at 6 Hz ([output] filter_hz; raw joints kept): joints_filtered.csv, joints_filtered.trc")
+    assert load_toml(o / "run.toml")["config"]["output"]["filter_hz"] == 6.0
+    raw = read_joints_csv(o / "joints.csv")
+    filt = read_joints_csv(o / "joints_filtered.csv")
+    np.testing.assert_array_equal(filt.frames, raw.frames)
+    fps = read_trc(o / "joints.trc").rate
+    np.testing.assert_allclose(filt.positions, filter_joints(raw, fps, 6.0).positions, atol=1e-6)
+    trc = trc_to_joints(read_trc(o / "joints_filtered.trc"))
+    np.testing.assert_allclose(trc.positions, filter_joints(trc_to_joints(read_trc(o / "joints.trc")), fps,
+                                                            6.0).positions, atol=1e-3)
+    # off: no filtered files, 0 recorded
+    cfg.write_text(TRACK_FAST + "filter_hz = 0\n")
+    o2 = tmp_path / "o2"
+    out2 = expect(run_cli("track", s, "-o", o2, "--config", cfg, "--no-progress"), 0, "tracked 3 frames")
+    assert "low-passed" not in out2 and not (o2 / "joints_filtered.csv").exists()
+    assert load_toml(o2 / "run.toml")["config"]["output"]["filter_hz"] == 0.0
+    np.testing.assert_array_equal(read_joints_csv(o2 / "joints.csv").positions, raw.positions)  # raw unchanged
+    cfg.write_text(TRACK_FAST + "filter_hz = -1\n")
+    expect(run_cli("track", s, "-o", tmp_path / "o3", "--config", cfg, "--no-progress"), 1, "output.filter_hz must be >= 0")

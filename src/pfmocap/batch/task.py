@@ -222,6 +222,9 @@ def track_session(item: BatchItem, out_root, config, frames=None, threads: int =
         session = load_session(item.session, cache_dir=None if cache_root is None else Path(cache_root) / item.name)
         preflight(session, config, frames=frames, accept=accept)  # what `pfmocap track` refuses
         result = track(session, out, config, frames=frames, progress=False)
+        from pfmocap.export.filtering import filter_track_output
+
+        filter_track_output(out, config)  # [output] filter_hz, as `pfmocap track`
         spf = result.seconds_per_frame
         if math.isnan(spf):  # nothing left to track (an earlier run had written every frame)
             n_new = 0

@@ -183,6 +183,8 @@ def track(session_dir, out_dir, strategy, budget, dof, frames, seed, masks, obse
     (occluder regions of occluders.toml are ignored), checks each frame's health
     (diagnostics.csv) and re-initializes a lost frame from its landmarks. Frames are appended
     as they are estimated: an interrupted run keeps them and a rerun with the same OUT resumes.
+    At the end, OUT/joints_filtered.csv and .trc hold the joints low-passed at [output]
+    filter_hz (6 Hz by default, 0: off; as `pfmocap filter`); joints.csv / .trc stay raw.
     """
     from pfmocap.io.session import load_session
     from pfmocap.tracking.preflight import preflight
@@ -209,6 +211,9 @@ def track(session_dir, out_dir, strategy, budget, dof, frames, seed, masks, obse
         with _RunLog(out_dir / "track.log") as run_log:
             result = run_track(session, out_dir, cfg, frames=frames, progress=not no_progress,
                                restart=restart, size_session=static, on_open=run_log.open)
+            from pfmocap.export.filtering import filter_track_output
+
+            filtered = filter_track_output(out_dir, cfg)  # [output] filter_hz (0: off)
             if overlay_video:
                 from pfmocap.tracking.overlays import write_overlay_videos
 
@@ -227,6 +232,9 @@ def track(session_dir, out_dir, strategy, budget, dof, frames, seed, masks, obse
     if result.stage_seconds and len(result.frames):
         click.echo("seconds per stage (all frames of this call): "
                    + ", ".join(f"{k} {v:.2f}" for k, v in result.stage_seconds.items()))
+    if filtered:
+        click.echo(f"low-passed at {cfg.output.filter_hz:g} Hz ([output] filter_hz; raw joints kept): "
+                   f"{', '.join(p.name for p in filtered)}")
     if overlay_video:
         click.echo(f"overlay videos: {', '.join(str(p) for p in videos)}")
     if session.groundtruth is not None:

@@ -9,19 +9,27 @@ OpenSim. The raw output is always kept: :func:`write_filtered` writes ``joints_f
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 
 from pfmocap.errors import OutputError, check_array
+from pfmocap.tracking.config import OutputConfig
 
-__all__ = ["DEFAULT_CUTOFF_HZ", "FILTER_ORDER", "filter_joints", "lowpass", "output_fps", "write_filtered"]
+log = logging.getLogger(__name__)
 
-#: Butterworth design order (applied forward and backward: the response is squared).
+__all__ = ["DEFAULT_CUTOFF_HZ", "FILTER_ORDER", "filter_joints", "filter_track_output", "lowpass", "output_fps",
+           "write_filtered"]
+
+#: Butterworth design order (applied forward and backward: the response is squared, an
+#: effective 8th order; Pose2Sim's "order 4" is a design order 2 run the same way:
+#: :func:`pfmocap.bench.peers.pose2sim_butterworth`).
 FILTER_ORDER = 4
-#: Cut-off of ``pfmocap filter`` / ``eval --filter`` when none is given (Pose2Sim's default; on
+#: Cut-off of ``pfmocap filter`` / ``eval --filter`` when none is given: the default of
+#: ``[output] filter_hz`` (:class:`pfmocap.tracking.config.OutputConfig`, Pose2Sim's default; on
 #: humaneva-walk and the Pose2Sim demo 6 and 10 Hz both lower the error, 3 Hz raises it: README).
-DEFAULT_CUTOFF_HZ = 6.0
+DEFAULT_CUTOFF_HZ = OutputConfig().filter_hz
 
 
 def lowpass(x: np.ndarray, fps: float, cutoff_hz: float, order: int = FILTER_ORDER) -> np.ndarray:
@@ -102,3 +110,26 @@ def write_filtered(out_dir, cutoff_hz: float = DEFAULT_CUTOFF_HZ, order: int = F
     ft = filter_joints(trc_to_joints(read_trc(out / "joints.trc")), fps, cutoff_hz, order)
     write_trc(out / "joints_filtered.trc", joints_to_trc(ft, fps))
     return [out / "joints_filtered.csv", out / "joints_filtered.trc"]
+
+
+def filter_track_output(out_dir, config) -> list[Path]:
+    """What ``pfmocap track`` / ``batch`` write at the end per ``config.output.filter_hz``
+    (a :class:`~pfmocap.tracking.config.TrackConfig`): :func:`write_filtered` at that cut-off
+    (the raw files stay), or nothing when it is 0 or OUT holds no tracked frame.
+
+    A cut-off at or above half the frame rate, or a run too short for the filter's padding,
+    leaves the joints as tracked (one log line says so). Returns the paths written.
+    """
+    from pfmocap.io.joints import read_joints_csv
+
+    hz = float(config.output.filter_hz)
+    out = Path(out_dir)
+    if hz <= 0 or not (out / "joints.csv").is_file() or not len(read_joints_csv(out / "joints.csv").frames):
+        return []
+    fps = output_fps(out)
+    if hz >= 0.5 * fps:
+        log.warning("%s: output.filter_hz %g is at or above half the frame rate (%g fps): "
+                    "joints_filtered.* = the joints as tracked", out, hz, fps)
+    paths = write_filtered(out, hz, FILTER_ORDER)
+    log.info("%s: joints low-passed at %g Hz -> %s", out, hz, ", ".join(p.name for p in paths))
+    return paths

@@ -212,15 +212,24 @@ class OutputConfig:
     """What the tracker writes beside joints.csv / pose.csv / motion.bvh / run.toml.
 
     ``overlay_every``: write a silhouette overlay of every camera each N frames (0: only the
-    last frame). ``overlays``: write overlays at all.
+    last frame). ``overlays``: write overlays at all. ``filter_hz``: at the end of ``pfmocap
+    track`` (and ``pfmocap batch``) also write ``joints_filtered.csv`` / ``joints_filtered.trc``,
+    the joints low-passed at this cut-off (``pfmocap.export.filtering``: zero-phase
+    Butterworth, as ``pfmocap filter``); the raw files stay as tracked; 0: off. 6 Hz (Pose2Sim's
+    default) lowered the error on the Pose2Sim demo's balancing trial (47.9 / 34.2 -> 47.3 /
+    33.3 mm, mean / offset-corrected) and on humaneva-walk (32.2 / 10.4 -> 31.9 / 9.5 mm, 6 runs);
+    3 Hz hurt the walk (README, "Tracking your own recording").
     """
 
     overlays: bool = True
     overlay_every: int = 0
+    filter_hz: float = 6.0
 
     def __post_init__(self):
         if self.overlay_every < 0:
             raise ConfigError("output.overlay_every must be >= 0")
+        if not self.filter_hz >= 0:
+            raise ConfigError(f"output.filter_hz must be >= 0 (0: off), got {self.filter_hz}")
 
 
 @dataclass(frozen=True)
