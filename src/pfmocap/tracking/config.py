@@ -278,15 +278,7 @@ class EngineConfig:
 #: library defaults were tuned on a toy problem): a short covariance-scaled torso stage (the
 #: paper's choice) leaves more particles for the limb pipelines. Measured: torso_layers 6 /
 #: constant noise 42.6 mm, 3 / covariance 36.3 mm mean error (one seed; seeds differ by ~5 mm).
-#: Three limb pipelines per group (limbs in order, in reverse order, every segment alone), not
-#: the ``joint`` one (all limbs of a group in one partition): its particles held 4-12 % of the
-#: merged weight on the walk and the kitchens (25 % of the particles), so the other three get a
-#: third more each. Measured (3 seeds, humaneva-walk 100 frames, 8,000 evaluations): mean 34.5
-#: +- 4.0 -> 32.9 +- 1.3 mm, offset-corrected 22.7 -> 21.6, no seed loses a wrist (one did);
-#: ``bench layers`` kitchens (6 seeds, 40 frames at 10 Hz, 1,000): reach 46.5 -> 46.5 mm,
-#: lost 2.9 -> 0 %, busy 54.9 -> 53.4 mm, lost 5.4 -> 2.5 %.
-TRACKER_HIERARCHICAL = HierarchicalConfig(torso_layers=3, torso_variant="covariance", variant="covariance",
-                                          pipelines=("forward", "reverse", "segments"))
+TRACKER_HIERARCHICAL = HierarchicalConfig(torso_layers=3, torso_variant="covariance", variant="covariance")
 
 #: SIR as the strategy benchmark measured it: 10 rounds (800 particles each at 8,000 evaluations).
 TRACKER_SIR = SirConfig(rounds=10)
