@@ -278,6 +278,9 @@ class EngineConfig:
 #: library defaults were tuned on a toy problem): a short covariance-scaled torso stage (the
 #: paper's choice) leaves more particles for the limb pipelines. Measured: torso_layers 6 /
 #: constant noise 42.6 mm, 3 / covariance 36.3 mm mean error (one seed; seeds differ by ~5 mm).
+#: All four limb pipelines: without ``joint`` (whose particles hold 4-12 % of the merged weight)
+#: the walk was not better on 5 seeds (34.0 +- 1.9 vs 33.4 +- 3.7 mm, the right elbow worse on
+#: every seed: 60-63 vs 45-61 mm; observation static, README).
 TRACKER_HIERARCHICAL = HierarchicalConfig(torso_layers=3, torso_variant="covariance", variant="covariance")
 
 #: SIR as the strategy benchmark measured it: 10 rounds (800 particles each at 8,000 evaluations).
