@@ -264,6 +264,7 @@ class Session:
     video_paths: dict = field(default_factory=dict, repr=False)
     cache_dir: Path | None = None
     _captures: dict = field(default_factory=dict, repr=False, compare=False)
+    _memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __repr__(self) -> str:
         return (f"Session(root={str(self.root)!r}, fps={self.fps:g}, up={self.up!r}, first={self.first}, "
@@ -319,11 +320,14 @@ class Session:
         depends on it), so sessions sharing one ``--cache DIR`` keep apart and a session
         re-imported from the same (linked) videos finds its masks again.
         """
-        from pfmocap.io.cache import source_slot
+        slot = self._memo.get("mask_source")
+        if slot is None:  # once per session: mask_path asks for every mask
+            from pfmocap.io.cache import source_slot
 
-        files = self.input_files()
-        return self.cache_path("masks") / source_slot(files["frames"] + files["plates"],
-                                                      {"first": self.first, "count": self.count})
+            files = self.input_files()
+            slot = source_slot(files["frames"] + files["plates"], {"first": self.first, "count": self.count})
+            self._memo["mask_source"] = slot
+        return self.cache_path("masks") / slot
 
     @property
     def person_cache_dir(self) -> Path:
