@@ -4,7 +4,14 @@ pipeline on known joints) and its summary."""
 import numpy as np
 import pytest
 
-from pfmocap.bench.peers import fill_gaps, keypoint_peer, lowpass, summarize
+from pfmocap.bench.peers import (
+    POSE2SIM_ORDER,
+    fill_gaps,
+    keypoint_peer,
+    lowpass,
+    pose2sim_butterworth,
+    summarize,
+)
 from pfmocap.body.landmarks import HUMANEVA_JOINTS
 from pfmocap.errors import ShapeError
 from pfmocap.evaluate import humaneva_error
@@ -43,6 +50,39 @@ def test_lowpass_keeps_slow_motion_removes_fast_jitter_and_respects_gaps():
     np.testing.assert_allclose(out[:, 0, 1], 0.7, atol=1e-12)
     assert np.isnan(out[100:110, 0, 2]).all() and np.isfinite(out[:100, 0, 2]).all()
     np.testing.assert_array_equal(lowpass(x, 10.0, 6.0), x)  # cut-off above Nyquist: unchanged
+
+
+def test_the_peer_filters_as_pose2sim_butter_order_2_forward_and_backward():
+    """Pose2Sim's "order 4" = scipy's butter(2) + filtfilt (its butterworth_filter_1d), not
+    pfmocap's own filter (butter(4) + filtfilt); runs split at NaN, short runs unfiltered."""
+    from scipy.signal import butter, filtfilt
+
+    from pfmocap.export.filtering import FILTER_ORDER
+
+    rng = np.random.default_rng(4)
+    fps, F = 60.0, 200
+    x = np.cumsum(rng.normal(size=(F, 2, 3)), axis=0)
+    x[50:53, 1, 2] = np.nan  # a gap: two runs of 50 and 147 frames
+    x[190:, 0, 0] = np.nan
+    x[185, 0, 0] = np.nan  # a run of 4 frames (185 < k < 190): too short, left as is
+    assert POSE2SIM_ORDER == 4
+    b, a = butter(2, 6.0 / (0.5 * fps), "low", analog=False)
+    pad = 3 * max(len(a), len(b))
+    expected = x.copy()
+    for j in range(2):
+        for d in range(3):
+            v = x[:, j, d]
+            ok = np.isfinite(v)
+            idx = np.flatnonzero(ok)
+            for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
+                if len(run) > pad:
+                    expected[run, j, d] = filtfilt(b, a, v[run])
+    got = pose2sim_butterworth(x, fps, 6.0)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(got[186:190, 0, 0], x[186:190, 0, 0])
+    assert np.isnan(got[50:53, 1, 2]).all()
+    # pfmocap's own filter is another one (design order 4): it damps 6 Hz more
+    assert FILTER_ORDER == 4 and not np.allclose(lowpass(x, fps, 6.0), got, equal_nan=True)
 
 
 class _Projected:

@@ -5,8 +5,9 @@ the same frames and calibration: MediaPipe Pose landmarks in every camera
 (:func:`pfmocap.observe.person.detect_session`), one robust multi-view triangulation per frame
 (:func:`pfmocap.body.landmarks.triangulate_joints`: camera subsets, a reprojection threshold,
 left/right exchanges repaired), the landmarks mapped to the 15 joints, gaps of at most
-``max_gap`` frames interpolated and a zero-phase Butterworth low-pass (Pose2Sim's defaults:
-order 4, 6 Hz) -- no body model, no silhouettes, no temporal prior beyond the filter.
+``max_gap`` frames interpolated and Pose2Sim's zero-phase Butterworth low-pass
+(:func:`pose2sim_butterworth`: its defaults, "order 4" and 6 Hz, which is ``butter(2)`` run
+forward and backward) -- no body model, no silhouettes, no temporal prior beyond the filter.
 
 On synthetic sessions (their subject surface is not the tracker's mesh) the table reports, per
 preset and method (mean +- std over seeds for pfmocap): HumanEva mean, median and
@@ -28,7 +29,7 @@ import click
 import numpy as np
 
 from pfmocap.errors import check_array
-from pfmocap.export.filtering import FILTER_ORDER, lowpass  # noqa: F401  (re-exported: bench peers' filter)
+from pfmocap.export.filtering import lowpass
 
 PRESETS = ("humaneva-walk", "kitchen-reach", "kitchen-busy")
 METHODS = ("pfmocap", "pfmocap+keypoints", "keypoints")
@@ -65,6 +66,32 @@ def fill_gaps(x: np.ndarray, max_gap: int) -> np.ndarray:
     return out.reshape(x.shape)
 
 
+#: Pose2Sim's Butterworth "order" (its Config.toml ``[filtering.butterworth] order``, default 4).
+#: Pose2Sim's ``butterworth_filter_1d`` designs ``scipy.signal.butter(order / 2, cutoff / (fps / 2))``
+#: and runs it with ``filtfilt``: forward and backward make the order 4 again. pfmocap's own
+#: filter (``pfmocap filter``, ``[output] filter_hz``) designs
+#: :data:`pfmocap.export.filtering.FILTER_ORDER` = 4 and runs it the same way (an effective 8th order).
+POSE2SIM_ORDER = 4
+
+
+def pose2sim_butterworth(x: np.ndarray, fps: float, cutoff_hz: float = 6.0) -> np.ndarray:
+    """Pose2Sim's Butterworth filter: ``butter(POSE2SIM_ORDER / 2, cutoff_hz / (fps / 2))`` with
+    ``filtfilt`` over each known run longer than ``3 * max(len(a), len(b))`` frames (shorter runs
+    and NaN left as they are), as Pose2Sim's ``filtering.butterworth_filter_1d`` does. Pose2Sim also
+    treats exact zeros as missing (its TRC files write 0 for a missing marker); here only NaN is.
+
+    Parameters
+    ----------
+    x : (F, J, 3) float joints, NaN = unknown
+    fps, cutoff_hz : frame rate and cut-off (Hz)
+
+    Returns
+    -------
+    (F, J, 3) float, a new array
+    """
+    return lowpass(x, fps, cutoff_hz, order=POSE2SIM_ORDER // 2)
+
+
 def keypoint_peer(session, frames=None, *, cutoff_hz: float = 6.0, max_gap: int = 10,
                   threshold_px: float = 20.0, detect=None, layout=None) -> tuple[np.ndarray, np.ndarray, float]:
     """The 2D-keypoint + triangulation pipeline on ``session``.
@@ -98,7 +125,7 @@ def keypoint_peer(session, frames=None, *, cutoff_hz: float = 6.0, max_gap: int 
         except SessionError:  # fewer than 2 views see the subject: unknown, filled if short
             pass
     seconds = (time.perf_counter() - t0) / max(len(frames), 1)
-    joints = lowpass(fill_gaps(joints, max_gap), session.fps, cutoff_hz)
+    joints = pose2sim_butterworth(fill_gaps(joints, max_gap), session.fps, cutoff_hz)
     return frames, joints, seconds
 
 
