@@ -433,8 +433,9 @@ class AppearanceScore:
         self.calls = 0
         self.evaluations = 0
         self.incremental_calls = 0
-        #: seconds in this score: ``fk`` (FK + posed vertices), ``render`` (spans, e_S, c_A)
-        self.seconds = {"fk": 0.0, "render": 0.0}
+        #: seconds in this score: ``fk`` (FK + posed vertices), ``render`` (spans, e_S, c_A), the
+        #: latter split into ``render_full`` (every part rendered) and ``render_limbs`` (incremental)
+        self.seconds = {"fk": 0.0, "render": 0.0, "render_full": 0.0, "render_limbs": 0.0}
         self._buffer_wv: np.ndarray | None = None
 
     def observation_for(self, moving) -> ObservationFrame:
@@ -468,8 +469,10 @@ class AppearanceScore:
                 self.incremental_calls += 1
                 out[s:s + self.chunk] = appearance_errors_incremental(wv, pr, self.cams, self.frame, grp[0], grp[1],
                                                                       topology=self.body.topology, **kw)
+            dt = time.perf_counter() - t1
             self.seconds["fk"] += t1 - t0
-            self.seconds["render"] += time.perf_counter() - t1
+            self.seconds["render"] += dt
+            self.seconds["render_full" if grp is None else "render_limbs"] += dt
         self.calls += 1
         self.evaluations += poses.shape[0]
         return out
