@@ -91,6 +91,7 @@ def test_prefix_sums_vs_dense(setup):
     rng = np.random.default_rng(10)
     block = rng.random(fg.shape) < 0.8
     obs = ObservationFrame.build(fg, block)
+    assert "sums" not in vars(obs) and "bits" not in vars(obs)  # built on first use only
     np.testing.assert_array_equal(obs.sum_b[:, :, 1:], np.cumsum(block, axis=2))
     np.testing.assert_array_equal(obs.sum_fb[:, :, 1:], np.cumsum(fg & block, axis=2))
     assert np.all(obs.sum_b[:, :, 0] == 0)

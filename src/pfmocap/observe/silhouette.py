@@ -68,17 +68,29 @@ class ObservationFrame:
     ----------
     fg : (C, H, W) bool foreground I_F (padded with False beyond each camera's size).
     block : (C, H, W) bool blocking layer I_B (True = pixel counts).
-    sums : (C, H, W + 1, 2) int32 per-row prefix sums of block ([..., 0]) and of fg & block
-        ([..., 1]), interleaved for the kernel; views ``sum_b``, ``sum_fb`` (C, H, W + 1).
     count_fb : (C,) int64 |F & B| per camera.
     scale : downsampling factor of these masks relative to the cameras' images.
+
+    The per-row prefix sums ``sums`` (convex-hull path) and the bit rows ``bits`` (fold-edge
+    path) are computed on first use and kept: a frame builds only what its engine reads.
     """
 
     fg: np.ndarray
     block: np.ndarray
-    sums: np.ndarray
     count_fb: np.ndarray
     scale: int = 1
+
+    @cached_property
+    def sums(self) -> np.ndarray:
+        """(C, H, W + 1, 2) int32 per-row prefix sums of block ([..., 0]) and of fg & block
+        ([..., 1]), interleaved for the convex-hull kernel (computed once, on first use)."""
+        from pfmocap.observe import _kernels
+
+        C, H, W = self.fg.shape
+        sums = np.empty((C, H, W + 1, 2), np.int32)
+        _kernels.row_prefix_sums(self.fg, self.block, sums)
+        sums.setflags(write=False)
+        return sums
 
     @property
     def sum_b(self) -> np.ndarray:
@@ -100,8 +112,6 @@ class ObservationFrame:
         block : (C, H, W) bool blocking layer (None: every pixel counts).
         scale : 1, 2 or 4: masks are majority-downsampled first.
         """
-        from pfmocap.observe import _kernels
-
         if scale not in SCALES:
             raise ShapeError(f"scale: must be one of {SCALES}, got {scale}")
         f = check_array("fg", fg, (None, None, None), "bui").astype(bool)
@@ -111,15 +121,13 @@ class ObservationFrame:
             b = downsample_mask(b, scale)
         f = np.ascontiguousarray(f)
         b = np.ascontiguousarray(b)
-        C, H, W = f.shape
+        _, H, W = f.shape
         if H * (W + 1) >= 2**31:
             raise ShapeError(f"fg: image {W}x{H} too large for int32 prefix sums")
-        sums = np.empty((C, H, W + 1, 2), np.int32)
-        _kernels.row_prefix_sums(f, b, sums)
-        count_fb = sums[:, :, -1, 1].sum(axis=1, dtype=np.int64)
-        for a in (f, b, sums, count_fb):
+        count_fb = np.array([np.count_nonzero(fb) for fb in f & b], np.int64)  # 3x faster than axis=
+        for a in (f, b, count_fb):
             a.setflags(write=False)
-        return cls(f, b, sums, count_fb, int(scale))
+        return cls(f, b, count_fb, int(scale))
 
     @property
     def n_cameras(self) -> int:
