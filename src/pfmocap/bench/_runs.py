@@ -1,8 +1,10 @@
-"""What the accuracy benchmarks share: synthetic preset sessions made once, runs in workers."""
+"""What the accuracy benchmarks share: synthetic preset sessions made once, runs in workers,
+the results rewritten after every run."""
 
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
@@ -52,3 +54,27 @@ def write_results(out_dir: Path, header: str, results: list[dict], summarize: Ca
     (out_dir / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
     plot(results, out_dir / "error_per_frame.png")
     return header + table
+
+
+def run_and_write(out_dir: Path, worker: Callable, tasks: list, jobs: int, desc: str, header: Callable,
+                  summarize: Callable, plot: Callable, adjust: Callable | None = None) -> str:
+    """Run ``tasks`` in workers (:func:`run_in_workers`) and rewrite the results after each run
+    (:func:`write_results`: a long benchmark leaves a PARTIAL table behind if it is stopped).
+
+    ``header(wall_s, partial)`` gives the markdown above the table (``partial``: None when all
+    ran, else "k of n runs"); ``adjust(result)`` may amend each result before it is kept.
+    Returns the final markdown.
+    """
+    results: list[dict] = []
+    t0 = time.perf_counter()
+
+    def write(final: bool) -> str:
+        partial = None if final else f"{len(results)} of {len(tasks)} runs"
+        return write_results(out_dir, header(time.perf_counter() - t0, partial), results, summarize, plot)
+
+    for r in run_in_workers(worker, tasks, jobs, desc):
+        if adjust is not None:
+            adjust(r)
+        results.append(r)
+        write(final=False)
+    return write(final=True)

@@ -217,7 +217,7 @@ def figures(run_dir: Path, session_dir: Path, compare_dir: Path, out_dir: Path, 
 @click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (one thread each).")
 def command(out_dir, frames, fps, scale, seeds, budget, presets, modes, jobs):
     """Ablation of the observation layers at equal budget; writes results.md, results.json, a PNG."""
-    from pfmocap.bench._runs import preset_sessions, run_in_workers, write_results
+    from pfmocap.bench._runs import preset_sessions, run_and_write
 
     presets = presets or PRESETS
     modes = modes or MODES
@@ -225,20 +225,13 @@ def command(out_dir, frames, fps, scale, seeds, budget, presets, modes, jobs):
     sessions = preset_sessions(out_dir, presets, frames, fps, scale)
     tasks = [(sessions[p], out_dir / "runs" / f"{p}_{m}_s{s}", p, m, s, budget, 1)
              for s in range(seeds) for p in presets for m in modes]
-    results: list[dict] = []
-    t0 = time.perf_counter()
+    def header(wall_s: float, partial: str | None) -> str:
+        return (f"# Observation layers at equal budget\n\nsessions: {', '.join(presets)} ({frames} frames at "
+                f"{fps:g} Hz, image scale 1/{scale:g}); budget {budget} evaluations per frame; "
+                f"{seeds} seeds; wall {wall_s:.0f} s; {jobs} worker(s) x 1 thread"
+                f"{'' if partial is None else f'; PARTIAL: {partial}'}\n\n")
 
-    def write(final: bool) -> str:
-        header = (f"# Observation layers at equal budget\n\nsessions: {', '.join(presets)} ({frames} frames at "
-                  f"{fps:g} Hz, image scale 1/{scale:g}); budget {budget} evaluations per frame; "
-                  f"{seeds} seeds; wall {time.perf_counter() - t0:.0f} s; {jobs} worker(s) x 1 thread"
-                  f"{'' if final else f'; PARTIAL: {len(results)} of {len(tasks)} runs'}\n\n")
-        return write_results(out_dir, header, results, summarize, plot)
-
-    for r in run_in_workers(_worker, tasks, jobs, "bench layers"):
-        results.append(r)
-        write(final=False)
-    click.echo(write(final=True))
+    click.echo(run_and_write(out_dir, _worker, tasks, jobs, "bench layers", header, summarize, plot))
     if "kitchen-busy" in presets and "full" in modes:
         other = "shape" if "shape" in modes else modes[0]
         where = figures(out_dir / "runs" / "kitchen-busy_full_s0", sessions["kitchen-busy"],

@@ -257,7 +257,7 @@ def plot(results: list[dict], path: Path) -> None:
 @click.option("--jobs", type=int, default=2, show_default=True, help="Worker processes (one thread each).")
 def command(out_dir, frames, fps, scale, seeds, budget, keypoint_weight, presets, methods, jobs):
     """pfmocap vs a MediaPipe + triangulation pipeline (Pose2Sim's method) on synthetic sessions."""
-    from pfmocap.bench._runs import preset_sessions, run_in_workers, write_results
+    from pfmocap.bench._runs import preset_sessions, run_and_write
     from pfmocap.io.session import load_session
     from pfmocap.observe.person import PersonConfig, detect_session
 
@@ -274,20 +274,16 @@ def command(out_dir, frames, fps, scale, seeds, budget, keypoint_weight, presets
             detector_s[p] = (time.perf_counter() - t) / s.count
     tasks = [(sessions[p], out_dir / "runs" / f"{p}_{m}_s{s}", p, m, s, budget, keypoint_weight, 1)
              for p in presets for m in methods for s in (range(seeds) if m != "keypoints" else (0,))]
-    results: list[dict] = []
-    t0 = time.perf_counter()
+    def header(wall_s: float, partial: str | None) -> str:
+        return (f"# pfmocap vs 2D keypoints + triangulation\n\nsessions: {', '.join(presets)} ({frames} frames "
+                f"at {fps:g} Hz, image scale 1/{scale:g}); pfmocap budget "
+                f"{budget or 'default'}; {seeds} seed(s); wall {wall_s:.0f} s; {jobs} "
+                f"worker(s) x 1 thread{'' if partial is None else f'; PARTIAL: {partial}'}\n\n")
 
-    def write(final: bool) -> str:
-        header = (f"# pfmocap vs 2D keypoints + triangulation\n\nsessions: {', '.join(presets)} ({frames} frames "
-                  f"at {fps:g} Hz, image scale 1/{scale:g}); pfmocap budget "
-                  f"{budget or 'default'}; {seeds} seed(s); wall {time.perf_counter() - t0:.0f} s; {jobs} "
-                  f"worker(s) x 1 thread{'' if final else f'; PARTIAL: {len(results)} of {len(tasks)} runs'}\n\n")
-        return write_results(out_dir, header, results, summarize, plot)
-
-    for r in run_in_workers(_worker, tasks, jobs, "bench peers"):
+    def add_detector_time(r: dict) -> None:
         if r["method"] == "keypoints":  # the detector ran here (cached for the workers): add its time
             r["seconds_per_frame"] += detector_s.get(r["preset"], 0.0)
-        results.append(r)
-        write(final=False)
-    click.echo(write(final=True))
+
+    click.echo(run_and_write(out_dir, _worker, tasks, jobs, "bench peers", header, summarize, plot,
+                             adjust=add_detector_time))
     click.echo(f"\nwrote {out_dir / 'results.md'}, {out_dir / 'results.json'}, {out_dir / 'error_per_frame.png'}")
