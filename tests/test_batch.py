@@ -287,7 +287,9 @@ def test_a_killed_worker_is_retried_and_resumes(ray_local, batch_case):
 
     def kill_once(p):
         n, pid = p.running.get("s1", 0), p.pids.get("s1")
-        if not killed and 1 <= n < N_FRAMES and pid and _ray_worker(pid):
+        # n >= 2: a frame's diagnostics row is appended before its state.npz is replaced, so with
+        # n rows the state of frame n - 2 at least is saved (n = 1 may have none: a fresh restart)
+        if not killed and 2 <= n < N_FRAMES and pid and _ray_worker(pid):
             os.kill(pid, signal.SIGKILL)
             killed.update(pid=pid, frames=n)
 
@@ -298,7 +300,7 @@ def test_a_killed_worker_is_retried_and_resumes(ray_local, batch_case):
     rep = {r.name: r for r in result.reports}
     assert all(r.status == "done" for r in rep.values()), [r.error for r in rep.values()]
     assert rep["s1"].attempts == 2 and rep["s1"].resumed_from is not None
-    assert rep["s1"].resumed_from >= killed["frames"]
+    assert rep["s1"].resumed_from >= killed["frames"] - 1  # rows after the saved state are re-tracked
     assert rep["s1"].tracked == N_FRAMES - rep["s1"].resumed_from
     for k in range(N_SESSIONS):
         assert_same_outputs(out / f"s{k}", serial / f"s{k}")
