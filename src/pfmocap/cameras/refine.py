@@ -287,12 +287,7 @@ def refine_extrinsics(rig: CameraRig, uv, weights=None, *, cameras=None, fixed=(
                                    f"other cameras within {select_px:g} px (>= 12 needed to refine it)")
     before, off_before = _camera_stats(err0, used)
 
-    cur = rig
-    for _ in range(2):
-        Rt, X = _solve(cur, free, uv, used, X, loss_px, max_nfev, translation, roll)
-        cur = CameraRig(tuple(cam.replace(R=Rt[c][0], t=Rt[c][1]) if c in Rt else cam for c, cam in enumerate(cur)))
-        e = _errors(cur, X, uv, ok)
-        used = ok & (np.linalg.norm(np.nan_to_num(e, nan=np.inf), axis=2) < select_px)
+    cur, X, _, used = _refine_rounds(rig, free, uv, ok, used, X, select_px, loss_px, max_nfev, translation, roll)
 
     # gauge (module step 3): a similarity of the world, applied to the free cameras and the points
     if not translation:
@@ -351,17 +346,26 @@ class CameraChoice:
     steps: tuple[dict, ...]
 
 
-def _mean_residual(rig, free, uv, ok, select_px, loss_px, max_nfev, translation, roll) -> float:
-    """Mean over cameras of the median residual after refining ``free`` (indices; may be empty)."""
-    X = np.asarray(triangulate_robust(rig, uv, valid=ok, threshold_px=float(select_px)).points)
-    e = _errors(rig, X, uv, ok)
-    used = ok & (np.linalg.norm(np.nan_to_num(e, nan=np.inf), axis=2) < select_px)
+def _refine_rounds(rig, free, uv, ok, used, X, select_px, loss_px, max_nfev, translation, roll):
+    """Two rounds of: solve the ``free`` cameras and the points on the ``used`` observations,
+    then re-select the observations within ``select_px`` of the refined rig.
+
+    Returns (rig, points (N, 3), errors (C, N, 2), used (C, N))."""
     cur = rig
     for _ in range(2):
         Rt, X = _solve(cur, free, uv, used, X, loss_px, max_nfev, translation, roll)
         cur = CameraRig(tuple(cam.replace(R=Rt[c][0], t=Rt[c][1]) if c in Rt else cam for c, cam in enumerate(cur)))
         e = _errors(cur, X, uv, ok)
         used = ok & (np.linalg.norm(np.nan_to_num(e, nan=np.inf), axis=2) < select_px)
+    return cur, X, e, used
+
+
+def _mean_residual(rig, free, uv, ok, select_px, loss_px, max_nfev, translation, roll) -> float:
+    """Mean over cameras of the median residual after refining ``free`` (indices; may be empty)."""
+    X = np.asarray(triangulate_robust(rig, uv, valid=ok, threshold_px=float(select_px)).points)
+    e = _errors(rig, X, uv, ok)
+    used = ok & (np.linalg.norm(np.nan_to_num(e, nan=np.inf), axis=2) < select_px)
+    _, X, e, used = _refine_rounds(rig, free, uv, ok, used, X, select_px, loss_px, max_nfev, translation, roll)
     med, _ = _camera_stats(e, used)
     return float(np.nanmean(med))
 
