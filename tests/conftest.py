@@ -13,6 +13,19 @@ TINY_CAMERAS = ("c1", "c2")
 TINY_SIZE = (32, 24)  # width, height
 TINY_COUNT = 3
 
+#: A track config TOML that runs in seconds (SIR, 60 evaluations, ground-truth masks, no
+#: overlays): for tests of the run's outputs, not of its accuracy; append keys of [output].
+FAST_TRACK_TOML = """strategy = "sir"
+budget = 60
+masks = "groundtruth"
+[sir]
+rounds = 2
+[init]
+passes = 1
+[output]
+overlays = false
+"""
+
 
 def calibration_text(names=TINY_CAMERAS, size=TINY_SIZE) -> str:
     """A hand-written anipose/Pose2Sim calibration.toml: cameras on a circle looking at the origin."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import expect, run_cli
+from conftest import FAST_TRACK_TOML, expect, run_cli
 
 from pfmocap.errors import OutputError
 from pfmocap.evaluate import evaluate_files
@@ -101,16 +101,6 @@ def test_filter_track_output_follows_the_config(out):
     assert TrackConfig().output.filter_hz == 6.0  # the default: the filtered files are written
 
 
-TRACK_FAST = """strategy = "sir"
-budget = 60
-masks = "groundtruth"
-[sir]
-rounds = 2
-[init]
-passes = 1
-[output]
-overlays = false
-"""
 
 
 def test_track_writes_the_filtered_joints_and_records_the_cut_off(tmp_path):
@@ -120,7 +110,7 @@ def test_track_writes_the_filtered_joints_and_records_the_cut_off(tmp_path):
     s = tmp_path / "s"
     generate(s, preset("test", frames=3, seed=1))
     cfg = tmp_path / "fast.toml"
-    cfg.write_text(TRACK_FAST)
+    cfg.write_text(FAST_TRACK_TOML)
     o = tmp_path / "o"
     expect(run_cli("track", s, "-o", o, "--config", cfg, "--no-progress"), 0,
            "low-passed at 6 Hz ([output] filter_hz; raw joints kept): joints_filtered.csv, joints_filtered.trc")
@@ -134,11 +124,11 @@ def test_track_writes_the_filtered_joints_and_records_the_cut_off(tmp_path):
     np.testing.assert_allclose(trc.positions, filter_joints(trc_to_joints(read_trc(o / "joints.trc")), fps,
                                                             6.0).positions, atol=1e-3)
     # off: no filtered files, 0 recorded
-    cfg.write_text(TRACK_FAST + "filter_hz = 0\n")
+    cfg.write_text(FAST_TRACK_TOML + "filter_hz = 0\n")
     o2 = tmp_path / "o2"
     out2 = expect(run_cli("track", s, "-o", o2, "--config", cfg, "--no-progress"), 0, "tracked 3 frames")
     assert "low-passed" not in out2 and not (o2 / "joints_filtered.csv").exists()
     assert load_toml(o2 / "run.toml")["config"]["output"]["filter_hz"] == 0.0
     np.testing.assert_array_equal(read_joints_csv(o2 / "joints.csv").positions, raw.positions)  # raw unchanged
-    cfg.write_text(TRACK_FAST + "filter_hz = -1\n")
+    cfg.write_text(FAST_TRACK_TOML + "filter_hz = -1\n")
     expect(run_cli("track", s, "-o", tmp_path / "o3", "--config", cfg, "--no-progress"), 1, "output.filter_hz must be >= 0")

@@ -19,19 +19,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import expect
+from conftest import FAST_TRACK_TOML, expect
 from conftest import run_cli as run
 
-FAST = """strategy = "sir"
-budget = 60
-masks = "groundtruth"
-[sir]
-rounds = 2
-[init]
-passes = 1
-[output]
-overlays = false
-"""
 #: The files of OUT whose bytes a resumed run must reproduce (diagnostics.csv holds timings).
 SAME = ("joints.csv", "pose.csv", "motion.bvh", "joints.trc", "run.toml", "state.npz")
 
@@ -57,7 +47,7 @@ def base(tmp_path_factory) -> dict:
     generate(s1, preset("test", frames=5, seed=1))
     generate(s2, preset("test", frames=5, seed=2))
     cfg = root / "fast.toml"
-    cfg.write_text(FAST)
+    cfg.write_text(FAST_TRACK_TOML)
     part, full = root / "part", root / "full"
     expect(run("track", s1, "-o", part, "--config", cfg, "--frames", "0:2", "--no-progress"), 0)
     expect(run("track", s1, "-o", full, "--config", cfg, "--no-progress"), 0)
