@@ -470,6 +470,26 @@ def _split_parts(wv, parts, part_ranges, xyz):
             xyz[2, v] = wv[v, 2]
 
 
+@njit(cache=True)
+def _edge_scratch(n_chunks, V, T, E, Hm):
+    """Per-chunk scratch of the fold-edge renderer for meshes of V vertices, T triangles, E fold
+    edges and Hm image rows: xyz, uvz (n_chunks, 3, V), triangle signs (n_chunks, T + 1),
+    edge products (n_chunks, max(E, 1)), row extents (n_chunks, 2, Hm)."""
+    return (np.empty((n_chunks, 3, V)), np.empty((n_chunks, 3, V)), np.zeros((n_chunks, T + 1)),
+            np.empty((n_chunks, max(E, 1))), np.empty((n_chunks, 2, Hm)))
+
+
+@njit(cache=True)
+def _static_scratch(n_chunks, C, Hm, NW):
+    """Per-chunk scratch of the incremental kernels: the static parts' bit rows (n_chunks, C, Hm,
+    NW) uint64 with their touched words per row (lo, hi: (n_chunks, C, Hm), empty = NW / -1), row
+    range and counts (n_chunks, C, 2); the moving parts' bit rows (n_chunks, Hm, NW) and words."""
+    return (np.zeros((n_chunks, C, Hm, NW), np.uint64), np.full((n_chunks, C, Hm), NW, np.int64),
+            np.full((n_chunks, C, Hm), -1, np.int64), np.empty((n_chunks, C, 2), np.int64),
+            np.empty((n_chunks, C, 2), np.int64), np.zeros((n_chunks, Hm, NW), np.uint64),
+            np.full((n_chunks, Hm), NW, np.int64), np.full((n_chunks, Hm), -1, np.int64))
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def silhouette_incremental_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
                                   K, dist, R, t, size, near, bits, count_fb, static_parts, moving_parts,
@@ -491,19 +511,8 @@ def silhouette_incremental_kernel(wv, part_ranges, tri, part_tris, edges, et0, e
     NW = bits.shape[2]
     E = edges.shape[0]
     N = work.shape[0]
-    xyz = np.empty((n_chunks, 3, V))
-    uvz = np.empty((n_chunks, 3, V))
-    sign = np.zeros((n_chunks, T + 1))
-    prod = np.empty((n_chunks, max(E, 1)))
-    ext = np.empty((n_chunks, 2, Hm))
-    sbits = np.zeros((n_chunks, C, Hm, NW), np.uint64)
-    swlo = np.full((n_chunks, C, Hm), NW, np.int64)
-    swhi = np.full((n_chunks, C, Hm), -1, np.int64)
-    srange = np.empty((n_chunks, C, 2), np.int64)
-    scount = np.empty((n_chunks, C, 2), np.int64)
-    mbits = np.zeros((n_chunks, Hm, NW), np.uint64)
-    mwlo = np.full((n_chunks, Hm), NW, np.int64)
-    mwhi = np.full((n_chunks, Hm), -1, np.int64)
+    xyz, uvz, sign, prod, ext = _edge_scratch(n_chunks, V, T, E, Hm)
+    sbits, swlo, swhi, srange, scount, mbits, mwlo, mwhi = _static_scratch(n_chunks, C, Hm, NW)
     for k in prange(n_chunks):
         lo = (k * N) // n_chunks
         hi = ((k + 1) * N) // n_chunks
@@ -625,19 +634,8 @@ def silhouette_based_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
     E = edges.shape[0]
     N = work.shape[0]
     F = fill_rep.shape[0]
-    xyz = np.empty((n_chunks, 3, V))
-    uvz = np.empty((n_chunks, 3, V))
-    sign = np.zeros((n_chunks, T + 1))
-    prod = np.empty((n_chunks, max(E, 1)))
-    ext = np.empty((n_chunks, 2, Hm))
-    sbits = np.zeros((n_chunks, C, Hm, NW), np.uint64)
-    swlo = np.full((n_chunks, C, Hm), NW, np.int64)
-    swhi = np.full((n_chunks, C, Hm), -1, np.int64)
-    srange = np.empty((n_chunks, C, 2), np.int64)
-    scount = np.empty((n_chunks, C, 2), np.int64)
-    mbits = np.zeros((n_chunks, Hm, NW), np.uint64)
-    mwlo = np.full((n_chunks, Hm), NW, np.int64)
-    mwhi = np.full((n_chunks, Hm), -1, np.int64)
+    xyz, uvz, sign, prod, ext = _edge_scratch(n_chunks, V, T, E, Hm)
+    sbits, swlo, swhi, srange, scount, mbits, mwlo, mwhi = _static_scratch(n_chunks, C, Hm, NW)
     for k in prange(n_chunks):
         for f in range((k * F) // n_chunks, ((k + 1) * F) // n_chunks):
             s = fill_slot[f]

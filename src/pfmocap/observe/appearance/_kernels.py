@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from pfmocap.observe._kernels import _split_parts, part_row_extents, popcount
+from pfmocap.observe._kernels import _edge_scratch, _split_parts, part_row_extents, popcount
 from pfmocap.render._kernels import _pixel_span, project_into, split_xyz
 
 
@@ -157,11 +157,7 @@ def appearance_edges_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
     Hm = bits.shape[1]
     NW = bits.shape[2]
     E = edges.shape[0]
-    xyz = np.empty((n_chunks, 3, V))
-    uvz = np.empty((n_chunks, 3, V))
-    sign = np.zeros((n_chunks, T + 1))
-    prod = np.empty((n_chunks, max(E, 1)))
-    ext = np.empty((n_chunks, 2, Hm))
+    xyz, uvz, sign, prod, ext = _edge_scratch(n_chunks, V, T, E, Hm)
     rowbits = np.zeros((n_chunks, Hm, NW), np.uint64)
     abits = np.zeros((n_chunks, Hm, NW), np.uint64)
     wlo = np.full((n_chunks, Hm), NW, np.int64)
@@ -277,11 +273,7 @@ def appearance_incremental_kernel(wv, part_ranges, tri, part_tris, edges, et0, e
     NW = bits.shape[2]
     E = edges.shape[0]
     N = work.shape[0]
-    xyz = np.empty((n_chunks, 3, V))
-    uvz = np.empty((n_chunks, 3, V))
-    sign = np.zeros((n_chunks, T + 1))
-    prod = np.empty((n_chunks, max(E, 1)))
-    ext = np.empty((n_chunks, 2, Hm))
+    xyz, uvz, sign, prod, ext = _edge_scratch(n_chunks, V, T, E, Hm)
     srow = np.zeros((n_chunks, C, Hm, NW), np.uint64)
     sab = np.zeros((n_chunks, C, Hm, NW), np.uint64)
     swlo = np.full((n_chunks, C, Hm), NW, np.int64)
