@@ -152,3 +152,29 @@ def test_cli_table_json_and_plot(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     r = runner.invoke(main, ["eval", str(out), str(tmp_path)])
     assert r.exit_code != 0 and "joints.csv" in r.output
+
+
+def test_frame_offset_compares_shifted_frames(tmp_path):
+    """A prediction one frame behind its reference's numbering (the track's frame f + 1 shows
+    the reference's frame f) scores exactly 0 with frame_offset 1, and is scored on the frames
+    both then have; the other direction and no offset are not."""
+    gt = _gt(8)
+    (tmp_path / "gt").mkdir()
+    write_joints_csv(tmp_path / "gt" / "joints.csv", np.arange(8), gt)
+    pred = np.concatenate([gt[:1] + 0.1, gt[:-1]])  # pred frame f + 1 = gt frame f
+    write_joints_csv(tmp_path / "pred.csv", np.arange(8), pred)
+    res = evaluate_files(tmp_path / "pred.csv", tmp_path / "gt" / "joints.csv", frame_offset=1)
+    assert res.mean == pytest.approx(0.0, abs=1e-6) and res.matched == 7
+    np.testing.assert_array_equal(res.frames, np.arange(1, 8))  # the prediction's frames
+    assert "tracked frame f +1" in res.note
+    plain = evaluate_files(tmp_path / "pred.csv", tmp_path / "gt" / "joints.csv")
+    back = evaluate_files(tmp_path / "pred.csv", tmp_path / "gt" / "joints.csv", frame_offset=-1)
+    assert plain.matched == 8 and back.matched == 7
+    assert plain.mean > 100.0 and back.mean > plain.mean  # gt moves ~0.5 m per frame
+    with pytest.raises(ValueError, match="whole number"):
+        evaluate_files(tmp_path / "pred.csv", tmp_path / "gt" / "joints.csv", frame_offset=0.5)
+    r = CliRunner().invoke(main, ["eval", str(tmp_path / "pred.csv"), str(tmp_path / "gt"), "--frame-offset", "1",
+                                  "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["matched_frames"] == 7 and d["mean_mm"] == pytest.approx(0.0, abs=1e-6)

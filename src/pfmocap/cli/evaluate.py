@@ -42,14 +42,17 @@ def check_writable_file(path, option: str, suffixes: tuple[str, ...] = ()) -> No
                    "GT untouched).")
 @click.option("--fps", type=float, default=None,
               help="Frame rate for --filter (default: PRED's joints.trc).")
+@click.option("--frame-offset", type=int, default=0, show_default=True, metavar="K",
+              help="Compare GT's frame f with PRED's frame f + K (a reference whose frame numbers are "
+                   "off from the videos'); only frames both have are scored.")
 def evaluate(pred: str, gt: str, as_json: bool, plot: str | None, lost_mm: float, neck: str,
-             filter_hz: float | None, fps: float | None) -> None:
+             filter_hz: float | None, fps: float | None, frame_offset: int) -> None:
     """HumanEva error of PRED against GT.
 
     PRED and GT are joints.csv files, TRC files (pfmocap's joints.trc or a Pose2Sim
     keypoints .trc, e.g. its triangulation of the same trial), or folders: OUT (OUT/joints.csv)
     or SESSION (SESSION/groundtruth/joints.csv). Frames are matched by frame index (TRC:
-    Frame# - 1). Against Pose2Sim's keypoints, a tracked OUT's neck top is compared with its
+    Frame# - 1; --frame-offset shifts GT). Against Pose2Sim's keypoints, a tracked OUT's neck top is compared with its
     Neck (see --neck).
     """
     from pfmocap.evaluate import evaluate_files, format_table
@@ -57,7 +60,8 @@ def evaluate(pred: str, gt: str, as_json: bool, plot: str | None, lost_mm: float
     if plot:
         check_writable_file(plot, "--plot", suffixes=(".png", ".pdf", ".svg", ".jpg"))
     try:
-        res = evaluate_files(pred, gt, lost_mm=lost_mm, neck=neck, filter_hz=filter_hz, fps=fps)
+        res = evaluate_files(pred, gt, lost_mm=lost_mm, neck=neck, filter_hz=filter_hz, fps=fps,
+                             frame_offset=frame_offset)
     except PfmocapError as exc:
         raise click.ClickException(str(exc)) from exc
     if plot:

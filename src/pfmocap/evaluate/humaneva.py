@@ -207,7 +207,8 @@ NECK_CHOICES = ("top", "thorax")
 
 
 def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float = LOST_MM,
-                   neck: str = "top", filter_hz: float | None = None, fps: float | None = None) -> EvalResult:
+                   neck: str = "top", filter_hz: float | None = None, fps: float | None = None,
+                   frame_offset: int = 0) -> EvalResult:
     """:func:`humaneva_error` of two joints.csv files (or OUT / SESSION folders holding them) or
     TRC files (pfmocap's joints.trc, or Pose2Sim's keypoints: :func:`pfmocap.io.trc.read_trc_joints`).
 
@@ -226,6 +227,10 @@ def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float
     ``filter_hz``: the prediction (neck top included) is low-passed first
     (:func:`pfmocap.export.filtering.filter_joints`, zero-phase Butterworth) at ``fps`` (default:
     the OUT folder's joints.trc rate); the ground truth is not touched.
+
+    ``frame_offset``: the ground truth's frame ``f`` is compared with the prediction's frame ``f +
+    frame_offset`` (a reference whose frame numbering is off from the videos'; 0: as numbered).
+    Only the frames both then have are scored.
     """
     from pfmocap.io.joints import JOINT_NAMES, JointTable, read_joints_csv
     from pfmocap.io.trc import is_pose2sim_trc, read_trc_joints
@@ -257,6 +262,11 @@ def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float
             pred = JointTable(pred.frames, pos)
             names = names[:th] + ("neck_top",) + names[th + 1:]
             note = "Pose2Sim's Neck (upper neck) vs the model's neck top (not its thorax, the neck base)"
+    if int(frame_offset) != frame_offset:
+        raise ValueError(f"frame_offset must be a whole number of frames, got {frame_offset!r}")
+    if frame_offset:
+        gt = JointTable(gt.frames + int(frame_offset), gt.positions)
+        note = "; ".join(x for x in (note, f"reference frame f compared with tracked frame f {int(frame_offset):+d}") if x)
     if filter_hz:
         from pfmocap.export.filtering import filter_joints, output_fps
 
