@@ -86,6 +86,40 @@ def test_downsample_mask_majority():
     np.testing.assert_array_equal(downsample_mask(m, 1), m)
 
 
+def test_downsample_mask_kernel_equals_numpy_reference():
+    """The numba kernel == the numpy reference on every shape: partial blocks, exact ties
+    (half of a block set), leading axes, any dtype, empty images."""
+    from pfmocap.observe.silhouette import downsample_mask_reference
+
+    rng = np.random.default_rng(10)
+    shapes = [(7, 9), (1, 1), (2, 5, 3), (3, 490, 656), (2, 2, 13, 16), (4, 8, 8), (2, 0, 5)]
+    for shape in shapes:
+        for density in (0.1, 0.5, 0.9):
+            m = rng.random(shape) < density
+            for s in (1, 2, 4):
+                d = downsample_mask(m, s)
+                r = downsample_mask_reference(m, s)
+                assert d.dtype == bool and d.shape == r.shape
+                np.testing.assert_array_equal(d, r)
+    # ties: exactly half of every 2 x 2 and 4 x 4 block set -> every coarse pixel set; one less -> none
+    half = np.zeros((1, 8, 8), bool)
+    half[:, ::2, :] = True
+    assert downsample_mask(half, 2).all() and downsample_mask(half, 4).all()
+    less = half.copy()
+    less[:, 0, 0] = less[:, 0, 4] = less[:, 4, 0] = less[:, 4, 4] = False
+    np.testing.assert_array_equal(downsample_mask(less, 4), np.zeros((1, 2, 2), bool))
+    np.testing.assert_array_equal(downsample_mask(less, 4), downsample_mask_reference(less, 4))
+    # uint8 0 / 255 masks and a non-contiguous view: nonzero counts as set
+    u = (rng.random((3, 21, 30)) < 0.5).astype(np.uint8) * 255
+    np.testing.assert_array_equal(downsample_mask(u, 2), downsample_mask_reference(u > 0, 2))
+    v = (rng.random((30, 21)) < 0.5).T
+    np.testing.assert_array_equal(downsample_mask(v, 4), downsample_mask_reference(v, 4))
+    with pytest.raises(ShapeError):
+        downsample_mask(np.zeros(5, bool), 2)
+    with pytest.raises(ShapeError):
+        downsample_mask(np.zeros((4, 4), bool), 0)
+
+
 def test_prefix_sums_vs_dense(setup):
     *_, fg = setup
     rng = np.random.default_rng(10)

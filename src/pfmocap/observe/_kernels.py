@@ -299,6 +299,33 @@ def silhouette_kernel(wv, part_ranges, K, dist, R, t, size, near, sums, count_fb
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
+def downsample_mask_kernel(m, s, out):
+    """Majority downsampling: m (N, H, W) bool -> out (N, ceil(H / s), ceil(W / s)) bool.
+
+    out[n, i, j] = 2 * (set pixels of the block m[n, s i : s i + s, s j : s j + s]) >= s * s,
+    the blocks cut at the image border (missing pixels count as unset). Integer counts:
+    exactly :func:`pfmocap.observe.silhouette.downsample_mask_reference`. Parallel over coarse rows.
+    """
+    N, H, W = m.shape
+    Hc = out.shape[1]
+    Wc = out.shape[2]
+    need = s * s
+    for k in prange(N * Hc):
+        n = k // Hc
+        i = k - n * Hc
+        y0 = s * i
+        y1 = min(y0 + s, H)
+        for j in range(Wc):
+            x0 = s * j
+            x1 = min(x0 + s, W)
+            cnt = 0
+            for y in range(y0, y1):
+                for x in range(x0, x1):
+                    cnt += 1 if m[n, y, x] else 0
+            out[n, i, j] = 2 * cnt >= need
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
 def row_prefix_sums(fg, block, sums):
     """Per-row prefix sums of block and fg & block: (C, H, W) bool -> sums (C, H, W + 1, 2) int32."""
     C, H, W = fg.shape

@@ -42,12 +42,36 @@ class LikelihoodConfig:
 
 
 def downsample_mask(mask, s: int) -> np.ndarray:
-    """Majority downsampling of ``mask (..., H, W)`` by ``s`` -> ``(..., ceil(H/s), ceil(W/s))``.
+    """Majority downsampling of ``mask (..., H, W)`` by ``s`` -> ``(..., ceil(H/s), ceil(W/s))`` bool.
 
     A coarse pixel is set when at least half of its s x s block is set (ties set); the
     last partial blocks are padded with False. The coarse pixel centre (x', y') sits at
-    fine (s x' + (s-1)/2, ...), matching ``CameraArrays.scaled``.
+    fine (s x' + (s-1)/2, ...), matching ``CameraArrays.scaled``. Any dtype (nonzero = set);
+    a numba kernel counting the blocks' pixels (exactly :func:`downsample_mask_reference`).
     """
+    from pfmocap.observe import _kernels
+
+    s = int(s)
+    if s < 1:
+        raise ShapeError(f"downsample_mask: the factor must be >= 1, got {s}")
+    m = np.asarray(mask)
+    if m.ndim < 2:
+        raise ShapeError(f"mask: expected (..., H, W), got shape {m.shape}")
+    m = m if m.dtype == bool else m.astype(bool)
+    if s == 1:
+        return m.copy()
+    H, W = m.shape[-2:]
+    lead = m.shape[:-2]
+    out = np.empty(lead + (-(-H // s), -(-W // s)), dtype=bool)
+    if out.size:
+        m3 = np.ascontiguousarray(m).reshape((-1, H, W))
+        _kernels.downsample_mask_kernel(m3, s, out.reshape((-1,) + out.shape[-2:]))
+    return out
+
+
+def downsample_mask_reference(mask, s: int) -> np.ndarray:
+    """Plain-numpy :func:`downsample_mask` (the kernel's exact reference): pad to whole blocks,
+    sum each block."""
     m = np.asarray(mask, dtype=bool)
     s = int(s)
     if s == 1:
