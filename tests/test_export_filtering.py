@@ -42,7 +42,7 @@ def test_write_filtered_keeps_the_raw_files_and_removes_the_jitter(out):
     o, slow, noisy, A = out
     raw_csv, raw_trc = (o / "joints.csv").read_bytes(), (o / "joints.trc").read_bytes()
     paths = write_filtered(o, 6.0)
-    assert [p.name for p in paths] == ["joints_filtered.csv", "joints_filtered.trc"]
+    assert [p.name for p in paths] == ["joints_filtered.csv", "joints_filtered.trc", "joints_filtered.c3d"]
     assert (o / "joints.csv").read_bytes() == raw_csv and (o / "joints.trc").read_bytes() == raw_trc
     f = read_joints_csv(o / "joints_filtered.csv").positions
     err_raw = np.linalg.norm(noisy - slow, axis=-1).mean()
@@ -94,7 +94,7 @@ def test_filter_track_output_follows_the_config(out):
     assert filter_track_output(o, TrackConfig(output=OutputConfig(filter_hz=0.0))) == []
     assert not (o / "joints_filtered.csv").exists()
     paths = filter_track_output(o, TrackConfig(output=OutputConfig(filter_hz=5.0)))
-    assert [p.name for p in paths] == ["joints_filtered.csv", "joints_filtered.trc"]
+    assert [p.name for p in paths] == ["joints_filtered.csv", "joints_filtered.trc", "joints_filtered.c3d"]
     np.testing.assert_allclose(read_joints_csv(o / "joints_filtered.csv").positions, lowpass(noisy, FPS, 5.0),
                                atol=1e-6)  # joints.csv holds mm-rounded text
     np.testing.assert_allclose(read_joints_csv(o / "joints.csv").positions, noisy, atol=1e-6)  # raw kept
@@ -113,7 +113,7 @@ def test_track_writes_the_filtered_joints_and_records_the_cut_off(tmp_path):
     cfg.write_text(FAST_TRACK_TOML)
     o = tmp_path / "o"
     expect(run_cli("track", s, "-o", o, "--config", cfg, "--no-progress"), 0,
-           "low-passed at 6 Hz ([output] filter_hz; raw joints kept): joints_filtered.csv, joints_filtered.trc")
+           "low-passed at 6 Hz ([output] filter_hz; raw joints kept): joints_filtered.csv, joints_filtered.trc, joints_filtered.c3d")
     assert load_toml(o / "run.toml")["config"]["output"]["filter_hz"] == 6.0
     raw = read_joints_csv(o / "joints.csv")
     filt = read_joints_csv(o / "joints_filtered.csv")

@@ -29,12 +29,17 @@ def test_outputs_follow_the_session_format(session, tmp_path):
     cfg = TrackConfig(**{**SMALL, "output": OutputConfig(overlays=True)})
     res = track(session, tmp_path / "out", cfg, progress=False)
     out = tmp_path / "out"
-    for name in ("joints.csv", "pose.csv", "motion.bvh", "joints.trc", "run.toml", "overlay_000005.png"):
+    for name in ("joints.csv", "pose.csv", "motion.bvh", "joints.trc", "joints.c3d", "run.toml",
+                 "overlay_000005.png"):
         assert (out / name).is_file(), name
+    from pfmocap.io.c3d import read_c3d_joints
     from pfmocap.io.trc import read_trc, trc_to_joints
 
     back = trc_to_joints(read_trc(out / "joints.trc"))
     np.testing.assert_allclose(back.positions, res.joints, atol=1e-6)  # world z-up: exact axis relabel
+    c3d = read_c3d_joints(out / "joints.c3d")  # the world frame in mm (float32: < 1e-4 mm)
+    np.testing.assert_array_equal(c3d.frames, session.frame_indices)
+    np.testing.assert_allclose(c3d.positions, res.joints, atol=1e-6)
     joints = read_joints_csv(out / "joints.csv")
     np.testing.assert_array_equal(joints.frames, session.frame_indices)
     assert np.isfinite(joints.positions).all()

@@ -17,8 +17,8 @@ from pfmocap.export.filtering import DEFAULT_CUTOFF_HZ, FILTER_ORDER
 def filter_(out_dir: str, cutoff_hz: float, order: int) -> None:
     """Low-pass the joints of the tracked output OUT (zero-phase Butterworth, as Pose2Sim).
 
-    Writes OUT/joints_filtered.csv and OUT/joints_filtered.trc next to the raw joints.csv and
-    joints.trc, which stay as tracked. `pfmocap eval OUT GT --filter HZ` scores the same
+    Writes OUT/joints_filtered.csv, .trc and .c3d next to the raw joints.csv, .trc and .c3d,
+    which stay as tracked. `pfmocap eval OUT GT --filter HZ` scores the same
     filter without writing. A cut-off at or above half the frame rate leaves the joints as
     they are; so does a run too short for the filter's padding.
     """

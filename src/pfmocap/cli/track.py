@@ -183,8 +183,8 @@ def track(session_dir, out_dir, strategy, budget, dof, frames, seed, masks, obse
     (occluder regions of occluders.toml are ignored), checks each frame's health
     (diagnostics.csv) and re-initializes a lost frame from its landmarks. Frames are appended
     as they are estimated: an interrupted run keeps them and a rerun with the same OUT resumes.
-    At the end, OUT/joints_filtered.csv and .trc hold the joints low-passed at [output]
-    filter_hz (6 Hz by default, 0: off; as `pfmocap filter`); joints.csv / .trc stay raw.
+    At the end, OUT/joints_filtered.csv, .trc and .c3d hold the joints low-passed at [output]
+    filter_hz (6 Hz by default, 0: off; as `pfmocap filter`); joints.csv / .trc / .c3d stay raw.
     """
     from pfmocap.io.session import load_session
     from pfmocap.tracking.preflight import preflight

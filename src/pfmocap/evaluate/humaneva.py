@@ -210,7 +210,9 @@ def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float
                    neck: str = "top", filter_hz: float | None = None, fps: float | None = None,
                    frame_offset: int = 0) -> EvalResult:
     """:func:`humaneva_error` of two joints.csv files (or OUT / SESSION folders holding them) or
-    TRC files (pfmocap's joints.trc, or Pose2Sim's keypoints: :func:`pfmocap.io.trc.read_trc_joints`).
+    TRC files (pfmocap's joints.trc, or Pose2Sim's keypoints: :func:`pfmocap.io.trc.read_trc_joints`)
+    or C3D files (pfmocap's joints.c3d, or C3D points named like Pose2Sim's keypoints, read in
+    the file's frame: :func:`pfmocap.io.c3d.read_c3d_joints`).
 
     Pose2Sim's keypoints are a 2D detector's (BODY_25B), not the model's joints; where the
     model has the SAME anatomical point it is compared with that point. One such point differs
@@ -232,6 +234,7 @@ def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float
     frame_offset`` (a reference whose frame numbering is off from the videos'; 0: as numbered).
     Only the frames both then have are scored.
     """
+    from pfmocap.io.c3d import read_c3d_joints
     from pfmocap.io.joints import JOINT_NAMES, JointTable, read_joints_csv
     from pfmocap.io.trc import is_pose2sim_trc, read_trc_joints
 
@@ -239,7 +242,8 @@ def evaluate_files(pred_path: str | Path, gt_path: str | Path, *, lost_mm: float
         raise ValueError(f"neck must be one of {NECK_CHOICES}, got {neck!r}")
 
     def read(p: Path):
-        return read_trc_joints(p) if p.suffix.lower() == ".trc" else read_joints_csv(p)
+        readers = {".trc": read_trc_joints, ".c3d": read_c3d_joints}
+        return readers.get(p.suffix.lower(), read_joints_csv)(p)
 
     pp, gp = resolve_joints_path(pred_path), resolve_joints_path(gt_path)
     pred, gt = read(pp), read(gp)

@@ -4,7 +4,8 @@ A tracker that decides every frame on its own leaves frame-to-frame jitter in th
 zero-phase Butterworth low-pass (``scipy.signal.filtfilt``: forward and backward, no lag)
 removes it. Pose2Sim filters its triangulated keypoints the same way (Butterworth, 6 Hz) before
 OpenSim. The raw output is always kept: :func:`write_filtered` writes ``joints_filtered.csv`` and
-``joints_filtered.trc`` NEXT TO ``joints.csv`` / ``joints.trc``.
+``joints_filtered.trc`` / ``joints_filtered.c3d`` NEXT TO ``joints.csv`` / ``joints.trc`` /
+``joints.c3d``.
 """
 
 from __future__ import annotations
@@ -92,10 +93,11 @@ def output_fps(out_dir) -> float:
 
 
 def write_filtered(out_dir, cutoff_hz: float = DEFAULT_CUTOFF_HZ, order: int = FILTER_ORDER) -> list[Path]:
-    """Write ``OUT/joints_filtered.csv`` and ``OUT/joints_filtered.trc`` (the raw files stay).
+    """Write ``OUT/joints_filtered.csv``, ``.trc`` and ``.c3d`` (the raw files stay).
 
-    Returns the two paths. Raises OutputError when OUT has no joints.csv / joints.trc.
+    Returns the paths written. Raises OutputError when OUT has no joints.csv / joints.trc.
     """
+    from pfmocap.io.c3d import joints_to_c3d, write_c3d
     from pfmocap.io.joints import read_joints_csv, write_joints_csv
     from pfmocap.io.trc import joints_to_trc, read_trc, trc_to_joints, write_trc
 
@@ -109,7 +111,8 @@ def write_filtered(out_dir, cutoff_hz: float = DEFAULT_CUTOFF_HZ, order: int = F
     # rows are filtered alike (and read back into the same axes)
     ft = filter_joints(trc_to_joints(read_trc(out / "joints.trc")), fps, cutoff_hz, order)
     write_trc(out / "joints_filtered.trc", joints_to_trc(ft, fps))
-    return [out / "joints_filtered.csv", out / "joints_filtered.trc"]
+    write_c3d(out / "joints_filtered.c3d", joints_to_c3d(filt, fps))
+    return [out / "joints_filtered.csv", out / "joints_filtered.trc", out / "joints_filtered.c3d"]
 
 
 def filter_track_output(out_dir, config) -> list[Path]:

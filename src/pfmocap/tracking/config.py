@@ -213,7 +213,7 @@ class OutputConfig:
 
     ``overlay_every``: write a silhouette overlay of every camera each N frames (0: only the
     last frame). ``overlays``: write overlays at all. ``filter_hz``: at the end of ``pfmocap
-    track`` (and ``pfmocap batch``) also write ``joints_filtered.csv`` / ``joints_filtered.trc``,
+    track`` (and ``pfmocap batch``) also write ``joints_filtered.csv`` / ``.trc`` / ``.c3d``,
     the joints low-passed at this cut-off (``pfmocap.export.filtering``: zero-phase
     Butterworth, as ``pfmocap filter``); the raw files stay as tracked; 0: off. 6 Hz (Pose2Sim's
     default) lowered the error on the Pose2Sim demo's balancing trial (47.9 / 34.2 -> 47.3 /

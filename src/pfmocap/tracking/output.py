@@ -25,6 +25,7 @@ from pfmocap._config import from_dict, load_toml, to_dict, write_toml
 from pfmocap.body.bvh import motion_to_bvh, write_bvh
 from pfmocap.body.shape import BodySize, size_from_coefficients
 from pfmocap.errors import ConfigError, OutputError
+from pfmocap.io.c3d import joints_to_c3d, write_c3d
 from pfmocap.io.joints import JointTable, read_joints_csv, write_joints_csv
 from pfmocap.io.pose_csv import PoseTable, read_pose_csv, write_pose_csv
 from pfmocap.io.trc import joints_to_trc, write_trc
@@ -103,7 +104,7 @@ class OutputFolder:
         o = self.dir
         self.paths = {"joints": o / "joints.csv", "pose": o / "pose.csv", "diag": o / "diagnostics.csv",
                       "state": o / "state.npz", "run": o / "run.toml", "bvh": o / "motion.bvh",
-                      "trc": o / "joints.trc"}
+                      "trc": o / "joints.trc", "c3d": o / "joints.c3d"}
 
     # ----------------------------------------------------------------- start
     def open(self, restart: bool = False) -> SavedState | None:
@@ -271,7 +272,7 @@ class OutputFolder:
         return read_pose_csv(self.paths["pose"]), read_joints_csv(self.paths["joints"])
 
     def finish(self, skeleton, size: BodySize, fps: float, A: np.ndarray) -> tuple[PoseTable, JointTable]:
-        """Write motion.bvh and joints.trc from the rows in OUT; returns those rows."""
+        """Write motion.bvh, joints.trc and joints.c3d from the rows in OUT; returns those rows."""
         table, joints = self.read_rows()
         if len(table.frames):
             # BVH in the world frame only when the world is z-up (the model frame otherwise)
@@ -279,6 +280,8 @@ class OutputFolder:
             # TRC for OpenSim / Pose2Sim users: Y-up, (X, Y, Z)_trc = (y, z, x) of the z-up model frame
             model_joints = JointTable(joints.frames, joints.positions @ A.T)
             write_trc(self.paths["trc"], joints_to_trc(model_joints, fps))
+            # C3D for biomechanics tools (Visual3D, Vicon, Qualisys): the world frame, mm
+            write_c3d(self.paths["c3d"], joints_to_c3d(joints, fps))
         return table, joints
 
 
