@@ -107,6 +107,36 @@ def test_base_cache_across_the_layers_of_a_limb_group(world):
     assert off.base_cache.hits == off.base_cache.misses == 0
 
 
+def test_appearance_base_cache_across_the_layers_of_a_limb_group(world):
+    """As the silhouette score's test: the appearance score with the base cache gives exactly the
+    terms without it (and without any incremental rendering), its later layers hit the slots."""
+    from pfmocap.observe.appearance import AppearanceFrame
+
+    sk, body, cams, obs, base, std = world
+    Q = body.mesh.part_ranges.shape[0]
+    rng = np.random.default_rng(19)
+    pb = rng.integers(0, 2**Q, obs.fg.shape).astype(np.uint64) & rng.integers(0, 2**Q, obs.fg.shape).astype(np.uint64)
+    frame = AppearanceFrame.build(obs.fg, obs.block, pb, Q)
+    parts = dict(sk.partitions)
+    anc = np.clip(base + rng.normal(0, 3 * std, (5, len(base))), sk.lower, sk.upper)
+    on = AppearanceScore(body, cams, frame, engine=EngineConfig(max_group_fraction=1.0))
+    off = AppearanceScore(body, cams, frame, engine=EngineConfig(max_group_fraction=1.0, base_cache=False))
+    full = AppearanceScore(body, cams, frame, engine=EngineConfig(incremental=False))
+    poses = anc[rng.integers(0, 5, 30)]
+    for label in ("l_thigh", "r_thigh", "l_shank", "r_foot", "l_upper_arm", "r_forearm"):
+        dofs = parts[label]
+        poses = poses[rng.permutation(len(poses))]
+        poses[:, dofs] = np.clip(poses[:, dofs] + rng.normal(0, 3 * std[dofs], (len(poses), len(dofs))),
+                                 sk.lower[dofs], sk.upper[dofs])
+        got = on.terms_per_camera(poses, moving=dofs)
+        np.testing.assert_array_equal(got, off.terms_per_camera(poses, moving=dofs))
+        np.testing.assert_array_equal(got, full.terms_per_camera(poses, moving=dofs))
+        if label == "r_foot":  # the legs' layers: the torso and arms of the 5 ancestors, rendered once each
+            assert on.base_cache.misses <= 5 < on.base_cache.hits
+    assert on.incremental_calls == 6 and full.incremental_calls == 0
+    assert off.base_cache.hits == off.base_cache.misses == 0
+
+
 @pytest.mark.parametrize("partition", ["l_forearm", "r_thigh", "root"])
 def test_appearance_score_moving_hint_gives_the_full_terms(world, partition):
     from pfmocap.observe.appearance import AppearanceFrame

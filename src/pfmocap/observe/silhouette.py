@@ -352,16 +352,29 @@ class BaseCache:
     signature drops every slot. The pool grows as needed up to ``max_bytes`` (then the slots
     are dropped and refilled; :meth:`assign` returns None when one call's keys do not fit) and
     is reused (never shrinks).
+
+    ``planes = 1``: the silhouette's bit rows (``pool_bits``) and counts (|A&B|, |A&F&B|);
+    ``planes = 2`` (the appearance score): also the consistent-colour bit rows (``pool_abits``,
+    the same touched words) and a third count, |A_A| (``pfmocap.observe.appearance``).
     """
 
-    def __init__(self, capacity: int = 256, max_bytes: int = 256 * 2**20):
+    def __init__(self, capacity: int = 256, max_bytes: int = 256 * 2**20, planes: int = 1):
+        if planes not in (1, 2):
+            raise ShapeError(f"BaseCache: planes must be 1 or 2, got {planes}")
         self.capacity = int(capacity)
         self.max_bytes = int(max_bytes)
+        self.planes = int(planes)
         self.signature = None
         self.slots: dict[bytes, int] = {}
-        self.pool_bits = self.pool_w = self.pool_range = self.pool_count = None
+        self.pool_bits = self.pool_abits = self.pool_w = self.pool_range = self.pool_count = None
         self.hits = 0
         self.misses = 0
+
+    def slot_bytes(self, shape) -> int:
+        """Bytes of one slot of bit rows of ``shape`` (C, Hm, NW): bit rows, touched words, row
+        range and counts."""
+        C, Hm, NW = (int(v) for v in shape)
+        return 8 * C * Hm * (self.planes * NW + 2) + 8 * C * (3 + self.planes)
 
     def _grow(self, n: int, shape) -> None:
         """At least ``n`` slots of ``shape`` (C, Hm, NW), keeping the slots' contents."""
@@ -369,26 +382,27 @@ class BaseCache:
         if old is not None and old.shape[0] >= n:
             return
         keep = 0 if old is None else old.shape[0]
-        C, Hm, NW = shape
-        m = max(n, min(max(2 * keep, self.capacity), self.max_bytes // (8 * C * Hm * (NW + 2) + 32 * C)))
+        m = max(n, min(max(2 * keep, self.capacity), self.max_bytes // self.slot_bytes(shape)))
         bits = np.zeros((m, *shape), np.uint64)
+        abits = np.zeros((m, *shape), np.uint64) if self.planes == 2 else None
         w = np.zeros((m, *shape[:2], 2), np.int64)
         rng = np.zeros((m, shape[0], 2), np.int64)
-        cnt = np.zeros((m, shape[0], 2), np.int64)
+        cnt = np.zeros((m, shape[0], self.planes + 1), np.int64)
         if keep:
             bits[:keep] = old
+            if abits is not None:
+                abits[:keep] = self.pool_abits
             w[:keep] = self.pool_w
             rng[:keep] = self.pool_range
             cnt[:keep] = self.pool_count
-        self.pool_bits, self.pool_w, self.pool_range, self.pool_count = bits, w, rng, cnt
+        self.pool_bits, self.pool_abits, self.pool_w, self.pool_range, self.pool_count = bits, abits, w, rng, cnt
 
     def assign(self, signature, keys, shape) -> tuple[np.ndarray, np.ndarray] | None:
         """(slot (G,) int64, fresh (G,) bool) of the G base ``keys`` (bytes; a repeated key gets
         one slot, fresh at its first occurrence only); ``shape`` = (C, Hm, NW) of the bit rows.
         None (nothing assigned) when the call's distinct keys exceed ``max_bytes`` of slots."""
         shape = tuple(int(v) for v in shape)
-        C, Hm, NW = shape
-        max_slots = self.max_bytes // (8 * C * Hm * (NW + 2) + 32 * C)
+        max_slots = self.max_bytes // self.slot_bytes(shape)
         if self.pool_bits is not None and self.pool_bits.shape[1:] != shape:
             self.pool_bits = None
             self.signature = None
@@ -443,8 +457,40 @@ def silhouette_errors_based(world_vertices, part_ranges, cams, obs: ObservationF
     out = np.zeros((P, cs.n), np.int64)
     if P == 0:
         return out
+    bits = obs.bits
+    plan = based_plan(wv, pr, st, groups, base_parts, base_keys, cache, 1, signature, bits.shape[:3], check)
+    if plan is None:  # more distinct bases than the cache holds
+        return silhouette_errors_incremental(wv, pr, cams, obs, mv, groups, near, topology=topo)
+    base, work_slot, fill_rep, fill_slot = plan
+    _kernels.silhouette_based_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size,
+                                     float(near), bits, obs.count_fb, base, np.setdiff1d(st, base), mv, order,
+                                     work, work_slot[work[:, 2]], fill_rep, fill_slot, cache.pool_bits,
+                                     cache.pool_w, cache.pool_range, cache.pool_count,
+                                     min(_n_chunks(P), max(1, len(work))), out)
+    return out
+
+
+def based_plan(wv, pr, static_parts, groups, base_parts, base_keys, cache: BaseCache, planes: int, signature,
+               shape, check: bool = False):
+    """Checked base-cache inputs of a based kernel (silhouette or appearance), slots assigned.
+
+    Parameters
+    ----------
+    wv : (P, V, 3) float64, P > 0; pr : (Q, 2); static_parts : (S,) int64 (:func:`incremental_plan`).
+    groups : (P,) int labels 0..G-1; base_parts : (A,) int, among the static parts; base_keys : G bytes.
+    cache : BaseCache with ``planes`` planes; signature : hashable; shape : (C, Hm, NW) of the bit rows.
+    check : verify that groups of one key share their base parts' vertices in this call.
+
+    Returns
+    -------
+    ``(base (A,) int64 sorted, slot_of_pose (P,) int64, fill_rep (F,) int64, fill_slot (F,) int64)``:
+    every pose's slot (the slot of its group), the poses whose base parts fill the fresh slots and
+    those slots; None (nothing assigned) when the call's distinct keys do not fit the cache.
+    """
+    if cache.planes != planes:
+        raise ShapeError(f"cache: a BaseCache with planes={planes} is needed, got planes={cache.planes}")
     base = np.unique(check_array("base_parts", base_parts, (None,), "iu").astype(np.int64))
-    if np.setdiff1d(base, st).size:
+    if np.setdiff1d(base, static_parts).size:
         raise ShapeError("base_parts: must be static parts (not in moving_parts, within [0, Q))")
     g = np.asarray(groups, np.int64)
     G = int(g.max()) + 1
@@ -459,19 +505,12 @@ def silhouette_errors_based(world_vertices, part_ranges, cams, obs: ObservationF
         same = np.array([seen.setdefault(k, i) for i, k in enumerate(base_keys)])
         if not np.array_equal(wv[first][:, rows], wv[first[same]][:, rows], equal_nan=True):
             raise ShapeError("base_keys: groups with one key differ in a base part's vertices")
-    bits = obs.bits
-    assigned = cache.assign(signature, list(base_keys), bits.shape[:3])
-    if assigned is None:  # more distinct bases than the cache holds
-        return silhouette_errors_incremental(wv, pr, cams, obs, mv, g, near, topology=topo)
+    assigned = cache.assign(signature, list(base_keys), shape)
+    if assigned is None:
+        return None
     gslot, fresh = assigned
-    reps = first  # each label's first pose
     fill = np.flatnonzero(fresh)
-    _kernels.silhouette_based_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size,
-                                     float(near), bits, obs.count_fb, base, np.setdiff1d(st, base), mv, order,
-                                     work, gslot[g[work[:, 2]]], reps[fill], gslot[fill], cache.pool_bits,
-                                     cache.pool_w, cache.pool_range, cache.pool_count,
-                                     min(_n_chunks(P), max(1, len(work))), out)
-    return out
+    return base, gslot[g], first[fill], gslot[fill]  # first: each label's first pose
 
 
 def dense_errors(masks, obs: ObservationFrame) -> np.ndarray:

@@ -245,7 +245,7 @@ class EngineConfig:
     those layers, when the moving DOFs lie in one limb group, the parts outside it (torso, other
     limb groups: the hierarchical sampler keeps them through the group's pipelines) are rendered
     once per distinct value of their DOFs per frame and their bit rows kept (exact; with
-    ``incremental`` only).
+    ``incremental`` only; both the silhouette and the appearance score).
     ``torso_scale``: layers that move only torso DOFs (the hierarchical torso stage, ``ps``'s
     torso partitions) are scored on masks downsampled by 1, 2 or 4 (coarse-to-fine; limbs and
     all-DOF layers stay at ``likelihood.scale``).

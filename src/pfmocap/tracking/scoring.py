@@ -123,6 +123,23 @@ def incremental_groups(body: BodyModel, engine, poses: np.ndarray, moving) -> tu
     return np.flatnonzero(mparts), labels.astype(np.int64)
 
 
+def _memo_base(score, moving) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`base_parts` of ``score.body`` for this ``moving`` hint, memoized in ``score._bases``;
+    None with ``score.engine.base_cache`` off or no hint."""
+    if not score.engine.base_cache or moving is None:
+        return None
+    k = tuple(np.asarray(moving, np.int64).tolist())
+    if k not in score._bases:
+        score._bases[k] = base_parts(score.body, k)
+    return score._bases[k]
+
+
+def _base_keys(poses: np.ndarray, labels: np.ndarray, key_dofs: np.ndarray) -> list:
+    """The base key (bytes of the key DOFs' values) of every group label 0..G-1 (from its first pose)."""
+    first = np.unique(labels, return_index=True)[1]
+    return [r.tobytes() for r in np.ascontiguousarray(poses[first][:, key_dofs])]
+
+
 def base_parts(body: BodyModel, moving) -> tuple[np.ndarray, np.ndarray] | None:
     """(base parts (A,), base key DOFs (k,)) of a batch moving the DOFs ``moving``, or None.
 
@@ -237,12 +254,7 @@ class SilhouetteScore:
 
     def _base(self, moving) -> tuple[np.ndarray, np.ndarray] | None:
         """:func:`base_parts` of this ``moving`` hint (memoized), None with ``engine.base_cache`` off."""
-        if not self.engine.base_cache or moving is None:
-            return None
-        k = tuple(np.asarray(moving, np.int64).tolist())
-        if k not in self._bases:
-            self._bases[k] = base_parts(self.body, k)
-        return self._bases[k]
+        return _memo_base(self, moving)
 
     def _groups(self, poses: np.ndarray, moving) -> tuple[np.ndarray, np.ndarray] | None:
         """(moving parts, group labels) for the incremental path, or None (render everything)."""
@@ -273,8 +285,7 @@ class SilhouetteScore:
                                                               topology=body.topology, **kw)
                 elif (bp := self._base(moving)) is not None:
                     self.incremental_calls += 1
-                    first = np.unique(grp[1], return_index=True)[1]
-                    keys = [r.tobytes() for r in np.ascontiguousarray(p[first][:, bp[1]])]
+                    keys = _base_keys(p, grp[1], bp[1])
                     # obs and body live as long as this score (and its cache): their ids are unique
                     sig = (tuple(bp[0].tolist()), tuple(bp[1].tolist()), id(obs), id(body))
                     out[s:s + self.chunk] = silhouette_errors_based(
@@ -406,14 +417,18 @@ class AppearanceScore:
     Accepts the sampler's ``moving`` hint as :class:`SilhouetteScore` does: when the moving DOFs
     leave some parts in place, the static parts are rendered once per group of poses
     (:func:`pfmocap.observe.appearance.appearance_errors_incremental`, exactly the full render's
-    terms). Always on the frame's own scale (no coarse torso layers) and on the CPU.
+    terms); with ``engine.base_cache``, the parts outside the moving DOFs' limb group
+    (:func:`base_parts`) are rendered once per distinct value of their DOFs in this score's
+    lifetime and kept (:func:`pfmocap.observe.appearance.appearance_errors_based`, exactly the
+    same terms). Always on the frame's own scale (no coarse torso layers) and on the CPU.
 
     Parameters
     ----------
     body : BodyModel; cams : CameraArrays (full resolution, model frame);
     frame : pfmocap.observe.appearance.AppearanceFrame of this frame;
     alpha, beta : the weights of the shape and the appearance term.
-    engine : EngineConfig (``incremental``, ``max_group_fraction``; default ``EngineConfig()``).
+    engine : EngineConfig (``incremental``, ``max_group_fraction``, ``base_cache``; default
+        ``EngineConfig()``).
     """
 
     accepts_moving = True
@@ -437,6 +452,8 @@ class AppearanceScore:
         #: latter split into ``render_full`` (every part rendered) and ``render_limbs`` (incremental)
         self.seconds = {"fk": 0.0, "render": 0.0, "render_full": 0.0, "render_limbs": 0.0}
         self._buffer_wv: np.ndarray | None = None
+        self.base_cache = BaseCache(planes=2)
+        self._bases: dict[tuple, tuple | None] = {}
 
     def observation_for(self, moving) -> ObservationFrame:
         """The silhouette observation every batch is scored on (this score has no coarse layers)."""
@@ -450,7 +467,11 @@ class AppearanceScore:
 
     def terms_per_camera(self, poses: np.ndarray, moving=None) -> np.ndarray:
         """(P, D) poses -> (P, C, 2) int64 [e_S, c_A] per camera (``moving``: see the class docstring)."""
-        from pfmocap.observe.appearance import appearance_errors, appearance_errors_incremental
+        from pfmocap.observe.appearance import (
+            appearance_errors,
+            appearance_errors_based,
+            appearance_errors_incremental,
+        )
 
         poses = check_array("poses", poses, (None, self.body.skeleton.n_dofs), "f")
         out = np.empty((poses.shape[0], self.cams.n, 2), np.int64)
@@ -465,6 +486,13 @@ class AppearanceScore:
             if grp is None:
                 out[s:s + self.chunk] = appearance_errors(wv, pr, self.cams, self.frame, topology=self.body.topology,
                                                           **kw)
+            elif (bp := _memo_base(self, moving)) is not None:
+                self.incremental_calls += 1
+                # the frame and body live as long as this score (and its cache): their ids are unique
+                sig = (tuple(bp[0].tolist()), tuple(bp[1].tolist()), id(self.frame), id(self.body))
+                out[s:s + self.chunk] = appearance_errors_based(
+                    wv, pr, self.cams, self.frame, bp[0], grp[0], grp[1], _base_keys(p, grp[1], bp[1]),
+                    self.base_cache, sig, topology=self.body.topology, **kw)
             else:
                 self.incremental_calls += 1
                 out[s:s + self.chunk] = appearance_errors_incremental(wv, pr, self.cams, self.frame, grp[0], grp[1],

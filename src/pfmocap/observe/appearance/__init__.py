@@ -7,7 +7,8 @@
 - ``likelihood``: :class:`AppearanceFrame` (I_H, the blocking equations, per-part match rows)
   and :func:`appearance_errors` (e_S and c_A per pose in one span pass), exact against
   :func:`appearance_errors_reference`; :func:`appearance_errors_incremental` (static parts once per
-  group of poses, exactly the same).
+  group of poses, exactly the same), :func:`appearance_errors_based` (the base parts kept across
+  calls in a ``BaseCache(planes=2)``, exactly the same).
 """
 
 from pfmocap.observe.appearance.colour import (
@@ -22,6 +23,7 @@ from pfmocap.observe.appearance.colour import (
 from pfmocap.observe.appearance.likelihood import (
     AppearanceFrame,
     appearance_errors,
+    appearance_errors_based,
     appearance_errors_incremental,
     appearance_errors_reference,
     components_touching,
@@ -44,6 +46,7 @@ __all__ = [
     "ClusterConfig",
     "ColourConfig",
     "appearance_errors",
+    "appearance_errors_based",
     "appearance_errors_incremental",
     "appearance_errors_reference",
     "cluster_from_samples",

@@ -12,6 +12,9 @@
   parts within each group: the static parts' silhouette and consistent bits are rendered once
   per group and camera, per pose only the moving parts, and only the bits they add are counted
   (as ``pfmocap.observe._kernels.silhouette_incremental_kernel`` does for e_S).
+- ``appearance_based_kernel``: the same with the base parts' silhouette and consistent bits
+  kept in a caller's pool of slots across calls, rendered once per distinct base (as
+  ``pfmocap.observe._kernels.silhouette_based_kernel`` does for e_S).
 """
 
 from __future__ import annotations
@@ -305,6 +308,164 @@ def appearance_incremental_kernel(wv, part_ranges, tri, part_tris, edges, et0, e
                 scount[k, c, 0] = pb
                 scount[k, c, 1] = pfb
                 scount[k, c, 2] = pa
+            for i in range(a, b):
+                p = order[i]
+                _split_parts(wv[p], moving_parts, part_ranges, xyz[k])
+                for c in range(C):
+                    r0, r1 = _render_parts_match(xyz[k], moving_parts, part_ranges, tri, part_tris, edges, et0,
+                                                 et1, eflip, edir, part_edges, K[c], dist[c], R[c], t[c],
+                                                 size[c, 0], size[c, 1], near, mbits[c], uvz[k], sign[k], prod[k],
+                                                 ext[k], mrow[k], mab[k], mwlo[k], mwhi[k])
+                    pb, pfb, pa = _count_added(r0, r1, bits[c], mrow[k], mab[k], mwlo[k], mwhi[k], srow[k, c],
+                                               sab[k, c])
+                    out[p, c, 0] = (scount[k, c, 0] + pb) + count_fb[c] - 2 * (scount[k, c, 1] + pfb)
+                    out[p, c, 1] = scount[k, c, 2] + pa
+            for c in range(C):
+                _clear_both(srange[k, c, 0], srange[k, c, 1], srow[k, c], sab[k, c], swlo[k, c], swhi[k, c])
+
+
+# ---------------------------------------------------------------- base parts cached across calls
+
+
+@njit(cache=True, error_model="numpy")
+def _store_slot_match(r0, r1, rowbits, abits, wlo, whi, slot_bits, slot_abits, slot_w):
+    """Move rows r0..r1 of rowbits and abits (H, NW) (touched words wlo..whi) into slot_bits and
+    slot_abits (H, NW) and their word ranges into slot_w (H, 2); clears the scratch rows."""
+    NW = rowbits.shape[1]
+    for r in range(r0, r1 + 1):
+        a = wlo[r]
+        b = whi[r]
+        slot_w[r, 0] = a
+        slot_w[r, 1] = b
+        for w in range(a, b + 1):
+            slot_bits[r, w] = rowbits[r, w]
+            slot_abits[r, w] = abits[r, w]
+            rowbits[r, w] = 0
+            abits[r, w] = 0
+        wlo[r] = NW
+        whi[r] = -1
+
+
+@njit(cache=True, error_model="numpy")
+def _load_slot_match(r0, r1, slot_bits, slot_abits, slot_w, rowbits, abits, wlo, whi):
+    """Copy rows r0..r1 of a slot (see :func:`_store_slot_match`) into the cleared rowbits, abits."""
+    for r in range(r0, r1 + 1):
+        a = slot_w[r, 0]
+        b = slot_w[r, 1]
+        wlo[r] = a
+        whi[r] = b
+        for w in range(a, b + 1):
+            rowbits[r, w] = slot_bits[r, w]
+            abits[r, w] = slot_abits[r, w]
+
+
+@njit(cache=True, error_model="numpy")
+def _merge_added_match(rmin, rmax, bits, rowbits, abits, wlo, whi, srow, sab, slo, shi):
+    """(|M&~S&B|, |M&~S&F&B|, |A_M&~A_S|) as :func:`_count_added`, then ORs the rows (rowbits,
+    abits) into (srow, sab) (H, NW), widening slo..shi; clears rowbits and abits rmin..rmax."""
+    pb = 0
+    pfb = 0
+    pa = 0
+    NW = rowbits.shape[1]
+    for r in range(rmin, rmax + 1):
+        a = wlo[r]
+        b = whi[r]
+        for w in range(a, b + 1):
+            m = rowbits[r, w]
+            add = m & ~srow[r, w]
+            pb += popcount(add & bits[r, w, 0])
+            pfb += popcount(add & bits[r, w, 1])
+            am = abits[r, w]
+            pa += popcount(am & ~sab[r, w])
+            srow[r, w] |= m
+            sab[r, w] |= am
+            rowbits[r, w] = 0
+            abits[r, w] = 0
+        slo[r] = min(slo[r], a)
+        shi[r] = max(shi[r], b)
+        wlo[r] = NW
+        whi[r] = -1
+    return pb, pfb, pa
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def appearance_based_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, eflip, edir, part_edges,
+                            K, dist, R, t, size, near, bits, count_fb, mbits, base_parts, static_parts,
+                            moving_parts, order, work, work_slot, fill_rep, fill_slot, pool_bits, pool_abits,
+                            pool_w, pool_range, pool_count, n_chunks, out):
+    """out (P, C, 2) int64 [e_S, c_A] as :func:`appearance_incremental_kernel`, the base parts taken
+    from a pool of slots rendered once per distinct base.
+
+    base_parts (A,), static_parts (S,), moving_parts (M,) int64 part indices (together every
+    part once); order, work, work_slot (N,), fill_rep (F,), fill_slot (F,) as
+    ``pfmocap.observe._kernels.silhouette_based_kernel``. Pool (kept by the caller,
+    ``BaseCache(planes=2)``): pool_bits, pool_abits (S_, C, Hm, NW) uint64 the base parts'
+    silhouette and consistent-colour bit rows, pool_w (S_, C, Hm, 2) int64 their touched words
+    per row (the same for both), pool_range (S_, C, 2) int64 rows, pool_count (S_, C, 3) int64
+    (|A&B|, |A&F&B|, |A_A|). Per work item the slot's rows are copied, the group's own static
+    parts ORed on top (counting what they add), then the moving parts per pose as in
+    :func:`appearance_incremental_kernel`: the unions and counts of the full render.
+    """
+    V = wv.shape[1]
+    C = K.shape[0]
+    T = tri.shape[0]
+    Hm = bits.shape[1]
+    NW = bits.shape[2]
+    E = edges.shape[0]
+    N = work.shape[0]
+    F = fill_rep.shape[0]
+    xyz, uvz, sign, prod, ext = _edge_scratch(n_chunks, V, T, E, Hm)
+    srow = np.zeros((n_chunks, C, Hm, NW), np.uint64)
+    sab = np.zeros((n_chunks, C, Hm, NW), np.uint64)
+    swlo = np.full((n_chunks, C, Hm), NW, np.int64)
+    swhi = np.full((n_chunks, C, Hm), -1, np.int64)
+    srange = np.empty((n_chunks, C, 2), np.int64)
+    scount = np.empty((n_chunks, C, 3), np.int64)
+    mrow = np.zeros((n_chunks, Hm, NW), np.uint64)
+    mab = np.zeros((n_chunks, Hm, NW), np.uint64)
+    mwlo = np.full((n_chunks, Hm), NW, np.int64)
+    mwhi = np.full((n_chunks, Hm), -1, np.int64)
+    for k in prange(n_chunks):
+        for f in range((k * F) // n_chunks, ((k + 1) * F) // n_chunks):
+            s = fill_slot[f]
+            _split_parts(wv[fill_rep[f]], base_parts, part_ranges, xyz[k])
+            for c in range(C):
+                r0, r1 = _render_parts_match(xyz[k], base_parts, part_ranges, tri, part_tris, edges, et0, et1,
+                                             eflip, edir, part_edges, K[c], dist[c], R[c], t[c], size[c, 0],
+                                             size[c, 1], near, mbits[c], uvz[k], sign[k], prod[k], ext[k],
+                                             mrow[k], mab[k], mwlo[k], mwhi[k])
+                pb, pfb, pa = _count_keep(r0, r1, bits[c], mrow[k], mab[k], mwlo[k], mwhi[k])
+                pool_range[s, c, 0] = r0
+                pool_range[s, c, 1] = r1
+                pool_count[s, c, 0] = pb
+                pool_count[s, c, 1] = pfb
+                pool_count[s, c, 2] = pa
+                _store_slot_match(r0, r1, mrow[k], mab[k], mwlo[k], mwhi[k], pool_bits[s, c], pool_abits[s, c],
+                                  pool_w[s, c])
+    for k in prange(n_chunks):
+        for j in range((k * N) // n_chunks, ((k + 1) * N) // n_chunks):
+            a = work[j, 0]
+            b = work[j, 1]
+            if b <= a:
+                continue
+            s = work_slot[j]
+            _split_parts(wv[work[j, 2]], static_parts, part_ranges, xyz[k])
+            for c in range(C):
+                a0 = pool_range[s, c, 0]
+                a1 = pool_range[s, c, 1]
+                _load_slot_match(a0, a1, pool_bits[s, c], pool_abits[s, c], pool_w[s, c], srow[k, c], sab[k, c],
+                                 swlo[k, c], swhi[k, c])
+                r0, r1 = _render_parts_match(xyz[k], static_parts, part_ranges, tri, part_tris, edges, et0, et1,
+                                             eflip, edir, part_edges, K[c], dist[c], R[c], t[c], size[c, 0],
+                                             size[c, 1], near, mbits[c], uvz[k], sign[k], prod[k], ext[k],
+                                             mrow[k], mab[k], mwlo[k], mwhi[k])
+                pb, pfb, pa = _merge_added_match(r0, r1, bits[c], mrow[k], mab[k], mwlo[k], mwhi[k], srow[k, c],
+                                                 sab[k, c], swlo[k, c], swhi[k, c])
+                srange[k, c, 0] = min(a0, r0)
+                srange[k, c, 1] = max(a1, r1)
+                scount[k, c, 0] = pool_count[s, c, 0] + pb
+                scount[k, c, 1] = pool_count[s, c, 1] + pfb
+                scount[k, c, 2] = pool_count[s, c, 2] + pa
             for i in range(a, b):
                 p = order[i]
                 _split_parts(wv[p], moving_parts, part_ranges, xyz[k])

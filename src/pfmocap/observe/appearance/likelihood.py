@@ -14,7 +14,8 @@ correlation c_A = COUNT(OR_q(AND(I_Pq, M_q)) AND F AND B): the counted pixels un
 projected model whose colour is consistent with the part that covers them (a part's
 appearance is the union of its triangles' clusters: the span engine renders parts, not
 triangles). Both come from one pass over the same fold-edge row spans; in a layer that moves only some
-parts, :func:`appearance_errors_incremental` renders the other parts once per group of poses.
+parts, :func:`appearance_errors_incremental` renders the other parts once per group of poses, and
+:func:`appearance_errors_based` keeps the base parts (outside the sampled limb group) across calls.
 """
 
 from __future__ import annotations
@@ -27,9 +28,11 @@ import numpy as np
 from pfmocap.errors import ShapeError, check_array
 from pfmocap.observe.appearance.colour import to_hls, voxel_index
 from pfmocap.observe.silhouette import (
+    BaseCache,
     ObservationFrame,
     _check_obs,
     _n_chunks,
+    based_plan,
     downsample_mask,
     incremental_plan,
 )
@@ -298,6 +301,54 @@ def appearance_errors_incremental(world_vertices, part_ranges, cams, frame: Appe
     _kernels.appearance_incremental_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size,
                                            float(near), obs.bits, obs.count_fb, frame.mbits, st, mv, order, work,
                                            min(_n_chunks(P), max(1, len(work))), out)
+    return out
+
+
+def appearance_errors_based(world_vertices, part_ranges, cams, frame: AppearanceFrame, base_parts, moving_parts,
+                            groups, base_keys, cache: BaseCache, signature, near: float = DEFAULT_NEAR, *,
+                            topology: PartTopology | None = None, triangles=None, check: bool = False) -> np.ndarray:
+    """:func:`appearance_errors_incremental` with the base parts' silhouette and consistent-colour
+    bit rows kept in ``cache`` across calls: exactly the same [e_S, c_A].
+
+    As :func:`pfmocap.observe.silhouette.silhouette_errors_based` does for e_S: the base parts are
+    rendered once per distinct base key (under one ``signature``), the group's other static
+    parts once per work item, the moving parts per pose.
+
+    Parameters
+    ----------
+    world_vertices, part_ranges, cams, frame, moving_parts, groups, topology, triangles, check :
+        as :func:`appearance_errors_incremental` (``groups`` labels 0..G-1).
+    base_parts : (A,) int parts, none of them moving, rendered once per distinct base key.
+    base_keys : G bytes, the base key of every group label: the CALLER guarantees that equal
+        keys (under one ``signature``) mean equal vertices of the base parts.
+    cache : ``BaseCache(planes=2)`` of the caller (e.g. one per frame's score).
+    signature : hashable, equal only for calls whose keys mean the same base vertices and frame.
+
+    Returns
+    -------
+    (P, C, 2) int64 [e_S, c_A] per camera.
+    """
+    from pfmocap.observe.appearance import _kernels
+
+    obs = frame.obs
+    cs = _check_obs(as_camera_arrays(cams), obs)
+    wv, pr, topo, st, mv, order, work = incremental_plan(world_vertices, part_ranges, moving_parts, groups,
+                                                         topology, triangles, check, "appearance_errors_based")
+    if pr.shape[0] != frame.n_parts:
+        raise ShapeError(f"part_ranges: {pr.shape[0]} parts, the appearance frame has {frame.n_parts}")
+    P = wv.shape[0]
+    out = np.zeros((P, cs.n, 2), np.int64)
+    if P == 0:
+        return out
+    plan = based_plan(wv, pr, st, groups, base_parts, base_keys, cache, 2, signature, obs.bits.shape[:3], check)
+    if plan is None:  # more distinct bases than the cache holds
+        return appearance_errors_incremental(wv, pr, cams, frame, mv, groups, near, topology=topo)
+    base, work_slot, fill_rep, fill_slot = plan
+    _kernels.appearance_based_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
+                                     obs.bits, obs.count_fb, frame.mbits, base, np.setdiff1d(st, base), mv, order,
+                                     work, work_slot[work[:, 2]], fill_rep, fill_slot, cache.pool_bits,
+                                     cache.pool_abits, cache.pool_w, cache.pool_range, cache.pool_count,
+                                     min(_n_chunks(P), max(1, len(work))), out)
     return out
 
 
