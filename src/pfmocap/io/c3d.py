@@ -21,7 +21,7 @@ import numpy as np
 
 from pfmocap.errors import SessionError
 from pfmocap.io.joints import JOINT_NAMES, JointTable
-from pfmocap.io.trc import POSE2SIM_JOINT_MAP, TrcData, trc_to_joints
+from pfmocap.io.trc import TrcData, joint_marker_map, trc_to_joints
 
 log = logging.getLogger(__name__)
 
@@ -133,13 +133,5 @@ def read_c3d_joints(path: str | Path, axes=C3D_AXES, frame_offset: int = 1) -> J
     the default reads the file's frame as the world frame.
     """
     data = read_c3d(path)
-    names = set(data.marker_names)
-    marker_map = None
-    if not set(JOINT_NAMES) <= names:
-        need = {m for ms in POSE2SIM_JOINT_MAP.values() for m in ms}
-        if not need <= names:
-            raise SessionError("C3D points are neither pfmocap's 15 joints nor Pose2Sim's keypoints "
-                               f"(missing {sorted(need - names)}; points: {', '.join(data.marker_names)})",
-                               Path(path))
-        marker_map = POSE2SIM_JOINT_MAP
-    return trc_to_joints(data, axes=axes, frame_offset=frame_offset, marker_map=marker_map)
+    return trc_to_joints(data, axes=axes, frame_offset=frame_offset,
+                         marker_map=joint_marker_map(data.marker_names, path, "C3D points"))

@@ -264,15 +264,22 @@ def read_trc_joints(path: str | Path, axes=("y", "z", "x"), frame_offset: int = 
     """The 15 joints of a TRC file: pfmocap's own (markers named like the joints) or Pose2Sim's
     keypoints (``RHip``, ``Neck``, ... mapped by :data:`POSE2SIM_JOINT_MAP`)."""
     data = read_trc(path)
-    names = set(data.marker_names)
-    marker_map = None
-    if not set(JOINT_NAMES) <= names:
-        need = {m for ms in POSE2SIM_JOINT_MAP.values() for m in ms}
-        if not need <= names:
-            raise SessionError("TRC markers are neither pfmocap's 15 joints nor Pose2Sim's keypoints "
-                               f"(missing {sorted(need - names)})", Path(path))
-        marker_map = POSE2SIM_JOINT_MAP
-    return trc_to_joints(data, axes=axes, frame_offset=frame_offset, marker_map=marker_map)
+    return trc_to_joints(data, axes=axes, frame_offset=frame_offset,
+                         marker_map=joint_marker_map(data.marker_names, path, "TRC markers"))
+
+
+def joint_marker_map(marker_names, path, what: str) -> dict[str, tuple[str, ...]] | None:
+    """The ``marker_map`` of :func:`trc_to_joints` for a file with these markers: None when they
+    are pfmocap's 15 joints, :data:`POSE2SIM_JOINT_MAP` for Pose2Sim's keypoints; else a
+    :class:`SessionError` naming ``path`` (``what``: e.g. ``"TRC markers"``)."""
+    names = set(marker_names)
+    if set(JOINT_NAMES) <= names:
+        return None
+    need = {m for ms in POSE2SIM_JOINT_MAP.values() for m in ms}
+    if not need <= names:
+        raise SessionError(f"{what} are neither pfmocap's 15 joints nor Pose2Sim's keypoints "
+                           f"(missing {sorted(need - names)}; found: {', '.join(marker_names)})", Path(path))
+    return POSE2SIM_JOINT_MAP
 
 
 __all__ = [
@@ -280,6 +287,7 @@ __all__ = [
     "TrcData",
     "axis_matrix",
     "is_pose2sim_trc",
+    "joint_marker_map",
     "joints_to_trc",
     "read_trc",
     "read_trc_joints",
