@@ -15,9 +15,14 @@
 - ``appearance_based_kernel``: the same with the base parts' silhouette and consistent bits
   kept in a caller's pool of slots across calls, rendered once per distinct base (as
   ``pfmocap.observe._kernels.silhouette_based_kernel`` does for e_S).
+- ``colour_stats_kernel``, ``add_colours_kernel``: the colour learning over all triangles at
+  once (``AppearanceModel.rebuild`` / ``add``), equal bit for bit to the per-triangle numpy
+  loops (``colour.cluster_stats`` in exact integer arithmetic; ``model.add_reference``).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit, prange
@@ -480,3 +485,140 @@ def appearance_based_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
                     out[p, c, 1] = scount[k, c, 2] + pa
             for c in range(C):
                 _clear_both(srange[k, c, 0], srange[k, c, 1], srow[k, c], sab[k, c], swlo[k, c], swhi[k, c])
+
+
+# ---------------------------------------------------------------- colour statistics (learning)
+#
+# The colour statistics of a triangle (or a part) are functions of integer sums and of the hue
+# histogram (``colour.cluster_stats``): they are accumulated here in any order and finished in
+# the same arithmetic as the numpy reference, so batched results equal it bit for bit.
+
+
+@njit(cache=True, error_model="numpy")
+def _accumulate(rows, n, lum_low, lum_high, sat_low, acc, hist):
+    """Add the colours rows[:n] (n, 3) uint8 HLS to the integer sums acc (7,) int64 [N, sum L,
+    sum L^2, N_lum, sum S, sum S^2, N_chrom] (S over non-extreme luminance) and to the hue
+    histogram of the chromatic colours hist (256,) int64."""
+    for i in range(n):
+        h = np.int64(rows[i, 0])
+        lum = np.int64(rows[i, 1])
+        sat = np.int64(rows[i, 2])
+        acc[0] += 1
+        acc[1] += lum
+        acc[2] += lum * lum
+        lv = lum >> 3
+        if lv >= lum_low and lv <= lum_high:
+            acc[3] += 1
+            acc[4] += sat
+            acc[5] += sat * sat
+            if (sat >> 3) >= sat_low:
+                acc[6] += 1
+                hist[h] += 1
+
+
+@njit(cache=True, error_model="numpy")
+def _mean_var(n, s1, s2):
+    return float(s1) / float(n), float(n * s2 - s1 * s1) / float(n * n)
+
+
+@njit(cache=True, error_model="numpy")
+def _finish(acc, hist, hue_sin, hue_cos, mean, var):
+    """mean (3,), var (3,) (NaN where undefined) and the chromatic fraction of the sums
+    (:func:`_accumulate`), as ``colour.cluster_stats``; acc[0] > 0."""
+    mean[0] = np.nan
+    var[0] = np.nan
+    mean[2] = np.nan
+    var[2] = np.nan
+    mean[1], var[1] = _mean_var(acc[0], acc[1], acc[2])
+    if acc[3] > 0:
+        mean[2], var[2] = _mean_var(acc[3], acc[4], acc[5])
+    nc = acc[6]
+    if nc > 0:
+        ss = hist[0] * hue_sin[0]
+        sc = hist[0] * hue_cos[0]
+        for h in range(1, 256):
+            ss += hist[h] * hue_sin[h]
+            sc += hist[h] * hue_cos[h]
+        mh = (math.atan2(ss, sc) * 256.0 / (2 * np.pi)) % 256.0
+        s1 = np.int64(0)
+        s2 = np.int64(0)
+        for h in range(256):
+            c = hist[h]
+            if c == 0:
+                continue
+            u = h - mh + 128.0
+            e = np.int64(h + (256 if u < 0 else (-256 if u >= 256.0 else 0)))
+            s1 += c * e
+            s2 += c * e * e
+        mean[0] = mh
+        var[0] = _mean_var(nc, s1, s2)[1]
+    return float(nc) / float(acc[0])
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def colour_stats_kernel(samples, n, lum_low, lum_high, sat_low, hue_sin, hue_cos, mean, var, chrom):
+    """Per set t the statistics of the colours samples[t, :n[t]] (T, M, 3) uint8 HLS (n[t] > 0):
+    mean (T, 3), var (T, 3) float64 (NaN where undefined) and the chromatic fraction chrom (T,),
+    as ``colour.cluster_stats`` (mean, the covariance's diagonal, fraction)."""
+    T = samples.shape[0]
+    for t in prange(T):
+        acc = np.zeros(7, np.int64)
+        hist = np.zeros(256, np.int64)
+        _accumulate(samples[t], n[t], lum_low, lum_high, sat_low, acc, hist)
+        chrom[t] = _finish(acc, hist, hue_sin, hue_cos, mean[t], var[t])
+
+
+@njit(cache=True, error_model="numpy")
+def add_colours_kernel(gtri, rows, gstart, col, samples, count, tri_part, part_tris, part_start, only_close,
+                       min_samples, k_sigma, min_half, lum_low, lum_high, sat_low, hue_sin, hue_cos):
+    """Add colours to the triangles' ring buffers, one group of colours per triangle in order
+    (``AppearanceModel.add``): group g adds col[rows[gstart[g]:gstart[g + 1]]] (N, 3) uint8 to
+    triangle gtri[g] of samples (T, M, 3) / count (T,). With only_close, a colour is kept only when
+    close to the mean of the triangle's kept colours (its part's, tri_part (T,) and the part's
+    triangles part_tris[part_start[q]:part_start[q + 1]], when the triangle has fewer than
+    min_samples; no filter when the part has fewer too), as of the moment the group is added.
+    Returns the number of colours added."""
+    M = samples.shape[1]
+    added = 0
+    acc = np.zeros(7, np.int64)
+    hist = np.zeros(256, np.int64)
+    mean = np.empty(3)
+    var = np.empty(3)
+    for g in range(gtri.shape[0]):
+        t = gtri[g]
+        filt = False
+        if only_close:
+            acc[:] = 0
+            hist[:] = 0
+            kt = min(count[t], M)
+            if kt >= min_samples:
+                _accumulate(samples[t], kt, lum_low, lum_high, sat_low, acc, hist)
+            else:
+                q = tri_part[t]
+                for j in range(part_start[q], part_start[q + 1]):
+                    t2 = part_tris[j]
+                    _accumulate(samples[t2], min(count[t2], M), lum_low, lum_high, sat_low, acc, hist)
+            if acc[0] >= min_samples:
+                filt = True
+                _finish(acc, hist, hue_sin, hue_cos, mean, var)
+                h0 = max(k_sigma * math.sqrt(max(var[0], 0.0)), min_half)
+                h1 = max(k_sigma * math.sqrt(max(var[1], 0.0)), min_half)
+                h2 = max(k_sigma * math.sqrt(max(var[2], 0.0)), min_half)
+        for i in range(gstart[g], gstart[g + 1]):
+            r = rows[i]
+            if filt:
+                x0 = float(col[r, 0])
+                ok = abs(float(col[r, 1]) - mean[1]) <= h1
+                if np.isfinite(mean[2]):
+                    ok = ok and abs(float(col[r, 2]) - mean[2]) <= h2
+                if np.isfinite(mean[0]) and (col[r, 2] >> 3) >= sat_low:
+                    ok = ok and abs((x0 - mean[0] + 128.0) % 256.0 - 128.0) <= h0
+                if not ok:
+                    continue
+            p = count[t] % M
+            samples[t, p, 0] = col[r, 0]
+            samples[t, p, 1] = col[r, 1]
+            samples[t, p, 2] = col[r, 2]
+            count[t] += 1
+            added += 1
+    return added

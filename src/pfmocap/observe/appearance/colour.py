@@ -13,6 +13,7 @@ every hue / saturation bit there, so such a colour matches any hue / saturation 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,52 +146,138 @@ class ClusterConfig:
                               "0 <= min_group_fraction < 1")
 
 
+#: sin / cos of the 256 hue values on their circle (the circular mean's terms)
+HUE_SIN = np.sin(np.arange(256) * (2 * np.pi / 256.0))
+HUE_COS = np.cos(np.arange(256) * (2 * np.pi / 256.0))
+for _a in (HUE_SIN, HUE_COS):
+    _a.setflags(write=False)
+
+
+def hue_direction(counts) -> float:
+    """The circular mean hue (0..256 circle) of a hue histogram ``counts (256,)`` int.
+
+    atan2 of the sums of the counts' sines and cosines, each summed over the 256 hue values in
+    order (one fixed order: the result is a function of the histogram alone, whatever order the
+    colours came in, so a batched kernel reproduces it bit for bit)."""
+    c = np.asarray(counts, np.float64)
+    ss = float(np.cumsum(c * HUE_SIN)[-1])
+    sc = float(np.cumsum(c * HUE_COS)[-1])
+    return (math.atan2(ss, sc) * 256.0 / (2 * np.pi)) % 256.0
+
+
 def circular_mean_hue(h) -> float:
-    """Mean hue (0..256 circle) of hue values ``h (N,)``."""
-    a = np.asarray(h, float) * (2 * np.pi / 256.0)
-    m = np.arctan2(np.sin(a).mean(), np.cos(a).mean())
-    return float((m * 256.0 / (2 * np.pi)) % 256.0)
+    """Mean hue (0..256 circle) of integer hue values ``h (N,)`` in 0..255 (:func:`hue_direction`
+    of their histogram)."""
+    return hue_direction(np.bincount(np.asarray(h).astype(np.int64), minlength=256))
+
+
+def int_mean_var(v) -> tuple[float, float]:
+    """Mean and (biased) variance of integers ``v (N,)``, N > 0, from their exact integer sums:
+    S1 / N and (N S2 - S1^2) / N^2, each rounded once (so equal in any summation order)."""
+    a = np.asarray(v, np.int64)
+    n = len(a)
+    s1 = int(a.sum())
+    s2 = int((a * a).sum())
+    return s1 / n, float(n * s2 - s1 * s1) / float(n * n)
+
+
+def hue_offsets(h, mh: float) -> np.ndarray:
+    """The hues ``h (N,)`` unwrapped round the mean ``mh``: h + 256 k, k in {-1, 0, 1}, so that
+    (h + 256 k) - mh lies in [-128, 128) (from ``u = h - mh + 128`` as computed in float64)."""
+    hi = np.asarray(h, np.int64)
+    u = hi - mh + 128.0
+    return hi + 256 * np.where(u < 0, 1, np.where(u >= 256.0, -1, 0))
 
 
 def cluster_stats(samples, ccfg: ColourConfig = ColourConfig()):
     """Mean (3,) and covariance (3, 3) of HLS ``samples (N, 3)`` (hue unwrapped round its circular
     mean) plus the chromatic fraction; hue / saturation statistics from the colours where
-    they mean something (non-extreme luminance; and enough saturation for hue)."""
-    x = check_array("samples", samples, (None, 3), "u").astype(float)
-    lv = x[:, 1].astype(int) >> 3
-    sv = x[:, 2].astype(int) >> 3
+    they mean something (non-extreme luminance; and enough saturation for hue).
+
+    Only the diagonal is filled (the boxes are axis-aligned; off-diagonal NaN). Exact integer
+    arithmetic where the inputs are integers (:func:`int_mean_var`; the hue's circular mean by
+    :func:`hue_direction`): the per-triangle reference of the batched kernel
+    (``_kernels.colour_stats_kernel``), equal to it bit for bit.
+    """
+    x = check_array("samples", samples, (None, 3), "u").astype(np.int64)
+    lv = x[:, 1] >> 3
+    sv = x[:, 2] >> 3
     lum_ok = (lv >= ccfg.lum_low) & (lv <= ccfg.lum_high)
     chrom = lum_ok & (sv >= ccfg.sat_low)
     mean = np.full(3, np.nan)
     cov = np.full((3, 3), np.nan)
-    mean[1] = x[:, 1].mean()
-    cov[1, 1] = x[:, 1].var()
+    if not len(x):
+        return mean, cov, 0.0
+    mean[1], cov[1, 1] = int_mean_var(x[:, 1])
     if lum_ok.any():
-        mean[2] = x[lum_ok, 2].mean()
-        cov[2, 2] = x[lum_ok, 2].var()
+        mean[2], cov[2, 2] = int_mean_var(x[lum_ok, 2])
     if chrom.any():
-        mh = circular_mean_hue(x[chrom, 0])
-        d = (x[chrom, 0] - mh + 128.0) % 256.0 - 128.0
-        y = np.stack([d, x[chrom, 1], x[chrom, 2]], axis=1)
+        hc = x[chrom, 0]
+        mh = circular_mean_hue(hc)
         mean[0] = mh
-        cov_c = np.cov(y.T, bias=True) if len(y) > 1 else np.zeros((3, 3))
-        cov[0, 0] = cov_c[0, 0]
-    return mean, cov, float(chrom.mean()) if len(x) else 0.0
+        cov[0, 0] = int_mean_var(hue_offsets(hc, mh))[1]
+    return mean, cov, int(chrom.sum()) / len(x)
+
+
+def _range_bits_v(lo, hi) -> np.ndarray:
+    """Vectorized :func:`range_bits`: uint32 masks of the voxels covering lo..hi (arrays)."""
+    a = np.clip(np.floor(lo), 0, 255).astype(np.int64) >> 3
+    b = np.clip(np.floor(hi), 0, 255).astype(np.int64) >> 3
+    m = ((np.int64(1) << (b + 1)) - 1) & ~((np.int64(1) << a) - 1)
+    return np.where(b >= a, m, 0).astype(np.uint32)
+
+
+def _hue_bits_v(mean, half) -> np.ndarray:
+    """Vectorized :func:`hue_bits` (arrays of finite mean and half)."""
+    wide = half >= 128
+    safe = np.where(wide, 0.0, half)
+    a = np.floor(mean - safe).astype(np.int64) >> 3
+    b = np.floor(mean + safe).astype(np.int64) >> 3
+    m = np.zeros(np.shape(mean), np.int64)
+    for j in range(int(np.max(b - a, initial=-1)) + 1):  # bit (a + j) mod 32 for j = 0..b-a
+        m |= np.where(j <= b - a, np.int64(1) << ((a + j) % 32), 0)
+    return np.where(wide, np.int64(FULL), m).astype(np.uint32)
+
+
+def cluster_from_stats(mean, var, chrom, cfg: ClusterConfig = ClusterConfig()) -> np.ndarray:
+    """The clusters (K, 3) uint32 of K colour statistics: mean (K, 3), var (K, 3) (the covariance's
+    diagonal; NaN where undefined) and the chromatic fraction chrom (K,) (:func:`cluster_stats`).
+
+    Each channel's box is mean +- clip(k_sigma * std, min_half, max_half); hue only where at
+    least ``min_chromatic`` of the colours have a hue (else all hue bits), saturation only from
+    colours of non-extreme luminance (none: all bits). Elementwise: equal to the scalar
+    :func:`range_bits` / :func:`hue_bits` per row.
+    """
+    mean = np.asarray(mean, np.float64).reshape(-1, 3)
+    var = np.asarray(var, np.float64).reshape(-1, 3)
+    chrom = np.asarray(chrom, np.float64).reshape(-1)
+    with np.errstate(invalid="ignore"):
+        half = np.clip(cfg.k_sigma * np.sqrt(np.maximum(var, 0.0)), cfg.min_half, cfg.max_half)
+    out = np.empty(mean.shape, np.uint32)
+    out[:, 1] = _range_bits_v(mean[:, 1] - half[:, 1], mean[:, 1] + half[:, 1])
+    ok2 = np.isfinite(mean[:, 2])
+    m2, h2 = np.where(ok2, mean[:, 2], 0.0), np.where(ok2, half[:, 2], 0.0)
+    out[:, 2] = np.where(ok2, _range_bits_v(m2 - h2, m2 + h2), FULL)
+    ok0 = np.isfinite(mean[:, 0]) & ~(chrom < cfg.min_chromatic)
+    m0, h0 = np.where(ok0, mean[:, 0], 0.0), np.where(ok0, half[:, 0], 0.0)
+    out[:, 0] = np.where(ok0, _hue_bits_v(m0, h0), FULL)
+    return out
 
 
 def cluster_from_samples(samples, ccfg: ColourConfig = ColourConfig(),
                          cfg: ClusterConfig = ClusterConfig()) -> np.ndarray:
-    """The cluster (3,) uint32 (hue, lum, sat masks) of HLS colours ``samples (N, 3)`` uint8.
-
-    Each channel's box is mean +- max(k_sigma * std, min_half); hue only where at least
-    ``min_chromatic`` of the colours have a hue (else all hue bits), saturation only from
-    colours of non-extreme luminance (none: all bits). No samples: the empty cluster (0, 0, 0).
-    """
+    """The cluster (3,) uint32 (hue, lum, sat masks) of HLS colours ``samples (N, 3)`` uint8:
+    :func:`cluster_from_stats` of their :func:`cluster_stats`. No samples: the empty cluster (0, 0, 0)."""
     x = np.asarray(samples)
     if len(x) == 0:
         return np.zeros(3, np.uint32)
     mean, cov, chrom = cluster_stats(x, ccfg)
-    half = np.clip(cfg.k_sigma * np.sqrt(np.maximum(np.diag(cov), 0.0)), cfg.min_half, cfg.max_half)
+    return cluster_from_stats(mean, np.diag(cov), chrom, cfg)[0]
+
+
+def cluster_box_reference(mean, var, chrom, cfg: ClusterConfig = ClusterConfig()) -> np.ndarray:
+    """Scalar reference of :func:`cluster_from_stats` for one statistic (mean (3,), var (3,), chrom)."""
+    half = np.clip(cfg.k_sigma * np.sqrt(np.maximum(np.asarray(var, float), 0.0)), cfg.min_half, cfg.max_half)
     out = np.empty(3, np.uint32)
     out[1] = range_bits(mean[1] - half[1], mean[1] + half[1])
     out[2] = FULL if not np.isfinite(mean[2]) else range_bits(mean[2] - half[2], mean[2] + half[2])

@@ -25,9 +25,12 @@ import numpy as np
 
 from pfmocap.errors import ConfigError, ShapeError, check_array
 from pfmocap.observe.appearance.colour import (
+    HUE_COS,
+    HUE_SIN,
     ClusterConfig,
     ColourConfig,
     cluster_from_samples,
+    cluster_from_stats,
     cluster_stats,
     colour_groups,
     colour_masks,
@@ -180,6 +183,7 @@ class AppearanceModel:
         self.human_lut = np.zeros(32768, bool)
         self.learned_cameras: set[int] = set()
         self.version = 0
+        self._pidx = None
 
     @property
     def n_triangles(self) -> int:
@@ -230,55 +234,50 @@ class AppearanceModel:
         """Add colours (N, 3) uint8 HLS to triangles tri (N,) (ring buffers; at most
         ``max_samples`` per triangle per call, evenly strided). ``only_close``: keep only colours
         within ``refine_k_sigma`` std (floored by the cluster's ``min_half``) of the triangle's
-        current mean. Returns how many were added."""
+        current mean (a triangle seen too little so far: its part's mean, as of the moment its
+        colours are added, triangles in index order; a part never seen, e.g. hidden at the
+        start: any colour). Returns how many were added.
+
+        One numba pass over the triangles (``_kernels.add_colours_kernel``), equal to the
+        per-triangle loop :func:`add_reference` bit for bit."""
+        from pfmocap.observe.appearance import _kernels
+
         tri = np.asarray(tri, np.int64)
-        col = np.asarray(colours, np.uint8)
+        col = np.ascontiguousarray(colours, np.uint8)
         if len(tri) == 0:
             return 0
+        check_array("colours", col, (len(tri), 3), "u")
+        if tri.min() < 0 or tri.max() >= self.n_triangles:
+            raise ShapeError(f"tri: triangle indices must lie in [0, {self.n_triangles})")
         order = np.argsort(tri, kind="stable")
-        tri, col = tri[order], col[order]
-        starts = np.flatnonzero(np.r_[True, tri[1:] != tri[:-1]])
-        stops = np.r_[starts[1:], len(tri)]
+        starts, stops = _runs(tri[order])
         M = self.config.max_samples
-        added = 0
-        for a, b in zip(starts, stops):
-            t = int(tri[a])
-            x = col[a:b]
-            if len(x) > M:
-                x = x[np.linspace(0, len(x) - 1, M).round().astype(int)]
-            if only_close:
-                # close to the triangle's mean; a triangle seen too little so far: to its part's
-                # mean; a part never seen (hidden at the start): any colour (its first learning)
-                ref = self.kept(t)
-                if len(ref) < self.config.min_samples:
-                    ref = self._part_kept(int(self.tri_part[t]))
-                if len(ref) >= self.config.min_samples:
-                    x = x[self._close(ref, x)]
-            for row in x:
-                self.samples[t, self.count[t] % M] = row
-                self.count[t] += 1
-                added += 1
-        return added
+        lengths = stops - starts
+        rows = []
+        for a, n in zip(starts, lengths):  # every colour, or M evenly strided ones of a long run
+            rows.append(order[a:a + n] if n <= M else order[a + _strided(int(n), M)])
+        gstart = np.zeros(len(starts) + 1, np.int64)
+        gstart[1:] = np.cumsum(np.minimum(lengths, M))
+        cfg = self.config
+        return int(_kernels.add_colours_kernel(
+            tri[order[starts]], np.concatenate(rows), gstart, col, self.samples, self.count, self.tri_part,
+            *self._part_index, bool(only_close), cfg.min_samples, float(cfg.refine_k_sigma),
+            float(cfg.cluster.min_half), cfg.colour.lum_low, cfg.colour.lum_high, cfg.colour.sat_low,
+            HUE_SIN, HUE_COS))
+
+    @property
+    def _part_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """(part_tris (T,), part_start (Q + 1,)): the triangles of part q, in index order, are
+        part_tris[part_start[q]:part_start[q + 1]]."""
+        if self._pidx is None:
+            tris = np.argsort(self.tri_part, kind="stable").astype(np.int64)
+            start = np.searchsorted(self.tri_part[tris], np.arange(self.n_parts + 1)).astype(np.int64)
+            self._pidx = (tris, start)
+        return self._pidx
 
     def _part_kept(self, q: int) -> np.ndarray:
         tris = np.flatnonzero(self.tri_part == q)
         return np.concatenate([self.kept(t) for t in tris]) if len(tris) else np.zeros((0, 3), np.uint8)
-
-    def _close(self, kept, x) -> np.ndarray:
-        """(n,) bool: colours x (n, 3) within refine_k_sigma std of the mean of ``kept``."""
-        cfg = self.config
-        mean, cov, _ = cluster_stats(kept, cfg.colour)
-        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-        half = np.maximum(cfg.refine_k_sigma * sd, cfg.cluster.min_half)
-        xf = x.astype(float)
-        ok = np.abs(xf[:, 1] - mean[1]) <= half[1]
-        if np.isfinite(mean[2]):
-            ok &= np.abs(xf[:, 2] - mean[2]) <= max(half[2], cfg.cluster.min_half)
-        if np.isfinite(mean[0]):
-            dh = np.abs((xf[:, 0] - mean[0] + 128.0) % 256.0 - 128.0)
-            chrom = ((x[:, 2] >> 3) >= cfg.colour.sat_low)
-            ok &= ~chrom | (dh <= half[0])
-        return ok
 
     def rebuild(self) -> None:
         """Recompute every cluster and the lookup tables from the kept colours.
@@ -288,35 +287,59 @@ class AppearanceModel:
         part stay apart, outliers are dropped), one cluster each; a triangle seen too little
         takes the group cluster nearest to its own colours (the largest group without any).
         The part lookup table holds every triangle cluster and every group cluster of the part.
+        The triangles' own clusters come from one batched kernel (``_kernels.colour_stats_kernel``),
+        equal to the per-triangle loop :func:`clusters_reference` bit for bit.
         """
-        cfg = self.config
-        T = self.n_triangles
-        clusters = np.zeros((T, 3), np.uint32)
-        extra_cl, extra_part = [], []
-        n = np.minimum(self.count, cfg.max_samples)
-        for q in range(self.n_parts):
-            tris = np.flatnonzero(self.tri_part == q)
-            if not len(tris):
-                continue
-            pooled = self._part_kept(q)
-            groups = colour_groups(pooled, cfg.colour, cfg.cluster) if len(pooled) >= cfg.min_samples else []
-            boxes = [cluster_from_samples(pooled[g], cfg.colour, cfg.cluster) for g in groups]
-            means = np.array([pooled[g].astype(float).mean(axis=0) for g in groups]) if groups else None
-            extra_cl += boxes
-            extra_part += [q] * len(boxes)
-            for t in tris:
-                if n[t] >= cfg.min_samples:
-                    clusters[t] = cluster_from_samples(self.kept(t), cfg.colour, cfg.cluster)
-                elif boxes:
-                    own = self.kept(t)
-                    j = 0 if not len(own) else int(np.argmin(np.abs(means - own.astype(float).mean(axis=0)).sum(axis=1)))
-                    clusters[t] = boxes[j]
+        clusters, extra_cl, extra_part = self._clusters()
         self.clusters = clusters
         all_cl = np.concatenate([clusters, np.array(extra_cl, np.uint32).reshape(-1, 3)])
         all_part = np.concatenate([self.tri_part, np.array(extra_part, np.int64)])
         self.part_lut = part_lut(all_cl, all_part, self.masks)
         self.human_lut = self.part_lut != 0
         self.version += 1
+
+    def _clusters(self):
+        """(clusters (T, 3) uint32, group clusters [(3,)], their parts [int]) of the kept colours."""
+        from pfmocap.observe.appearance import _kernels
+
+        cfg = self.config
+        T = self.n_triangles
+        clusters = np.zeros((T, 3), np.uint32)
+        extra_cl, extra_part = [], []
+        n = np.minimum(self.count, cfg.max_samples)
+        own = np.flatnonzero(n >= cfg.min_samples)
+        if len(own):
+            mean = np.empty((len(own), 3))
+            var = np.empty((len(own), 3))
+            chrom = np.empty(len(own))
+            cc = cfg.colour
+            _kernels.colour_stats_kernel(np.ascontiguousarray(self.samples[own]), n[own], cc.lum_low, cc.lum_high,
+                                         cc.sat_low, HUE_SIN, HUE_COS, mean, var, chrom)
+            clusters[own] = cluster_from_stats(mean, var, chrom, cfg.cluster)
+        # per triangle the mean of its kept colours (integer sums / n: exact, as a numpy mean)
+        valid = np.arange(cfg.max_samples)[None] < n[:, None]
+        sums = (self.samples.astype(np.int64) * valid[..., None]).sum(axis=1)
+        tris_of, start = self._part_index
+        for q in range(self.n_parts):
+            tris = tris_of[start[q]:start[q + 1]]
+            if not len(tris):
+                continue
+            pooled = self.samples[tris][valid[tris]]  # = concatenated kept(t), triangles in order
+            groups = colour_groups(pooled, cfg.colour, cfg.cluster) if len(pooled) >= cfg.min_samples else []
+            if not groups:
+                continue
+            boxes = np.array([cluster_from_samples(pooled[g], cfg.colour, cfg.cluster) for g in groups], np.uint32)
+            means = np.array([pooled[g].astype(float).mean(axis=0) for g in groups])
+            extra_cl += list(boxes)
+            extra_part += [q] * len(boxes)
+            low = tris[n[tris] < cfg.min_samples]
+            j = np.zeros(len(low), np.int64)
+            seen = n[low] > 0
+            if seen.any():
+                m = sums[low[seen]] / n[low[seen], None]
+                j[seen] = np.argmin(np.abs(means[None] - m[:, None]).sum(axis=2), axis=1)
+            clusters[low] = boxes[j]
+        return clusters, extra_cl, extra_part
 
     def learn(self, frame_bgr, ids, facing, fg, block, frame: int = 0, confident: bool = True,
               initial: bool = False, cameras_ok=None, erode_px: int | None = None) -> dict:
@@ -403,3 +426,94 @@ class AppearanceModel:
         if self.is_learned:
             self.rebuild()
         return self
+
+
+def _runs(sorted_keys) -> tuple[np.ndarray, np.ndarray]:
+    """[start, stop) of the runs of equal values of a sorted (N,) array, N > 0."""
+    starts = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
+    return starts, np.r_[starts[1:], len(sorted_keys)]
+
+
+_STRIDES: dict = {}
+
+
+def _strided(n: int, m: int) -> np.ndarray:
+    """The m evenly strided indices of n > m colours (``np.linspace(0, n - 1, m)`` rounded), memoized."""
+    k = (n, m)
+    if k not in _STRIDES:
+        _STRIDES[k] = np.linspace(0, n - 1, m).round().astype(np.int64)
+    return _STRIDES[k]
+
+
+def add_reference(model: AppearanceModel, tri, colours, only_close: bool = False) -> int:
+    """The per-triangle loop of :meth:`AppearanceModel.add` (numpy; the kernel's reference)."""
+    tri = np.asarray(tri, np.int64)
+    col = np.asarray(colours, np.uint8)
+    if len(tri) == 0:
+        return 0
+    order = np.argsort(tri, kind="stable")
+    tri, col = tri[order], col[order]
+    starts, stops = _runs(tri)
+    cfg = model.config
+    M = cfg.max_samples
+    added = 0
+    for a, b in zip(starts, stops):
+        t = int(tri[a])
+        x = col[a:b]
+        if len(x) > M:
+            x = x[np.linspace(0, len(x) - 1, M).round().astype(int)]
+        if only_close:
+            ref = model.kept(t)
+            if len(ref) < cfg.min_samples:
+                ref = model._part_kept(int(model.tri_part[t]))
+            if len(ref) >= cfg.min_samples:
+                x = x[_close_reference(cfg, ref, x)]
+        for row in x:
+            model.samples[t, model.count[t] % M] = row
+            model.count[t] += 1
+            added += 1
+    return added
+
+
+def _close_reference(cfg: AppearanceConfig, kept, x) -> np.ndarray:
+    """(n,) bool: colours x (n, 3) within refine_k_sigma std of the mean of ``kept``."""
+    mean, cov, _ = cluster_stats(kept, cfg.colour)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    half = np.maximum(cfg.refine_k_sigma * sd, cfg.cluster.min_half)
+    xf = x.astype(float)
+    ok = np.abs(xf[:, 1] - mean[1]) <= half[1]
+    if np.isfinite(mean[2]):
+        ok &= np.abs(xf[:, 2] - mean[2]) <= max(half[2], cfg.cluster.min_half)
+    if np.isfinite(mean[0]):
+        dh = np.abs((xf[:, 0] - mean[0] + 128.0) % 256.0 - 128.0)
+        chrom = ((x[:, 2] >> 3) >= cfg.colour.sat_low)
+        ok &= ~chrom | (dh <= half[0])
+    return ok
+
+
+def clusters_reference(model: AppearanceModel):
+    """The per-triangle loop of :meth:`AppearanceModel.rebuild`'s clusters (numpy; the kernel's
+    reference): (clusters (T, 3) uint32, group clusters [(3,)], their parts [int])."""
+    cfg = model.config
+    T = model.n_triangles
+    clusters = np.zeros((T, 3), np.uint32)
+    extra_cl, extra_part = [], []
+    n = np.minimum(model.count, cfg.max_samples)
+    for q in range(model.n_parts):
+        tris = np.flatnonzero(model.tri_part == q)
+        if not len(tris):
+            continue
+        pooled = model._part_kept(q)
+        groups = colour_groups(pooled, cfg.colour, cfg.cluster) if len(pooled) >= cfg.min_samples else []
+        boxes = [cluster_from_samples(pooled[g], cfg.colour, cfg.cluster) for g in groups]
+        means = np.array([pooled[g].astype(float).mean(axis=0) for g in groups]) if groups else None
+        extra_cl += boxes
+        extra_part += [q] * len(boxes)
+        for t in tris:
+            if n[t] >= cfg.min_samples:
+                clusters[t] = cluster_from_samples(model.kept(t), cfg.colour, cfg.cluster)
+            elif boxes:
+                own = model.kept(t)
+                j = 0 if not len(own) else int(np.argmin(np.abs(means - own.astype(float).mean(axis=0)).sum(axis=1)))
+                clusters[t] = boxes[j]
+    return clusters, extra_cl, extra_part
