@@ -45,10 +45,16 @@ def test_outputs_follow_the_session_format(session, tmp_path):
     assert np.isfinite(joints.positions).all()
     pose = read_pose_csv(out / "pose.csv")
     assert pose.poses.shape == (6, 38)
-    # the resolved config is written beside the output and reads back to the same config
+    # the resolved config is written beside the output and reads back to the same config (with
+    # likelihood.scale "auto" replaced by the number used)
+    from dataclasses import replace
+
     from pfmocap._config import from_dict
 
-    assert from_dict(TrackConfig, load_toml(out / "run.toml")["config"]) == cfg
+    sizes = [session.image_size(c) for c in session.camera_names]
+    used = replace(cfg, likelihood=cfg.likelihood.resolved(sizes))
+    assert used.likelihood.scale in (1, 2, 4)
+    assert from_dict(TrackConfig, load_toml(out / "run.toml")["config"]) == used
     np.testing.assert_allclose(res.joints, joints.positions)
 
 
@@ -239,3 +245,34 @@ def test_tracks_on_half_resolution_masks(session, tmp_path):
         err[name] = humaneva_error(res.joints, gt.positions, pred_frames=res.frames, gt_frames=gt.frames).mean
     assert err["half"] < 90.0 and err["half"] < err["full"] + 25.0, err
     assert not np.allclose(half.poses, full.poses)  # another likelihood, not the same run
+
+
+def test_auto_scale_follows_the_image_size_and_run_toml_records_the_number(session, tmp_path):
+    """likelihood.scale = "auto" (the default): the coarsest scale keeping the longest image side
+    >= 480 px, resolved when the tracker starts; run.toml holds the number, and a resumed run
+    with "auto" again is the same configuration."""
+    from pfmocap._config import from_dict
+    from pfmocap.observe.silhouette import LikelihoodConfig, auto_scale
+    from pfmocap.tracking.tracker import Tracker
+
+    assert auto_scale([(656, 490)] * 4) == 1
+    assert auto_scale([(1080, 1920), (1088, 1920)]) == 4  # the Pose2Sim demo's portrait videos
+    assert auto_scale([(1280, 720)]) == 2 and auto_scale([(1920, 1080), (656, 490)]) == 1  # smallest decides
+    assert auto_scale([(100, 80)]) == 1
+    assert LikelihoodConfig().scale == "auto"
+    assert LikelihoodConfig(scale=2).resolved([(1920, 1080)]).scale == 2  # a given number is kept
+    assert LikelihoodConfig().resolved([(1920, 1080)]).scale == 4
+    for bad in (3, "coarse", True):
+        with pytest.raises(ConfigError, match="likelihood.scale"):
+            LikelihoodConfig(scale=bad)
+    assert from_dict(TrackConfig, {"likelihood": {"scale": "auto"}}).likelihood.scale == "auto"
+    assert from_dict(TrackConfig, {"likelihood": {"scale": 2}}).likelihood.scale == 2
+
+    expect = auto_scale([session.image_size(c) for c in session.camera_names])
+    cfg = TrackConfig(**SMALL)
+    tr = Tracker(session, tmp_path / "auto", cfg, frames=(0, 1))
+    assert tr.config.likelihood.scale == expect and tr.observations.scale == expect
+    tr.run(progress=False)
+    assert load_toml(tmp_path / "auto" / "run.toml")["config"]["likelihood"]["scale"] == expect
+    more = Tracker(session, tmp_path / "auto", cfg, frames=(0, 2)).run(progress=False)  # resumes
+    assert more.resumed_from == 1 and more.frames.tolist() == [0, 1]

@@ -9,6 +9,7 @@ prefix sums) compute it.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -21,24 +22,44 @@ from pfmocap.render.reference import reference_masks
 from pfmocap.render.spans import PartTopology, resolve_topology
 
 SCALES = (1, 2, 4)
+#: ``LikelihoodConfig.scale = "auto"``: the coarsest of :data:`SCALES` that keeps the longest
+#: image side at least this many pixels (656 x 490 synthetic / HumanEva views: 1; 1080 x 1920 or
+#: 1920 x 1080 video: 4, i.e. 480 px, where scale 2 measured no better on the Pose2Sim demo).
+AUTO_SCALE_MIN_SIDE_PX = 480
+
+
+def auto_scale(image_sizes) -> int:
+    """The ``"auto"`` likelihood scale for cameras of these ``(width, height)`` sizes: the
+    coarsest of :data:`SCALES` keeping every camera's longest side >= :data:`AUTO_SCALE_MIN_SIDE_PX`
+    (1 when even that is not possible)."""
+    side = min(max(int(w), int(h)) for w, h in image_sizes)
+    return max([s for s in SCALES if side / s >= AUTO_SCALE_MIN_SIDE_PX], default=1)
 
 
 @dataclass(frozen=True)
 class LikelihoodConfig:
     """Silhouette likelihood settings (defaults here only).
 
-    scale : evaluate on masks downsampled by 1, 2 or 4 (coarse annealing layers).
+    scale : evaluate on masks downsampled by 1, 2 or 4, or ``"auto"`` (default): chosen from the
+        session's image size by :func:`auto_scale` when the tracker starts (run.toml records
+        the number used).
     near : parts with a vertex at camera depth <= near (m) are not drawn.
     """
 
-    scale: int = 1
+    scale: int | str = "auto"
     near: float = DEFAULT_NEAR
 
     def __post_init__(self):
-        if self.scale not in SCALES:
-            raise ConfigError(f"likelihood.scale: must be one of {SCALES}, got {self.scale}")
+        if self.scale != "auto" and (isinstance(self.scale, bool) or self.scale not in SCALES):
+            raise ConfigError(f"likelihood.scale: must be one of {SCALES} or \"auto\", got {self.scale!r}")
         if not self.near > 0:
             raise ConfigError(f"likelihood.near: must be > 0, got {self.near}")
+
+    def resolved(self, image_sizes) -> LikelihoodConfig:
+        """This config with ``scale = "auto"`` replaced by :func:`auto_scale` of ``image_sizes``."""
+        if self.scale != "auto":
+            return self
+        return dataclasses.replace(self, scale=auto_scale(image_sizes))
 
 
 def downsample_mask(mask, s: int) -> np.ndarray:

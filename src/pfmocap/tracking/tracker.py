@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -124,6 +124,11 @@ class Tracker:
                  init_pose_offset=None, joints_source: JointsSource | None = None,
                  score_factory: ScoreFactory | None = None, size_session=None):
         config = TrackConfig() if config is None else config
+        lik = config.likelihood.resolved([session.image_size(c) for c in session.camera_names])
+        if lik is not config.likelihood:
+            log.info("likelihood.scale auto -> %d (longest image side %d px)", lik.scale,
+                     min(max(session.image_size(c)) for c in session.camera_names))
+            config = replace(config, likelihood=lik)
         self.session = session
         self.out = Path(out_dir)
         self.config = config
