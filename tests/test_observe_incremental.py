@@ -118,6 +118,21 @@ def test_work_items_cover_every_pose_once():
     assert work_items(np.zeros(0, int), 4)[1].shape == (0, 3)
 
 
+def test_work_items_equal_the_plain_loop():
+    """The vectorized work items == the per-group loop they replaced (pieces of ceil(P / chunks))."""
+    rng = np.random.default_rng(1)
+    for P, G, chunks in [(53, 7, 4), (143, 52, 8), (571, 3, 8), (10, 1, 4), (9, 9, 2), (1, 1, 8), (40, 2, 1)]:
+        g = rng.integers(0, G, P)
+        order, work = work_items(g, chunks)
+        gs = g[order]
+        starts = [i for i in range(P) if i == 0 or gs[i] != gs[i - 1]]
+        stops = starts[1:] + [P]
+        piece = max(1, -(-P // chunks))
+        ref = [(a, min(a + piece, b), order[s]) for s, b in zip(starts, stops) for a in range(s, b, piece)]
+        assert work.dtype == np.int64
+        assert work.tolist() == [list(map(int, r)) for r in ref]
+
+
 def test_only_the_representatives_static_rows_are_read(setup):
     """Static rows of the other poses of a group may hold anything (the score poses only the
     moving parts of those): NaN there leaves the errors unchanged."""
@@ -205,6 +220,9 @@ def test_based_checks(setup):
     assert not cache.slots  # nothing assigned by a refused call
     with pytest.raises(ShapeError, match="base_parts"):
         silhouette_errors_based(wv, pr, cams, obs, [0, 3], [3], groups, keys, cache, 0, topology=topo)
+    for outside in ([0, len(pr)], [-1, 0]):  # not a part index
+        with pytest.raises(ShapeError, match="base_parts"):
+            silhouette_errors_based(wv, pr, cams, obs, outside, [3], groups, keys, cache, 0, topology=topo)
     with pytest.raises(ShapeError, match="expected 3 keys"):
         silhouette_errors_based(wv, pr, cams, obs, [0, 1], [3], groups, keys[:2], cache, 0, topology=topo)
 

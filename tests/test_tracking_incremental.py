@@ -16,6 +16,8 @@ from pfmocap.tracking.scoring import (
     PostureAnchor,
     SilhouetteScore,
     base_parts,
+    incremental_groups,
+    row_labels,
     torso_dofs,
 )
 
@@ -51,6 +53,63 @@ def test_dof_parts_follow_the_tree(world):
     moved = {names[q] for q in np.flatnonzero(dp[knee])}
     assert moved and all(n.startswith("l_") for n in moved)
     assert not any("thigh" in n for n in moved)
+
+
+def _partition(labels) -> list:
+    return sorted(tuple(np.flatnonzero(labels == v).tolist()) for v in np.unique(labels))
+
+
+def test_row_labels_group_rows_by_their_bits(monkeypatch):
+    """Equal labels exactly for bitwise-equal rows (the byte sort's partition); 0.0 and -0.0
+    differ, a NaN row equals its copy; a hash collision falls back to the byte sort."""
+    from pfmocap.tracking import scoring
+
+    rng = np.random.default_rng(3)
+    for P, k, n in [(143, 33, 15), (571, 3, 40), (20, 1, 2), (7, 64, 3), (9, 70, 4), (1, 5, 1)]:
+        x = rng.normal(size=(n, k))[rng.integers(0, n, P)]
+        ref = np.unique(np.ascontiguousarray(x).view(np.dtype((np.void, 8 * k))).ravel(), return_inverse=True)[1]
+        lab = row_labels(x)
+        assert lab.dtype == np.int64 and lab.shape == (P,)
+        assert sorted(np.unique(lab).tolist()) == list(range(lab.max() + 1))
+        assert _partition(lab) == _partition(ref.reshape(P))
+    x = np.array([[0.0, 1.0], [-0.0, 1.0], [np.nan, 2.0], [np.nan, 2.0], [0.0, 1.0]])
+    assert _partition(row_labels(x)) == [(0, 4), (1,), (2, 3)]
+    assert row_labels(np.zeros((5, 0))).tolist() == [0] * 5 and row_labels(np.zeros((0, 3))).shape == (0,)
+    monkeypatch.setattr(scoring, "_ROW_HASH", np.zeros(64, np.uint64))  # every row collides
+    y = rng.normal(size=(4, 6))[rng.integers(0, 4, 30)]
+    assert _partition(row_labels(y)) == _partition(np.unique(y, axis=0, return_inverse=True)[1].reshape(30))
+
+
+def test_moving_split_is_the_dof_parts_analysis(world):
+    sk, body, *_ = world
+    dp = body.dof_parts
+    for name, dofs in sk.partitions:
+        got = body.moving_split(np.asarray(dofs))
+        assert body.moving_split(list(dofs)) is got  # memoized per hint
+        mv = np.zeros(sk.n_dofs, bool)
+        mv[list(dofs)] = True
+        mparts = np.any(dp[mv], axis=0)
+        if mparts.all():
+            assert got is None, name
+            continue
+        np.testing.assert_array_equal(got[0], np.flatnonzero(mparts))
+        np.testing.assert_array_equal(got[1], np.flatnonzero(~mv & np.any(dp[:, ~mparts], axis=1)))
+        assert not got[0].flags.writeable and not got[1].flags.writeable
+    assert body.moving_split(np.arange(sk.n_dofs)) is None
+
+
+def test_incremental_groups_share_the_static_dofs(world):
+    sk, body, _cams, _obs, base, std = world
+    dofs = dict(sk.partitions)["l_forearm"]
+    poses = _layer(np.random.default_rng(11), sk, base, std, dofs, n_ancestors=5, n=40)
+    mparts, labels = incremental_groups(body, EngineConfig(), poses, dofs)
+    np.testing.assert_array_equal(mparts, body.moving_split(dofs)[0])
+    key = body.moving_split(dofs)[1]
+    for a in range(len(poses)):
+        for b in range(len(poses)):
+            assert (labels[a] == labels[b]) == (poses[a, key].tobytes() == poses[b, key].tobytes())
+    assert incremental_groups(body, EngineConfig(incremental=False), poses, dofs) is None
+    assert incremental_groups(body, EngineConfig(max_group_fraction=0.05), poses, dofs) is None
 
 
 @pytest.mark.parametrize("partition", ["l_thigh", "r_upper_arm", "l_forearm", "head", "root"])

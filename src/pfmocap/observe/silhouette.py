@@ -273,11 +273,19 @@ def work_items(groups, n_chunks: int) -> tuple[np.ndarray, np.ndarray]:
     if P == 0:
         return order, np.zeros((0, 3), np.int64)
     gs = g[order]
-    starts = np.flatnonzero(np.r_[True, gs[1:] != gs[:-1]])
-    stops = np.r_[starts[1:], P]
+    new = np.ones(P, bool)
+    np.not_equal(gs[1:], gs[:-1], out=new[1:])
+    starts = np.flatnonzero(new)
+    stops = np.append(starts[1:], P)
     piece = max(1, -(-P // max(1, int(n_chunks))))
-    items = [(a, min(a + piece, b), order[s]) for s, b in zip(starts, stops) for a in range(s, b, piece)]
-    return order, np.asarray(items, np.int64).reshape(-1, 3)
+    n = -(-(stops - starts) // piece)  # work items per group
+    first = np.repeat(starts, n)
+    a = first + piece * (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n))
+    items = np.empty((a.size, 3), np.int64)
+    items[:, 0] = a
+    items[:, 1] = np.minimum(a + piece, np.repeat(stops, n))
+    items[:, 2] = order[first]
+    return order, items
 
 
 def group_representatives(groups) -> np.ndarray:
@@ -308,7 +316,9 @@ def incremental_plan(world_vertices, part_ranges, moving_parts, groups, topology
     if mv.size and (mv[0] < 0 or mv[-1] >= Q):
         raise ShapeError(f"moving_parts: part indices must lie in [0, {Q})")
     g = check_array("groups", groups, (P,), "iu")
-    st = np.setdiff1d(np.arange(Q, dtype=np.int64), mv)
+    keep = np.ones(Q, bool)
+    keep[mv] = False
+    st = np.flatnonzero(keep)  # the static parts, sorted
     order, work = work_items(g, _n_chunks(max(P, 1)))
     if check and P:
         rows = np.concatenate([np.arange(*pr[q]) for q in st]) if st.size else np.zeros(0, np.int64)
@@ -483,8 +493,11 @@ def silhouette_errors_based(world_vertices, part_ranges, cams, obs: ObservationF
     if plan is None:  # more distinct bases than the cache holds
         return silhouette_errors_incremental(wv, pr, cams, obs, mv, groups, near, topology=topo)
     base, work_slot, fill_rep, fill_slot = plan
+    own = np.zeros(pr.shape[0], bool)  # the static parts outside the base, rendered per work item
+    own[st] = True
+    own[base] = False
     _kernels.silhouette_based_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size,
-                                     float(near), bits, obs.count_fb, base, np.setdiff1d(st, base), mv, order,
+                                     float(near), bits, obs.count_fb, base, np.flatnonzero(own), mv, order,
                                      work, work_slot[work[:, 2]], fill_rep, fill_slot, cache.pool_bits,
                                      cache.pool_w, cache.pool_range, cache.pool_count,
                                      min(_n_chunks(P), max(1, len(work))), out)
@@ -511,7 +524,9 @@ def based_plan(wv, pr, static_parts, groups, base_parts, base_keys, cache: BaseC
     if cache.planes != planes:
         raise ShapeError(f"cache: a BaseCache with planes={planes} is needed, got planes={cache.planes}")
     base = np.unique(check_array("base_parts", base_parts, (None,), "iu").astype(np.int64))
-    if np.setdiff1d(base, static_parts).size:
+    static = np.zeros(pr.shape[0], bool)
+    static[static_parts] = True
+    if base.size and (base[0] < 0 or base[-1] >= pr.shape[0] or not static[base].all()):
         raise ShapeError("base_parts: must be static parts (not in moving_parts, within [0, Q))")
     g = np.asarray(groups, np.int64)
     G = int(g.max()) + 1

@@ -90,6 +90,33 @@ class BodyModel:
         out.setflags(write=False)
         return out
 
+    @cached_property
+    def _splits(self) -> dict:
+        return {}
+
+    def moving_split(self, moving) -> tuple[np.ndarray, np.ndarray] | None:
+        """(moving parts (M,) int64, key DOFs (k,) int64) of a batch moving the DOFs ``moving``
+        (int indices): the parts whose vertices those DOFs change, and the other DOFs the
+        remaining (static) parts depend on; None when every part moves. Memoized per hint
+        (read-only arrays)."""
+        mi = np.asarray(moving, np.int64)
+        k = mi.tobytes()
+        memo = self._splits
+        if k not in memo:
+            dp = self.dof_parts
+            mv = np.zeros(dp.shape[0], bool)
+            mv[mi] = True
+            mparts = np.any(dp[mv], axis=0)
+            if mparts.all():
+                memo[k] = None
+            else:
+                parts = np.flatnonzero(mparts)
+                key = np.flatnonzero(~mv & np.any(dp[:, ~mparts], axis=1))
+                parts.setflags(write=False)
+                key.setflags(write=False)
+                memo[k] = (parts, key)
+        return memo[k]
+
     def masks(self, pose: np.ndarray, cams: CameraArrays) -> np.ndarray:
         """(D,) pose -> (C, H, W) bool silhouettes (the fast path's coverage rule)."""
         return render_masks(self.vertices(np.asarray(pose)[None]), self.mesh.part_ranges, cams,
@@ -102,25 +129,43 @@ def incremental_groups(body: BodyModel, engine, poses: np.ndarray, moving) -> tu
     more groups than ``engine.max_group_fraction`` of the poses.
 
     The poses' static parts are equal where the DOFs they depend on are equal (bitwise), so
-    the labels group the poses by the values of those DOFs.
+    the labels group the poses by the bits of those DOFs (:func:`row_labels`).
     """
     if moving is None or not engine.incremental:
         return None
-    dp = body.dof_parts
-    mv = np.zeros(dp.shape[0], bool)
-    mv[np.asarray(moving, np.int64)] = True
-    mparts = np.any(dp[mv], axis=0)
-    if mparts.all():
+    split = body.moving_split(moving)
+    if split is None:
         return None
-    key = np.flatnonzero(~mv & np.any(dp[:, ~mparts], axis=1))
-    rows = np.ascontiguousarray(poses[:, key]).view(np.dtype((np.void, 8 * max(len(key), 1))))
-    if len(key) == 0:
-        labels = np.zeros(len(poses), np.int64)
-    else:
-        _, labels = np.unique(rows.ravel(), return_inverse=True)
+    mparts, key = split
+    labels = row_labels(poses[:, key])
     if labels.max(initial=0) + 1 > engine.max_group_fraction * len(poses):
         return None
-    return np.flatnonzero(mparts), labels.astype(np.int64)
+    return mparts, labels
+
+
+#: odd 64-bit multipliers of :func:`row_labels`' row hash (fixed: the labels do not depend on a seed)
+_ROW_HASH = np.random.default_rng(0x5EED).integers(1, 2**62, size=64, dtype=np.int64).astype(np.uint64) * 2 + 1
+
+
+def row_labels(values: np.ndarray) -> np.ndarray:
+    """(P,) int64 labels 0..G-1 of the rows of ``values (P, k)`` float64: equal labels exactly
+    when the rows are equal bit for bit (numbered in no particular order).
+
+    Rows are grouped by a 64-bit hash of their bits, then every row is compared with its
+    group's first row; a collision (never seen) falls back to sorting the rows' bytes.
+    """
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    P, k = v.shape
+    if k == 0 or P == 0:
+        return np.zeros(P, np.int64)
+    bits = v.view(np.uint64)
+    if k <= _ROW_HASH.size:
+        h = (bits * _ROW_HASH[:k]).sum(axis=1, dtype=np.uint64)
+        _, first, labels = np.unique(h, return_index=True, return_inverse=True)
+        if np.array_equal(bits, bits[first[labels]]):
+            return labels.astype(np.int64).reshape(P)
+    rows = v.view(np.dtype((np.void, 8 * k))).ravel()
+    return np.unique(rows, return_inverse=True)[1].astype(np.int64).reshape(P)
 
 
 def _memo_base(score, moving) -> tuple[np.ndarray, np.ndarray] | None:
@@ -234,11 +279,17 @@ class SilhouetteScore:
         self._buffers: dict[int, np.ndarray] = {}
         self.base_cache = BaseCache()
         self._bases: dict[tuple, tuple | None] = {}
+        self._torso: dict[bytes, bool] = {}
 
     def is_torso_layer(self, moving) -> bool:
-        """Whether a batch with this ``moving`` hint moves only torso DOFs."""
-        return (moving is not None and self.torso_dofs is not None
-                and bool(np.all(np.isin(moving, self.torso_dofs))))
+        """Whether a batch with this ``moving`` hint moves only torso DOFs (memoized per hint)."""
+        if moving is None or self.torso_dofs is None:
+            return False
+        k = np.asarray(moving, np.int64).tobytes()
+        t = self._torso.get(k)
+        if t is None:
+            t = self._torso[k] = bool(np.all(np.isin(moving, self.torso_dofs)))
+        return t
 
     def observation_for(self, moving) -> ObservationFrame:
         """The observation a batch with this ``moving`` hint is scored on (coarse for torso layers)."""
