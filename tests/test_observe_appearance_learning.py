@@ -163,3 +163,49 @@ def test_batched_rebuild_equals_the_per_triangle_loop():
             assert got[2] == parts
         n = np.minimum(model.count, cfg.max_samples)
         assert (n >= cfg.min_samples).any() and ((n > 0) & (n < cfg.min_samples)).any() and (n == 0).any()
+
+
+@pytest.mark.parametrize("cfg", [ClusterConfig(), ClusterConfig(part_groups=3, max_half=8.0),
+                                 ClusterConfig(part_groups=1), ClusterConfig(part_groups=12, min_group_fraction=0.0)])
+def test_colour_groups_kernel_equals_the_numpy_k_means(cfg):
+    """Mixtures of colour blobs (hue across the seam, greys, extreme luminance, outliers, repeats):
+    the numba k-means gives the numpy reference's groups, index for index."""
+    from pfmocap.observe.appearance.colour import colour_groups, colour_groups_reference
+
+    rng = np.random.default_rng(7 + cfg.part_groups)
+    for trial in range(40):
+        k = rng.integers(1, 6)
+        centres = rng.integers(0, 256, (k, 3))
+        centres[0, 0] = 252 if trial % 2 else centres[0, 0]
+        n = rng.integers(1, 400)
+        x = centres[rng.integers(0, k, n)] + rng.integers(-10, 11, (n, 3))
+        x[rng.random(n) < 0.05] = rng.integers(0, 256, 3)
+        if trial % 7 == 0:
+            x[:, 2] = rng.integers(0, 20, n)  # no hue
+        x[:, 0] %= 256
+        x = np.clip(x, 0, 255).astype(np.uint8)
+        for its in (12, 0, 1):
+            got = colour_groups(x, cfg=cfg, iterations=its)
+            want = colour_groups_reference(x, cfg=cfg, iterations=its)
+            assert len(got) == len(want)
+            for g, w in zip(got, want):
+                np.testing.assert_array_equal(g, w)
+    assert colour_groups(np.zeros((0, 3), np.uint8)) == []
+
+
+def test_label_clusters_equal_each_groups_cluster():
+    from pfmocap.observe.appearance.colour import (
+        cluster_from_samples,
+        colour_group_labels,
+        label_clusters,
+    )
+
+    rng = np.random.default_rng(8)
+    x, n = _colour_sets(rng, 12, 40)
+    pooled = np.concatenate([x[t, :n[t]] for t in range(12)])
+    lab, K = colour_group_labels(pooled)
+    assert K > 1
+    boxes, means = label_clusters(pooled, lab, K)
+    for k in range(K):
+        np.testing.assert_array_equal(boxes[k], cluster_from_samples(pooled[lab == k]))
+        np.testing.assert_array_equal(means[k], pooled[lab == k].astype(float).mean(axis=0))

@@ -516,6 +516,21 @@ def _accumulate(rows, n, lum_low, lum_high, sat_low, acc, hist):
                 hist[h] += 1
 
 
+@njit(cache=True, parallel=True, error_model="numpy")
+def label_stats_kernel(samples, labels, lum_low, lum_high, sat_low, hue_sin, hue_cos, mean, var, chrom):
+    """Per label k the statistics of the colours samples[labels == k] (N, 3) uint8 HLS (each of the
+    K = mean.shape[0] labels used): mean (K, 3), var (K, 3), chrom (K,) as :func:`colour_stats_kernel`
+    (the colours' order does not matter: integer sums and a histogram)."""
+    K = mean.shape[0]
+    acc = np.zeros((K, 7), np.int64)
+    hist = np.zeros((K, 256), np.int64)
+    for i in range(samples.shape[0]):
+        k = labels[i]
+        _accumulate(samples[i:i + 1], 1, lum_low, lum_high, sat_low, acc[k], hist[k])
+    for k in prange(K):
+        chrom[k] = _finish(acc[k], hist[k], hue_sin, hue_cos, mean[k], var[k])
+
+
 @njit(cache=True, error_model="numpy")
 def _mean_var(n, s1, s2):
     return float(s1) / float(n), float(n * s2 - s1 * s1) / float(n * n)
@@ -622,3 +637,105 @@ def add_colours_kernel(gtri, rows, gstart, col, samples, count, tri_part, part_t
             count[t] += 1
             added += 1
     return added
+
+
+@njit(cache=True, error_model="numpy")
+def _hls_d2(x, i, cx, chrom_i, chrom_c):
+    """Squared HLS distance of colour x[i] (float64 (N, 3)) to centre cx (3,), as
+    ``colour._hls_distance2``: hue round its circle where both have a hue, luminance, saturation."""
+    dh = abs((x[i, 0] - cx[0] + 128.0) % 256.0 - 128.0)
+    if not (chrom_i and chrom_c):
+        dh = 0.0
+    dl = x[i, 1] - cx[1]
+    ds = x[i, 2] - cx[2]
+    return dh * dh + dl * dl + ds * ds
+
+
+@njit(cache=True, error_model="numpy")
+def colour_groups_kernel(samples, chrom, max_groups, far2, iterations, hue_sin, hue_cos, labels):
+    """k-means labels (N,) int64 of HLS colours samples (N, 3) uint8 (chrom (N,) bool: the colour has
+    a hue), as ``colour.colour_groups_reference``: farthest-point start (a new centre only for a
+    colour more than far2 (squared) from every centre, at most max_groups), then at most
+    ``iterations`` rounds of assignment and centre update (luminance / saturation means, the
+    circular mean hue of the colours with a hue), stopped when no centre moved (``np.allclose``).
+    Returns the number of centres K (labels in 0..K-1)."""
+    n = samples.shape[0]
+    x = np.empty((n, 3))
+    for i in range(n):
+        for a in range(3):
+            x[i, a] = float(samples[i, a])
+    cen = np.empty((max_groups, 3))
+    cch = np.zeros(max_groups, np.bool_)
+    d = np.empty(n)
+    cen[0] = x[0]
+    cch[0] = chrom[0]
+    for i in range(n):
+        d[i] = _hls_d2(x, i, cen[0], chrom[i], cch[0])
+    K = 1
+    while K < max_groups:
+        best = 0
+        for i in range(1, n):
+            if d[i] > d[best]:
+                best = i
+        if d[best] <= far2:
+            break
+        cen[K] = x[best]
+        cch[K] = chrom[best]
+        for i in range(n):
+            d[i] = min(d[i], _hls_d2(x, i, cen[K], chrom[i], cch[K]))
+        K += 1
+    new = np.empty((K, 3))
+    cnt = np.zeros(K, np.int64)
+    s1 = np.zeros(K, np.int64)
+    s2 = np.zeros(K, np.int64)
+    hist = np.zeros((K, 256), np.int64)
+    for i in range(n):
+        labels[i] = 0
+    for _ in range(iterations):
+        for i in range(n):
+            bj = 0
+            bd = _hls_d2(x, i, cen[0], chrom[i], cch[0])
+            for j in range(1, K):
+                dj = _hls_d2(x, i, cen[j], chrom[i], cch[j])
+                if dj < bd:
+                    bd = dj
+                    bj = j
+            labels[i] = bj
+        cnt[:] = 0
+        s1[:] = 0
+        s2[:] = 0
+        hist[:] = 0
+        for i in range(n):
+            j = labels[i]
+            cnt[j] += 1
+            s1[j] += samples[i, 1]
+            s2[j] += samples[i, 2]
+            if chrom[i]:
+                hist[j, samples[i, 0]] += 1
+        same = True
+        for j in range(K):
+            new[j] = cen[j]
+            if cnt[j] == 0:
+                continue
+            new[j, 1] = float(s1[j]) / float(cnt[j])
+            new[j, 2] = float(s2[j]) / float(cnt[j])
+            nc = 0
+            for h in range(256):
+                nc += hist[j, h]
+            cch[j] = nc > 0
+            if nc > 0:
+                ss = hist[j, 0] * hue_sin[0]
+                sc = hist[j, 0] * hue_cos[0]
+                for h in range(1, 256):
+                    ss += hist[j, h] * hue_sin[h]
+                    sc += hist[j, h] * hue_cos[h]
+                new[j, 0] = (math.atan2(ss, sc) * 256.0 / (2 * np.pi)) % 256.0
+        for j in range(K):
+            for a in range(3):
+                if not (abs(new[j, a] - cen[j, a]) <= 1e-08 + 1e-05 * abs(cen[j, a])):
+                    same = False
+        if same:
+            break
+        for j in range(K):
+            cen[j] = new[j]
+    return K

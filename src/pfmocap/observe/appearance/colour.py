@@ -305,6 +305,67 @@ def colour_groups(samples, ccfg: ColourConfig = ColourConfig(), cfg: ClusterConf
     Deterministic: farthest-point start, a new centre only for colours more than a box's width
     (``2 max_half``) from every centre so far. Returns index arrays, largest group first;
     groups under ``cfg.min_group_fraction`` of the colours are dropped (outliers: background
+    pixels, mixed border colours). numba (``_kernels.colour_groups_kernel``), equal to
+    :func:`colour_groups_reference` bit for bit.
+    """
+    lab, K = colour_group_labels(samples, ccfg, cfg, iterations)
+    return groups_of_labels(lab, K, len(lab), cfg)
+
+
+def colour_group_labels(samples, ccfg: ColourConfig = ColourConfig(), cfg: ClusterConfig = ClusterConfig(),
+                        iterations: int = 12) -> tuple[np.ndarray, int]:
+    """The k-means of :func:`colour_groups` before its groups are formed: labels (N,) int64 in
+    0..K-1 and K (0 for no samples)."""
+    from pfmocap.observe.appearance import _kernels
+
+    x = np.ascontiguousarray(check_array("samples", samples, (None, 3), "u"), dtype=np.uint8)
+    n = len(x)
+    lab = np.zeros(n, np.int64)
+    if n == 0:
+        return lab, 0
+    lv, sv = x[:, 1] >> 3, x[:, 2] >> 3
+    chrom = (lv >= ccfg.lum_low) & (lv <= ccfg.lum_high) & (sv >= ccfg.sat_low)
+    K = _kernels.colour_groups_kernel(x, chrom, int(cfg.part_groups), float((2 * cfg.max_half) ** 2), int(iterations),
+                                      HUE_SIN, HUE_COS, lab)
+    return lab, int(K)
+
+
+def label_clusters(samples, labels, K: int, ccfg: ColourConfig = ColourConfig(),
+                   cfg: ClusterConfig = ClusterConfig()) -> tuple[np.ndarray, np.ndarray]:
+    """Per label k in 0..K-1 (each used) the cluster (K, 3) uint32 of the colours ``samples[labels == k]``
+    (:func:`cluster_from_samples` of them, bit for bit) and their plain mean (K, 3) float64 (hue
+    not circular, as ``samples[labels == k].astype(float).mean(axis=0)``)."""
+    from pfmocap.observe.appearance import _kernels
+
+    x = np.ascontiguousarray(check_array("samples", samples, (None, 3), "u"), dtype=np.uint8)
+    lab = np.ascontiguousarray(check_array("labels", labels, (len(x),), "iu"), dtype=np.int64)
+    mean = np.empty((K, 3))
+    var = np.empty((K, 3))
+    chrom = np.empty(K)
+    _kernels.label_stats_kernel(x, lab, ccfg.lum_low, ccfg.lum_high, ccfg.sat_low, HUE_SIN, HUE_COS, mean, var, chrom)
+    n = np.bincount(lab, minlength=K)
+    plain = np.stack([np.bincount(lab, weights=x[:, a], minlength=K) for a in range(3)], axis=1) / n[:, None]
+    return cluster_from_stats(mean, var, chrom, cfg), plain
+
+
+def groups_of_labels(lab, K: int, n: int, cfg: ClusterConfig) -> list:
+    """The index arrays of labels 0..K-1, those under ``min_group_fraction`` of n dropped, largest first."""
+    groups = [np.flatnonzero(lab == j) for j in range(K)]
+    groups = [g for g in groups if len(g) and len(g) >= cfg.min_group_fraction * n]
+    return sorted(groups, key=len, reverse=True)
+
+
+def colour_groups_reference(samples, ccfg: ColourConfig = ColourConfig(), cfg: ClusterConfig = ClusterConfig(),
+                  iterations: int = 12) -> list:
+    """numpy reference of :func:`colour_groups` (the k-means in numpy; equal bit for bit).
+
+    Split HLS colours ``samples (N, 3)`` into at most ``cfg.part_groups`` groups (k-means).
+
+    Distances in grey levels: luminance, saturation, and hue round its circle where hue means
+    something (non-extreme luminance and enough saturation, see :class:`ColourConfig`).
+    Deterministic: farthest-point start, a new centre only for colours more than a box's width
+    (``2 max_half``) from every centre so far. Returns index arrays, largest group first;
+    groups under ``cfg.min_group_fraction`` of the colours are dropped (outliers: background
     pixels, mixed border colours).
     """
     x = check_array("samples", samples, (None, 3), "u").astype(float)
@@ -338,6 +399,4 @@ def colour_groups(samples, ccfg: ColourConfig = ColourConfig(), cfg: ClusterConf
         if np.allclose(new, c):
             break
         c = new
-    groups = [np.flatnonzero(lab == j) for j in range(len(c))]
-    groups = [g for g in groups if len(g) and len(g) >= cfg.min_group_fraction * n]
-    return sorted(groups, key=len, reverse=True)
+    return groups_of_labels(lab, len(c), n, cfg)

@@ -32,8 +32,11 @@ from pfmocap.observe.appearance.colour import (
     cluster_from_samples,
     cluster_from_stats,
     cluster_stats,
+    colour_group_labels,
     colour_groups,
     colour_masks,
+    groups_of_labels,
+    label_clusters,
     to_hls,
 )
 
@@ -325,11 +328,15 @@ class AppearanceModel:
             if not len(tris):
                 continue
             pooled = self.samples[tris][valid[tris]]  # = concatenated kept(t), triangles in order
-            groups = colour_groups(pooled, cfg.colour, cfg.cluster) if len(pooled) >= cfg.min_samples else []
+            if len(pooled) < cfg.min_samples:
+                continue
+            lab, K = colour_group_labels(pooled, cfg.colour, cfg.cluster)
+            groups = groups_of_labels(lab, K, len(pooled), cfg.cluster)
             if not groups:
                 continue
-            boxes = np.array([cluster_from_samples(pooled[g], cfg.colour, cfg.cluster) for g in groups], np.uint32)
-            means = np.array([pooled[g].astype(float).mean(axis=0) for g in groups])
+            order = np.array([lab[g[0]] for g in groups])  # the groups' labels, largest group first
+            boxes, means = label_clusters(pooled, lab, K, cfg.colour, cfg.cluster)
+            boxes, means = boxes[order], means[order]
             extra_cl += list(boxes)
             extra_part += [q] * len(boxes)
             low = tris[n[tris] < cfg.min_samples]
