@@ -45,6 +45,22 @@ def main() -> int:
         if not np.array_equal(cpu, gpu):
             print(json.dumps(report))
             return 1
+    # the colour score's terms [e_S, c_A] (AppearanceScore with engine.device = "cuda")
+    from pfmocap.observe.appearance import AppearanceFrame
+    from pfmocap.tracking.config import EngineConfig
+    from pfmocap.tracking.scoring import AppearanceScore
+
+    Q = body.mesh.part_ranges.shape[0]
+    pb = rng.integers(0, 2**Q, fg.shape).astype(np.uint64) & rng.integers(0, 2**Q, fg.shape).astype(np.uint64)
+    for scale in (1, 2):
+        frame = AppearanceFrame.build(fg, block, pb, Q, scale)
+        cpu = AppearanceScore(body, cams, frame).terms_per_camera(poses)
+        score = AppearanceScore(body, cams, frame, engine=EngineConfig(device="cuda"))
+        gpu = score.terms_per_camera(poses, moving=np.arange(3))
+        report[f"appearance{scale}"] = {"cpu": cpu.tolist(), "gpu": gpu.tolist()}
+        if not np.array_equal(cpu, gpu) or score.incremental_calls:
+            print(json.dumps(report))
+            return 1
     # the stages themselves, bit for bit: transforms and posed vertices
     from pfmocap.body._cuda_kernels import fk_kernel, posed_kernel, trig
     from pfmocap.body.kinematics import _kernel_tables, _per_variant

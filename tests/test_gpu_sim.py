@@ -1,5 +1,5 @@
 """The CUDA backend (``engine.device = "cuda"``) on numba's CUDA simulator: the same integer
-errors as the CPU path, and bitwise-equal transforms / vertices, on tiny inputs. Runs in a
+errors (and colour terms [e_S, c_A]) as the CPU path, and bitwise-equal transforms / vertices, on tiny inputs. Runs in a
 subprocess (the simulator is chosen when numba.cuda is first imported)."""
 
 import json
@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pfmocap.errors import ConfigError
@@ -33,6 +34,10 @@ def test_cuda_backend_on_simulator_equals_cpu():
     for s in ("scale1", "scale2"):
         assert rep[s]["cpu"] == rep[s]["gpu"]
         assert min(min(row) for row in rep[s]["cpu"]) > 0  # a real comparison: non-trivial errors
+    for s in ("appearance1", "appearance2"):  # the colour score's [e_S, c_A]
+        assert rep[s]["cpu"] == rep[s]["gpu"]
+        terms = np.array(rep[s]["cpu"])
+        assert terms[..., 0].min() > 0 and terms[..., 1].max() > 0
 
 
 def test_cuda_device_without_gpu_is_a_config_error():

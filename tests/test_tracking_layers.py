@@ -418,13 +418,14 @@ def test_keypoint_term_also_on_the_appearance_score(session, tmp_path):
     assert isinstance(plain, AppearanceScore)  # weight 0: no keypoint term
 
 
-def test_cuda_device_with_the_colour_term_is_logged(session, tmp_path, caplog):
-    """The colour score has no CUDA kernels: with engine.device = 'cuda' and a colour observation
-    the tracker says that it scores on the CPU (no GPU is needed to build the body)."""
+def test_cuda_device_with_the_colour_term(session, tmp_path, caplog):
+    """The colour score has CUDA kernels too (tests/test_gpu_sim.py): with engine.device = 'cuda'
+    and a colour observation the tracker builds (no GPU needed for that) without a CPU fallback."""
     from pfmocap.tracking.config import EngineConfig
 
-    for observation, logged in (("full", True), ("static", False)):
+    for observation in ("full", "static"):
         caplog.clear()
         with caplog.at_level(logging.WARNING):
-            _tracker(session, tmp_path / observation, observation, engine=EngineConfig(device="cuda"))
-        assert ("runs on the CPU" in caplog.text) is logged
+            tr, _ = _tracker(session, tmp_path / observation, observation, engine=EngineConfig(device="cuda"))
+        assert tr.config.engine.device == "cuda"
+        assert "CPU" not in caplog.text

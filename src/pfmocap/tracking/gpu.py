@@ -1,8 +1,9 @@
 """The GPU backend of the likelihood: one layer's evaluation (FK -> posed vertices -> projection
--> fold-edge spans -> XOR counts) as CUDA kernels (numba-cuda), ``engine.device = "cuda"``.
+-> fold-edge spans -> XOR counts, and the appearance correlation c_A of the colour score) as CUDA
+kernels (numba-cuda), ``engine.device = "cuda"``.
 
 Each stage's kernels live with the stage (``body._cuda_kernels``, ``render._cuda``,
-``observe._cuda_kernels``); this module uploads the body, cameras and topology once, the
+``observe._cuda_kernels``, ``observe.appearance._cuda_kernels``); this module uploads the body, cameras and topology once, the
 observation's bit rows once per frame, and runs the chain per batch of poses. The integer
 errors equal the CPU path's (:class:`pfmocap.tracking.scoring.SilhouetteScore`): the same
 formulas in the same order, the DOF cosines / sines computed on the host with the CPU
@@ -44,7 +45,8 @@ def _blocks(n: int) -> int:
 
 
 class CudaLikelihood:
-    """Silhouette errors of pose batches on a CUDA device.
+    """Silhouette errors (:meth:`errors`) and appearance terms (:meth:`terms`) of pose batches on a
+    CUDA device.
 
     Parameters
     ----------
@@ -81,6 +83,7 @@ class CudaLikelihood:
         self.Hm = int(cams.size[:, 1].max())
         self.near = float(near)
         self._obs = None
+        self._frame = None
 
     def set_observation(self, obs) -> None:
         """Upload one frame's bit rows and |F & B| (once per frame; a no-op for the same frame)."""
@@ -94,18 +97,26 @@ class CudaLikelihood:
         self.Hobs = obs.bits.shape[1]
         self._obs = obs
 
-    def errors(self, poses: np.ndarray) -> np.ndarray:
-        """(P, D) poses -> (P, C) int64 errors against the observation of :meth:`set_observation`."""
+    def set_appearance(self, frame) -> None:
+        """Upload one frame's per-part match rows (``AppearanceFrame.mbits``) and its silhouette
+        observation (once per frame; a no-op for the same frame)."""
+        self.set_observation(frame.obs)
+        if self._frame is frame:
+            return
+        if frame.mbits.shape[1] != self.Q:
+            raise ConfigError(f"appearance frame of {frame.mbits.shape[1]} parts, the body has {self.Q}")
+        self.mbits = self.cuda.to_device(np.ascontiguousarray(frame.mbits))
+        self._frame = frame
+
+    def _spans(self, poses: np.ndarray):
+        """The chain up to the row spans on the device: (P, ext (P, C, Q, 2, Hm), yr (P, C, Q, 2))."""
         from pfmocap.body._cuda_kernels import fk_kernel, posed_kernel, trig
-        from pfmocap.observe._cuda_kernels import count_kernel, errors_kernel
         from pfmocap.render._cuda import extents_kernel, project_kernel
 
         cuda = self.cuda
         full = np.ascontiguousarray(self.body.skeleton.expand(np.asarray(poses, np.float64)))
         P = full.shape[0]
         C, V, Q, B = self.C, self.V, self.Q, self.n_bones
-        if P == 0:
-            return np.zeros((0, C), np.int64)
         cs = np.empty_like(full)
         sn = np.empty_like(full)
         trig(full, cs, sn)
@@ -122,8 +133,36 @@ class CudaLikelihood:
         ext = cuda.device_array((P, C, Q, 2, self.Hm))
         yr = cuda.device_array((P, C, Q, 2), np.int64)
         extents_kernel[_blocks(P * C * Q), THREADS](uvz, self.part_ranges, *self.topo, size, self.near, sign, ext, yr)
+        return P, ext, yr
+
+    def errors(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P, C) int64 errors against the observation of :meth:`set_observation`."""
+        from pfmocap.observe._cuda_kernels import count_kernel, errors_kernel
+
+        cuda = self.cuda
+        C = self.C
+        if len(poses) == 0:
+            return np.zeros((0, C), np.int64)
+        P, ext, yr = self._spans(poses)
         counts = cuda.to_device(np.zeros((P, C, 2), np.int64))
-        count_kernel[_blocks(P * C * self.Hm), THREADS](ext, yr, size, self.bits, counts)
+        count_kernel[_blocks(P * C * self.Hm), THREADS](ext, yr, self.cam_arrays[4], self.bits, counts)
         out = cuda.device_array((P, C), np.int64)
         errors_kernel[_blocks(P * C), THREADS](counts, self.count_fb, out)
+        return out.copy_to_host()
+
+    def terms(self, poses: np.ndarray) -> np.ndarray:
+        """(P, D) poses -> (P, C, 2) int64 [e_S, c_A] against the frame of :meth:`set_appearance`
+        (``pfmocap.observe.appearance.appearance_errors`` on the device)."""
+        from pfmocap.observe.appearance._cuda_kernels import count_match_kernel, terms_kernel
+
+        cuda = self.cuda
+        C = self.C
+        if len(poses) == 0:
+            return np.zeros((0, C, 2), np.int64)
+        P, ext, yr = self._spans(poses)
+        counts = cuda.to_device(np.zeros((P, C, 3), np.int64))
+        count_match_kernel[_blocks(P * C * self.Hm), THREADS](ext, yr, self.cam_arrays[4], self.bits, self.mbits,
+                                                               counts)
+        out = cuda.device_array((P, C, 2), np.int64)
+        terms_kernel[_blocks(P * C), THREADS](counts, self.count_fb, out)
         return out.copy_to_host()

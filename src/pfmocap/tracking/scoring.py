@@ -471,7 +471,9 @@ class AppearanceScore:
     terms); with ``engine.base_cache``, the parts outside the moving DOFs' limb group
     (:func:`base_parts`) are rendered once per distinct value of their DOFs in this score's
     lifetime and kept (:func:`pfmocap.observe.appearance.appearance_errors_based`, exactly the
-    same terms). Always on the frame's own scale (no coarse torso layers) and on the CPU.
+    same terms). Always on the frame's own scale (no coarse torso layers). ``engine.device =
+    "cuda"``: the whole chain on the GPU (``pfmocap.tracking.gpu.CudaLikelihood.terms``, every
+    part per pose, the same integers).
 
     Parameters
     ----------
@@ -505,6 +507,7 @@ class AppearanceScore:
         self._buffer_wv: np.ndarray | None = None
         self.base_cache = BaseCache(planes=2)
         self._bases: dict[tuple, tuple | None] = {}
+        self._gpu = None
 
     def observation_for(self, moving) -> ObservationFrame:
         """The silhouette observation every batch is scored on (this score has no coarse layers)."""
@@ -528,6 +531,15 @@ class AppearanceScore:
         out = np.empty((poses.shape[0], self.cams.n, 2), np.int64)
         kw = {} if self.near is None else {"near": self.near}
         pr = self.body.mesh.part_ranges
+        if self.engine.device == "cuda":
+            t0 = time.perf_counter()
+            out[:] = self._gpu_terms(poses)
+            dt = time.perf_counter() - t0
+            self.seconds["render"] += dt
+            self.seconds["render_full"] += dt
+            self.calls += 1
+            self.evaluations += poses.shape[0]
+            return out
         for s in range(0, poses.shape[0], self.chunk):
             p = poses[s:s + self.chunk]
             grp = incremental_groups(self.body, self.engine, p, moving)
@@ -555,6 +567,18 @@ class AppearanceScore:
         self.calls += 1
         self.evaluations += poses.shape[0]
         return out
+
+    def _gpu_terms(self, poses: np.ndarray) -> np.ndarray:
+        """(P, C, 2) [e_S, c_A] on the CUDA device (``engine.device = "cuda"``; the whole chain,
+        every part per pose: equal to the CPU kernels' terms)."""
+        from pfmocap.observe.silhouette import DEFAULT_NEAR
+        from pfmocap.tracking.gpu import CudaLikelihood
+
+        if self._gpu is None:
+            self._gpu = CudaLikelihood(self.body, self.cams.scaled(self.obs.scale),
+                                       DEFAULT_NEAR if self.near is None else self.near)
+        self._gpu.set_appearance(self.frame)
+        return self._gpu.terms(poses)
 
     def per_camera(self, poses: np.ndarray, moving=None) -> np.ndarray:
         """(P, D) poses -> (P, C) int64 silhouette errors (as :class:`SilhouetteScore`)."""
@@ -679,9 +703,9 @@ def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
     cams : CameraArrays, full resolution, model frame
     obs : FrameObservation, the frame's observation (built once per frame)
     config : TrackConfig (``chunk``, ``likelihood``, ``appearance``; ``engine``: incremental
-        rendering (both scores), the coarse torso layers at ``engine.torso_scale`` and the device
-        (the silhouette score only: the two-term appearance score stays on the CPU at the
-        likelihood's scale); ``keypoints``)
+        rendering and the device (both scores), the coarse torso layers at ``engine.torso_scale``
+        (the silhouette score only: the two-term appearance score stays at the likelihood's
+        scale); ``keypoints``)
 
     With ``keypoints.weight > 0`` and the frame's detector joints (``obs.keypoints``), the
     silhouette error gets the keypoint term (:class:`KeypointTerm`, also on the appearance score).

@@ -223,10 +223,6 @@ class Tracker:
         """Build the body model (and, with a colour term, the empty appearance model on it)."""
         self.body = BodyModel.build(self.skeleton, size)
         if uses_appearance(self.config.observation):
-            if self.config.engine.device == "cuda":
-                log.warning("engine.device = 'cuda': with observation = %r the two-term colour score runs on the "
-                            "CPU once the appearance model is learned (only the silhouette score has CUDA "
-                            "kernels: observation = 'static' keeps the GPU)", self.config.observation)
             lk = self.config.likelihood
             self.source.appearance = AppearanceLayer(self.body, self.cams, self.source.blocking,
                                                      self.config.observation, self.config.appearance,

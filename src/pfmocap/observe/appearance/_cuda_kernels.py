@@ -1,0 +1,100 @@
+"""CUDA kernels of the appearance term (private; numba-cuda; see ``pfmocap.tracking.gpu``).
+
+As ``pfmocap.observe._cuda_kernels.count_kernel`` for e_S, one thread per (pose, camera, image
+row): the row's spans of every part are ORed into silhouette bit words and, ANDed with the part's
+match rows (``AppearanceFrame.mbits``), into consistent-colour words; |P&B|, |P&F&B| and c_A are
+counted with popcount and summed per (pose, camera) atomically. Integer results equal
+``pfmocap.observe.appearance._kernels.appearance_edges_kernel`` exactly (tested on the CUDA
+simulator).
+"""
+
+from __future__ import annotations
+
+from numba import cuda, uint64
+
+from pfmocap.observe._cuda_kernels import MAX_WORDS
+from pfmocap.render._cuda import _pixel_span
+
+
+@cuda.jit
+def count_match_kernel(ext, yr, size, bits, mbits, counts):
+    """counts (P, C, 3) int64 += (|P&B|, |P&F&B|, c_A) of each row; ext (P, C, Q, 2, Hm), yr (P, C, Q, 2),
+    bits (C, Hm, NW, 2) uint64 (``ObservationFrame.bits``), mbits (C, Q, Hm, NW) uint64."""
+    i = cuda.grid(1)
+    P = ext.shape[0]
+    C = ext.shape[1]
+    Q = ext.shape[2]
+    Hm = ext.shape[4]
+    if i >= P * C * Hm:
+        return
+    p = i // (C * Hm)
+    c = (i // Hm) % C
+    r = i % Hm
+    W = size[c, 0]
+    if r >= size[c, 1]:
+        return
+    NW = bits.shape[2]
+    words = cuda.local.array(MAX_WORDS, uint64)
+    awords = cuda.local.array(MAX_WORDS, uint64)
+    for w in range(NW):
+        words[w] = uint64(0)
+        awords[w] = uint64(0)
+    full = ~uint64(0)
+    any_bits = False
+    for q in range(Q):
+        if r < yr[p, c, q, 0] or r > yr[p, c, q, 1]:
+            continue
+        lo = -ext[p, c, q, 0, r]
+        hi = ext[p, c, q, 1, r]
+        if not (lo <= hi):
+            continue
+        a, b = _pixel_span(lo, hi, W)
+        if a > b:
+            continue
+        wa = a >> 6
+        wb = b >> 6
+        ma = full << uint64(a & 63)
+        mb = full >> uint64(63 - (b & 63))
+        if wa == wb:
+            m = ma & mb
+            words[wa] |= m
+            awords[wa] |= m & mbits[c, q, r, wa]
+        else:
+            words[wa] |= ma
+            awords[wa] |= ma & mbits[c, q, r, wa]
+            words[wb] |= mb
+            awords[wb] |= mb & mbits[c, q, r, wb]
+            for w in range(wa + 1, wb):
+                words[w] = full
+                awords[w] |= mbits[c, q, r, w]
+        any_bits = True
+    if not any_bits:
+        return
+    pb = 0
+    pfb = 0
+    pa = 0
+    for w in range(NW):
+        m = words[w]
+        pb += cuda.popc(m & bits[c, r, w, 0])
+        pfb += cuda.popc(m & bits[c, r, w, 1])
+        pa += cuda.popc(awords[w])
+    if pb:
+        cuda.atomic.add(counts, (p, c, 0), pb)
+    if pfb:
+        cuda.atomic.add(counts, (p, c, 1), pfb)
+    if pa:
+        cuda.atomic.add(counts, (p, c, 2), pa)
+
+
+@cuda.jit
+def terms_kernel(counts, count_fb, out):
+    """out (P, C, 2) int64 = [|P&B| + |F&B| - 2 |P&F&B|, c_A]."""
+    i = cuda.grid(1)
+    P = counts.shape[0]
+    C = counts.shape[1]
+    if i >= P * C:
+        return
+    p = i // C
+    c = i % C
+    out[p, c, 0] = counts[p, c, 0] + count_fb[c] - 2 * counts[p, c, 1]
+    out[p, c, 1] = counts[p, c, 2]
