@@ -313,6 +313,36 @@ def test_posed_vertices_matches_per_vertex_transform(full, reduced):
         posed_vertices(mesh, T[:, :5])
 
 
+def test_partial_posing_writes_the_requested_rows_bit_for_bit(reduced):
+    """posed_vertices(partial=(full, parts)): the poses with ``full`` whole, the others only the
+    rows of ``parts``, each equal to the elementwise formula; no other row is written."""
+    rng = np.random.default_rng(8)
+    size = BodySize.from_height(1.75)
+    mesh = build_mesh(reduced, size)
+    T = forward_kinematics(reduced, size, random_poses(reduced, 37, rng))
+    Tv = T[:, mesh.vertex_bone]
+    x, y, z = (mesh.vertices[None, :, k] for k in range(3))
+    exact = np.stack([Tv[..., r, 0] * x + Tv[..., r, 1] * y + Tv[..., r, 2] * z + Tv[..., r, 3] for r in range(3)], -1)
+    pr = mesh.part_ranges
+    for parts in ([0], [3, 4, 5], list(range(len(pr))), []):
+        full = rng.random(37) < 0.3
+        full[0] = True
+        out = np.full(exact.shape, np.nan)
+        assert posed_vertices(mesh, T, out=out, partial=(full, parts)) is out
+        rows = np.zeros(mesh.n_vertices, bool)
+        for q in parts:
+            rows[pr[q, 0]:pr[q, 1]] = True
+        np.testing.assert_array_equal(out[full], exact[full])
+        np.testing.assert_array_equal(out[:, rows], exact[:, rows])
+        assert np.isnan(out[~full][:, ~rows]).all()
+    with pytest.raises(ShapeError, match="part indices"):
+        posed_vertices(mesh, T, partial=(np.ones(37, bool), [len(pr)]))
+    with pytest.raises(ShapeError):
+        posed_vertices(mesh, T, partial=(np.ones(5, bool), [0]))
+    with pytest.raises(ShapeError, match="exclude"):
+        posed_vertices(mesh, T, rows=[0, 1], partial=(np.ones(37, bool), [0]))
+
+
 def test_benchmark_runs_on_a_tiny_batch():
     from pfmocap.body.benchmark import run
 

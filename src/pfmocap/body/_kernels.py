@@ -81,7 +81,7 @@ def fk_kernel_serial(full, offsets, parents, bone_start, dof_order, dof_axis, do
 
 
 @njit(cache=True, inline="always")
-def _posed_one(p, transforms, vertices, vertex_bone, out):
+def _posed_one(p, transforms, vertices, vertex_bone, out, vmask=None):
     """World vertices of particle ``p`` (see :func:`posed_kernel`): per run of vertices of one
     bone, its transform is read once and the run's loop has no gathers (the same operations
     per vertex as a per-vertex lookup, so the same bits)."""
@@ -92,6 +92,9 @@ def _posed_one(p, transforms, vertices, vertex_bone, out):
         v1 = v0 + 1
         while v1 < V and vertex_bone[v1] == b:
             v1 += 1
+        if vmask is not None and not vmask[v0]:  # a run outside the requested parts: left as it is
+            v0 = v1
+            continue
         r00 = transforms[p, b, 0, 0]
         r01 = transforms[p, b, 0, 1]
         r02 = transforms[p, b, 0, 2]
@@ -129,3 +132,16 @@ def posed_kernel_serial(transforms, vertices, vertex_bone, out):
     """Serial :func:`posed_kernel` (small batches)."""
     for p in range(transforms.shape[0]):
         _posed_one(p, transforms, vertices, vertex_bone, out)
+
+
+@njit(cache=True, parallel=True)
+def posed_partial_kernel(transforms, vertices, vertex_bone, full, vmask, out):
+    """:func:`posed_kernel` for the poses with full[p]; the others only the vertex runs with
+    vmask[v] (the same operations per vertex, so the same bits); their other rows of out are
+    not written. full (P,) bool; vmask (V,) bool, constant over each run of one bone's vertices.
+    """
+    for p in prange(transforms.shape[0]):
+        if full[p]:
+            _posed_one(p, transforms, vertices, vertex_bone, out)
+        else:
+            _posed_one(p, transforms, vertices, vertex_bone, out, vmask)

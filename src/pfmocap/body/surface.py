@@ -250,7 +250,8 @@ def build_mesh(skeleton: Skeleton, size: BodySize, detail: str = "full") -> Body
     )
 
 
-def posed_vertices(mesh: BodyMesh, transforms: np.ndarray, rows=None, out: np.ndarray | None = None) -> np.ndarray:
+def posed_vertices(mesh: BodyMesh, transforms: np.ndarray, rows=None, out: np.ndarray | None = None,
+                   partial=None) -> np.ndarray:
     """World positions of every mesh vertex for a batch of bone transforms (numba, parallel over P).
 
     Parameters
@@ -262,12 +263,17 @@ def posed_vertices(mesh: BodyMesh, transforms: np.ndarray, rows=None, out: np.nd
         Only these vertices (e.g. the moving parts' rows), in this order.
     out : (P, V or R, 3) float64 C-contiguous, optional
         Written in place and returned (a caller's reused buffer: no fresh pages per batch).
+    partial : (full (P,) bool, parts (M,) int), optional
+        Pose every vertex of the poses with ``full``, and of the others only the vertices of
+        ``parts`` (their other rows of the result are NOT written: whatever ``out`` held, or
+        uninitialized); the written rows equal the full posing bit for bit. For the incremental
+        likelihood, which reads only the group representatives' static parts. Not with ``rows``.
 
     Returns
     -------
     (P, V, 3) float64, or (P, R, 3) with ``rows``
     """
-    from pfmocap.body._kernels import posed_kernel, posed_kernel_serial
+    from pfmocap.body._kernels import posed_kernel, posed_kernel_serial, posed_partial_kernel
 
     T = _check_transforms(mesh, transforms)
     T = np.ascontiguousarray(T, dtype=np.float64)
@@ -283,6 +289,25 @@ def posed_vertices(mesh: BodyMesh, transforms: np.ndarray, rows=None, out: np.nd
     elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
         raise ShapeError(f"out: expected a C-contiguous float64 array of shape {shape}, got "
                          f"{out.dtype} {out.shape}")
+    if partial is not None:
+        if rows is not None:
+            raise ShapeError("posed_vertices: partial= and rows= exclude each other")
+        full = check_array("partial[0] (full)", partial[0], (T.shape[0],), "b")
+        parts = np.asarray(partial[1])
+        parts = check_array("partial[1] (parts)", parts if parts.size else parts.astype(np.int64), (None,),
+                            "iu").astype(np.int64)
+        pr = np.asarray(mesh.part_ranges)
+        if parts.size and (parts.min() < 0 or parts.max() >= pr.shape[0]):
+            raise ShapeError(f"partial: part indices must lie in [0, {pr.shape[0]})")
+        vmask = np.zeros(mesh.n_vertices, bool)
+        for q in parts:
+            vmask[pr[q, 0]:pr[q, 1]] = True
+        b = np.asarray(bone)
+        if np.any((b[1:] == b[:-1]) & (vmask[1:] != vmask[:-1])):
+            raise ShapeError("partial: parts must cover whole runs of one bone's vertices")
+        posed_partial_kernel(T, np.ascontiguousarray(verts), np.ascontiguousarray(bone),
+                             np.ascontiguousarray(full), vmask, out)
+        return out
     kern = posed_kernel if T.shape[0] >= 16 else posed_kernel_serial
     kern(T, np.ascontiguousarray(verts), np.ascontiguousarray(bone), out)
     return out

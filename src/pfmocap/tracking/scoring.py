@@ -143,6 +143,17 @@ def incremental_groups(body: BodyModel, engine, poses: np.ndarray, moving) -> tu
     return mparts, labels
 
 
+def _partial_posing(grp, n: int):
+    """``posed_vertices(partial=)`` of an incremental batch (:func:`incremental_groups`' result,
+    None: pose everything): every vertex of each group's first pose (the representative whose
+    static parts the incremental kernels render), only the moving parts of the others."""
+    if grp is None:
+        return None
+    full = np.zeros(n, bool)
+    full[np.unique(grp[1], return_index=True)[1]] = True
+    return full, grp[0]
+
+
 #: odd 64-bit multipliers of :func:`row_labels`' row hash (fixed: the labels do not depend on a seed)
 _ROW_HASH = np.random.default_rng(0x5EED).integers(1, 2**62, size=64, dtype=np.int64).astype(np.uint64) * 2 + 1
 
@@ -327,9 +338,10 @@ class SilhouetteScore:
                 p = poses[s:s + self.chunk]
                 grp = self._groups(p, moving)
                 t0 = time.perf_counter()
-                # every part of every pose, into the kept buffer: measured faster than posing only
-                # the rows the incremental kernel reads (scattered writes; fk 0.44 vs 0.81 s/frame)
-                wv = posed_vertices(body.mesh, body.transforms(p), out=self._buffer(body.mesh.n_vertices, len(p)))
+                # into the kept buffer; in incremental batches only the moving parts of the poses
+                # that are not their group's representative (the kernels read no other rows)
+                wv = posed_vertices(body.mesh, body.transforms(p), out=self._buffer(body.mesh.n_vertices, len(p)),
+                                    partial=_partial_posing(grp, len(p)))
                 t1 = time.perf_counter()
                 if grp is None:
                     out[s:s + self.chunk] = silhouette_errors(wv, body.mesh.part_ranges, self.cams, obs,
@@ -544,7 +556,8 @@ class AppearanceScore:
             p = poses[s:s + self.chunk]
             grp = incremental_groups(self.body, self.engine, p, moving)
             t0 = time.perf_counter()
-            wv = posed_vertices(self.body.mesh, self.body.transforms(p), out=self._buffer(len(p)))
+            wv = posed_vertices(self.body.mesh, self.body.transforms(p), out=self._buffer(len(p)),
+                                partial=_partial_posing(grp, len(p)))
             t1 = time.perf_counter()
             if grp is None:
                 out[s:s + self.chunk] = appearance_errors(wv, pr, self.cams, self.frame, topology=self.body.topology,
