@@ -27,7 +27,7 @@ from pfmocap.observe.appearance import (
     to_hls,
     voxel_index,
 )
-from pfmocap.observe.appearance.colour import hue_bits
+from pfmocap.observe.appearance.colour import hue_bits, range_bits
 from pfmocap.observe.appearance.likelihood import _pack_bits
 from pfmocap.render.reference import triangle_parts
 from pfmocap.render.spans import PartTopology
@@ -67,7 +67,7 @@ def test_cluster_contains_its_colours_and_not_others():
     for mean_h in (10.0, 128.0, 250.0):  # 250 and 10: hue wraps round the circle
         x = np.stack([(mean_h + rng.normal(0, 4, 400)) % 256, rng.normal(120, 10, 400),
                       rng.normal(150, 12, 400)], axis=1).clip(0, 255).astype(np.uint8)
-        cl = cluster_from_samples(x, cfg=ClusterConfig(max_half=255.0))  # the k-sigma box, uncapped
+        cl = cluster_from_samples(x, cfg=ClusterConfig(max_half=255.0, shading=1.0))  # the k-sigma box, uncapped
         m = colour_masks()
         from pfmocap.observe.appearance import voxel_index
 
@@ -284,9 +284,48 @@ def test_colour_groups_split_stripes_and_drop_outliers():
 def test_cluster_half_width_is_capped():
     rng = np.random.default_rng(4)
     x = np.clip(rng.normal((100, 128, 128), 40, (400, 3)), 0, 255).astype(np.uint8)
-    lum_bits = int(cluster_from_samples(x, cfg=ClusterConfig(max_half=16.0))[1]).bit_count()
-    assert lum_bits <= 5  # 2 x 16 grey levels span at most 5 voxels of 8
+    cl = cluster_from_samples(x, cfg=ClusterConfig(max_half=16.0, shading=1.0))
+    assert all(int(m).bit_count() <= 5 for m in cl)  # 2 x 16 grey levels span at most 5 voxels of 8
     assert int(cluster_from_samples(x, cfg=ClusterConfig(max_half=255.0))[1]).bit_count() > 20
+    # a chromatic cluster's luminance box: [lo * shading, hi / shading] of its capped box
+    lo, hi = x[:, 1].mean() - 16.0, x[:, 1].mean() + 16.0
+    cl = cluster_from_samples(x, cfg=ClusterConfig(max_half=16.0, shading=0.5))
+    assert cl[1] == range_bits(0.5 * lo, hi / 0.5)
+    assert int(cl[0]).bit_count() <= 5 and int(cl[2]).bit_count() <= 5  # hue and saturation as before
+    # without hue (low saturation: grey) luminance keeps its box: it is all that tells grey apart
+    grey = x.copy()
+    grey[:, 2] = 10
+    assert np.array_equal(cluster_from_samples(grey, cfg=ClusterConfig(max_half=16.0, shading=0.5)),
+                          cluster_from_samples(grey, cfg=ClusterConfig(max_half=16.0, shading=1.0)))
+    with pytest.raises(ConfigError, match="shading"):
+        ClusterConfig(shading=0.0)
+
+
+def test_chromatic_cluster_holds_its_colour_under_other_shading():
+    """Shading scales a surface's RGB: hue (and up to mid-grey saturation) stay, luminance scales.
+    A part learned in shade matches its colour lit (up to 1 / shading brighter), not another hue
+    at that luminance, and not its colour much brighter than 1 / shading."""
+    import cv2
+
+    rng = np.random.default_rng(5)
+    albedo = np.array([60.0, 90.0, 170.0])  # BGR skin-like
+
+    def shaded(k, n):
+        bgr = np.clip(albedo[None] * np.asarray(k)[:, None] + rng.normal(0, 2, (n, 3)), 0, 255)
+        return cv2.cvtColor(bgr.astype(np.uint8)[None], cv2.COLOR_BGR2HLS_FULL)[0]
+
+    seen = shaded(np.full(400, 0.45), 400)  # the first pose: in shade
+    lit = shaded(np.full(200, 0.8), 200)    # the limb turned into the light
+    masks = colour_masks()
+    flat = cluster_from_samples(seen, cfg=ClusterConfig(shading=1.0))
+    wide = cluster_from_samples(seen)
+    assert matches(flat, masks, voxel_index(lit)).mean() < 0.05
+    assert matches(wide, masks, voxel_index(lit)).mean() > 0.95
+    assert matches(wide, masks, voxel_index(seen)).mean() > 0.95
+    other_hue = lit.copy()
+    other_hue[:, 0] = (other_hue[:, 0].astype(int) + 64) % 256
+    assert matches(wide, masks, voxel_index(other_hue)).mean() < 0.02
+    assert matches(wide, masks, voxel_index(shaded(np.full(200, 1.4), 200))).mean() < 0.05
 
 
 def test_near_part_bits_cover_each_part_grown_by_the_margin(body, cams):

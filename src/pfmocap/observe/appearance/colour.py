@@ -124,6 +124,14 @@ class ClusterConfig:
         mean and the eigenvalues / eigenvectors, as far as a box can hold it).
     min_half, max_half : smallest / largest half width in grey levels (sensor noise; one voxel
         = 8; the cap keeps a triangle of mixed colours from matching half the colour space).
+    shading : the luminance box of a cluster that restricts hue (chromatic) holds its colours
+        under any shading factor in [shading, 1 / shading]: [lo * shading, hi / shading] for
+        its k-sigma box [lo, hi] (1: off). Shading (a limb turning to or from the light)
+        scales a colour's RGB: its luminance scales, its hue stays (and, up to mid-grey, its
+        saturation), so the principal axis of a surface's colours lies along luminance (paper
+        sec. 3.3) and a box learned under one pose's light must reach further there; hue and
+        saturation keep it from matching other colours. A cluster without hue (grey, dark or
+        bright colours) keeps its k-sigma box: luminance is all that tells it apart.
     part_groups, min_group_fraction : a part's pooled colours (for its triangles seen too
         little) are split into at most ``part_groups`` colour groups (k-means), one box each;
         groups under ``min_group_fraction`` of the colours are outliers and dropped.
@@ -134,6 +142,7 @@ class ClusterConfig:
     k_sigma: float = 2.5
     min_half: float = 6.0
     max_half: float = 16.0
+    shading: float = 0.5
     min_chromatic: float = 0.5
     part_groups: int = 8
     min_group_fraction: float = 0.03
@@ -141,6 +150,8 @@ class ClusterConfig:
     def __post_init__(self):
         if not self.k_sigma > 0 or self.min_half < 0 or not 0 <= self.min_chromatic <= 1:
             raise ConfigError("appearance.cluster: need k_sigma > 0, min_half >= 0, 0 <= min_chromatic <= 1")
+        if not 0 < self.shading <= 1:
+            raise ConfigError(f"appearance.cluster: need 0 < shading <= 1, got {self.shading}")
         if self.max_half < self.min_half or self.part_groups < 1 or not 0 <= self.min_group_fraction < 1:
             raise ConfigError("appearance.cluster: need max_half >= min_half, part_groups >= 1, "
                               "0 <= min_group_fraction < 1")
@@ -244,9 +255,10 @@ def cluster_from_stats(mean, var, chrom, cfg: ClusterConfig = ClusterConfig()) -
     diagonal; NaN where undefined) and the chromatic fraction chrom (K,) (:func:`cluster_stats`).
 
     Each channel's box is mean +- clip(k_sigma * std, min_half, max_half); hue only where at
-    least ``min_chromatic`` of the colours have a hue (else all hue bits), saturation only from
-    colours of non-extreme luminance (none: all bits). Elementwise: equal to the scalar
-    :func:`range_bits` / :func:`hue_bits` per row.
+    least ``min_chromatic`` of the colours have a hue (else all hue bits), and then the
+    luminance box [lo, hi] widened to [lo * shading, hi / shading] (the colours under other
+    shading, :class:`ClusterConfig`); saturation only from colours of non-extreme luminance
+    (none: all bits). Elementwise: equal to :func:`cluster_box_reference` per row.
     """
     mean = np.asarray(mean, np.float64).reshape(-1, 3)
     var = np.asarray(var, np.float64).reshape(-1, 3)
@@ -254,11 +266,13 @@ def cluster_from_stats(mean, var, chrom, cfg: ClusterConfig = ClusterConfig()) -
     with np.errstate(invalid="ignore"):
         half = np.clip(cfg.k_sigma * np.sqrt(np.maximum(var, 0.0)), cfg.min_half, cfg.max_half)
     out = np.empty(mean.shape, np.uint32)
-    out[:, 1] = _range_bits_v(mean[:, 1] - half[:, 1], mean[:, 1] + half[:, 1])
+    ok0 = np.isfinite(mean[:, 0]) & ~(chrom < cfg.min_chromatic)
+    lo, hi = mean[:, 1] - half[:, 1], mean[:, 1] + half[:, 1]
+    shade = np.where(ok0, cfg.shading, 1.0)  # chromatic: its colours under other shading
+    out[:, 1] = _range_bits_v(lo * shade, hi / shade)
     ok2 = np.isfinite(mean[:, 2])
     m2, h2 = np.where(ok2, mean[:, 2], 0.0), np.where(ok2, half[:, 2], 0.0)
     out[:, 2] = np.where(ok2, _range_bits_v(m2 - h2, m2 + h2), FULL)
-    ok0 = np.isfinite(mean[:, 0]) & ~(chrom < cfg.min_chromatic)
     m0, h0 = np.where(ok0, mean[:, 0], 0.0), np.where(ok0, half[:, 0], 0.0)
     out[:, 0] = np.where(ok0, _hue_bits_v(m0, h0), FULL)
     return out
@@ -278,13 +292,14 @@ def cluster_from_samples(samples, ccfg: ColourConfig = ColourConfig(),
 def cluster_box_reference(mean, var, chrom, cfg: ClusterConfig = ClusterConfig()) -> np.ndarray:
     """Scalar reference of :func:`cluster_from_stats` for one statistic (mean (3,), var (3,), chrom)."""
     half = np.clip(cfg.k_sigma * np.sqrt(np.maximum(np.asarray(var, float), 0.0)), cfg.min_half, cfg.max_half)
+    has_hue = bool(np.isfinite(mean[0])) and not chrom < cfg.min_chromatic
+    lo, hi = mean[1] - half[1], mean[1] + half[1]
+    if has_hue:
+        lo, hi = lo * cfg.shading, hi / cfg.shading
     out = np.empty(3, np.uint32)
-    out[1] = range_bits(mean[1] - half[1], mean[1] + half[1])
+    out[1] = range_bits(lo, hi)
     out[2] = FULL if not np.isfinite(mean[2]) else range_bits(mean[2] - half[2], mean[2] + half[2])
-    if not np.isfinite(mean[0]) or chrom < cfg.min_chromatic:
-        out[0] = FULL
-    else:
-        out[0] = hue_bits(mean[0], half[0])
+    out[0] = hue_bits(mean[0], half[0]) if has_hue else FULL
     return out
 
 
