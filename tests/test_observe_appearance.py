@@ -236,6 +236,27 @@ def test_c_a_prefers_the_true_pose(body, cams):
     assert e[0, 1] > 0.9 * frame.count_a.sum()
 
 
+def test_human_and_part_bits_kernel_equals_the_numpy_reference():
+    """The fused voxel-index + lookup kernel == part_lut[voxel_index(to_hls(images))] on every
+    pixel (a lookup table with empty voxels; stacked images and one image)."""
+    from types import SimpleNamespace
+
+    from pfmocap.observe.appearance.likelihood import human_and_part_bits_reference
+
+    rng = np.random.default_rng(12)
+    lut = rng.integers(0, 2**63, 32768, dtype=np.int64).astype(np.uint64) << np.uint64(1)
+    lut[rng.random(32768) < 0.6] = 0
+    model = SimpleNamespace(part_lut=lut)
+    for shape in [(3, 37, 53, 3), (1, 1, 1, 3), (45, 61, 3)]:
+        img = rng.integers(0, 256, shape).astype(np.uint8)
+        human, bits = human_and_part_bits(img, model)
+        rh, rb = human_and_part_bits_reference(img, model)
+        assert bits.dtype == np.uint64 and human.dtype == bool and bits.shape == shape[:-1]
+        np.testing.assert_array_equal(bits, rb)
+        np.testing.assert_array_equal(human, rh)
+    assert human.any() and not human.all()
+
+
 def test_frame_problems():
     rng = np.random.default_rng(0)
     col = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)

@@ -739,3 +739,20 @@ def colour_groups_kernel(samples, chrom, max_groups, far2, iterations, hue_sin, 
         for j in range(K):
             cen[j] = new[j]
     return K
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def voxel_lut_kernel(hls, lut, bits, human):
+    """Per pixel of hls (N, H, W, 3) uint8: bits = lut[voxel], human = bits != 0, with the voxel
+    ``h >> 3 << 10 | l >> 3 << 5 | s >> 3`` (as ``colour.voxel_index``); lut (32768,) uint64,
+    bits (N, H, W) uint64, human (N, H, W) bool. Parallel over image rows."""
+    N, H, W = bits.shape
+    for k in prange(N * H):
+        n = k // H
+        y = k - n * H
+        for x in range(W):
+            v = ((np.int64(hls[n, y, x, 0]) >> 3) << 10) | ((np.int64(hls[n, y, x, 1]) >> 3) << 5) \
+                | (np.int64(hls[n, y, x, 2]) >> 3)
+            b = lut[v]
+            bits[n, y, x] = b
+            human[n, y, x] = b != 0

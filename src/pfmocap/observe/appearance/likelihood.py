@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pfmocap.errors import ShapeError, check_array
-from pfmocap.observe.appearance.colour import to_hls, voxel_index
+from pfmocap.observe.appearance.colour import N_VOXELS, to_hls, voxel_index
 from pfmocap.observe.silhouette import (
     BaseCache,
     ObservationFrame,
@@ -60,9 +60,26 @@ def frame_problem(image) -> str | None:
 
 
 def human_and_part_bits(images, model) -> tuple[np.ndarray, np.ndarray]:
-    """I_H (C, H, W) bool and the per-pixel part bits (C, H, W) uint64 of images (C, H, W, 3) BGR."""
-    idx = voxel_index(to_hls(images))
-    bits = model.part_lut[idx]
+    """I_H (C, H, W) bool and the per-pixel part bits (C, H, W) uint64 of images (C, H, W, 3) BGR
+    (or one (H, W, 3) image: (H, W) results): ``part_lut[voxel_index(to_hls(images))]`` and its
+    nonzero pixels, the voxel index and the lookup fused in one numba pass
+    (:func:`human_and_part_bits_reference`)."""
+    from pfmocap.observe.appearance import _kernels
+
+    hls = to_hls(images)
+    lut = np.ascontiguousarray(check_array("part_lut", model.part_lut, (N_VOXELS,), "u"), dtype=np.uint64)
+    shape = hls.shape[:-1]
+    bits = np.empty(shape, np.uint64)
+    human = np.empty(shape, bool)
+    if bits.size:
+        h4 = np.ascontiguousarray(hls).reshape((-1,) + hls.shape[-3:])
+        _kernels.voxel_lut_kernel(h4, lut, bits.reshape(h4.shape[:-1]), human.reshape(h4.shape[:-1]))
+    return human, bits
+
+
+def human_and_part_bits_reference(images, model) -> tuple[np.ndarray, np.ndarray]:
+    """Plain-numpy :func:`human_and_part_bits` (its kernel's exact reference)."""
+    bits = model.part_lut[voxel_index(to_hls(images))]
     return bits != 0, bits
 
 
