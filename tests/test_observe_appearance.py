@@ -267,6 +267,40 @@ def test_frame_problems():
         == "saturated"
 
 
+def test_frame_problem_shortcuts_give_the_percentile_answers():
+    """The counting shortcuts of frame_problem decide exactly as np.percentile, also at the edge:
+    near 1 % bright / 5 % dark pixels, values at the thresholds, tiny images."""
+    from pfmocap.observe.appearance.likelihood import _percentile_above, _percentile_below
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 7, 20, 99, 100, 101, 333, 20172):
+        for frac in (0.0, 0.005, 0.009, 0.01, 0.011, 0.02, 0.04, 0.05, 0.06, 0.5, 1.0):
+            for lo, hi in ((0, 16), (15, 17), (247, 249), (240, 256), (0, 256)):
+                x = rng.integers(lo, hi, n).astype(np.int16)
+                m = rng.random(n) < frac
+                x[m] = rng.integers(0, 256, int(m.sum()))
+                for t in (15, 16, 17, 246, 247, 248):
+                    assert _percentile_below(x, 99, t) == bool(np.percentile(x, 99) < t)
+                    assert _percentile_above(x, 5, t) == bool(np.percentile(x, 5) > t)
+
+    def old(img):  # the per-pixel rule as first written (np.percentile of the channel max / min)
+        sub = img[::4, ::4].astype(np.int16)
+        if np.percentile(sub.max(axis=2), 99) < 16:
+            return "black"
+        if np.percentile(sub.min(axis=2), 5) > 247:
+            return "saturated"
+        if np.array_equal(sub[..., 0], sub[..., 1]) and np.array_equal(sub[..., 1], sub[..., 2]):
+            return "grayscale"
+        return None
+
+    for frac in (0.0, 0.008, 0.01, 0.012, 0.03, 0.05, 0.07, 1.0):
+        for base in (5, 15, 16, 247, 248, 252):
+            img = np.full((81, 97, 3), base, np.uint8) + rng.integers(0, 2, (81, 97, 3)).astype(np.uint8)
+            m = rng.random((81, 97)) < frac
+            img[m] = rng.integers(0, 256, (int(m.sum()), 3))
+            assert frame_problem(img) == old(img), (frac, base)
+
+
 def test_config_and_input_errors(body):
     _, pr, tri = body
     with pytest.raises(ConfigError):

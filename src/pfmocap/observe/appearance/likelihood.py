@@ -50,13 +50,35 @@ def frame_problem(image) -> str | None:
     sub = img[::4, ::4].astype(np.int16)
     if sub.size == 0:
         return "empty"
-    if np.percentile(sub.max(axis=2), 99) < 16:
+    b, g, r = sub[..., 0], sub[..., 1], sub[..., 2]  # channel max / min elementwise (max(axis=2) is slow)
+    if _percentile_below(np.maximum(np.maximum(b, g), r).ravel(), 99, 16):
         return "black"
-    if np.percentile(sub.min(axis=2), 5) > 247:
+    if _percentile_above(np.minimum(np.minimum(b, g), r).ravel(), 5, 247):
         return "saturated"
     if np.array_equal(sub[..., 0], sub[..., 1]) and np.array_equal(sub[..., 1], sub[..., 2]):
         return "grayscale"
     return None
+
+
+def _percentile_below(x, q: float, t: int) -> bool:
+    """``np.percentile(x, q) < t`` for integers x (N,); counts first: when at least N - k of them
+    are >= t (k one below the percentile's lower order statistic) the percentile is >= t for
+    sure, and np.percentile only runs otherwise (the same answer, ~1 ms less per image)."""
+    n = x.size
+    k = max(0, int(q / 100.0 * (n - 1)) - 1)
+    if np.count_nonzero(x >= t) >= n - k:
+        return False
+    return bool(np.percentile(x, q) < t)
+
+
+def _percentile_above(x, q: float, t: int) -> bool:
+    """``np.percentile(x, q) > t`` for integers x (N,), as :func:`_percentile_below`: when more than
+    k of them are <= t (k one above the percentile's upper order statistic) it is <= t for sure."""
+    n = x.size
+    k = min(n - 1, int(q / 100.0 * (n - 1)) + 2)
+    if np.count_nonzero(x <= t) >= k + 1:
+        return False
+    return bool(np.percentile(x, q) > t)
 
 
 def human_and_part_bits(images, model) -> tuple[np.ndarray, np.ndarray]:
