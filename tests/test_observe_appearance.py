@@ -257,6 +257,26 @@ def test_human_and_part_bits_kernel_equals_the_numpy_reference():
     assert human.any() and not human.all()
 
 
+def test_gate_by_components_equals_the_numpy_reference():
+    """The gate's per-pixel kernels == the numpy expressions: blobs of matching colour that touch a
+    near-part match keep their bits, the rest is 0; human = bits kept != 0."""
+    from pfmocap.observe.appearance import gate_by_components
+    from pfmocap.observe.appearance.likelihood import gate_by_components_reference
+
+    rng = np.random.default_rng(13)
+    for shape in [(3, 40, 57), (1, 1, 1), (2, 90, 130)]:
+        bits = rng.integers(0, 2**62, shape, dtype=np.int64).astype(np.uint64)
+        bits[rng.random(shape) < 0.5] = 0
+        near = (rng.integers(0, 2**62, shape, dtype=np.int64).astype(np.uint64)) * (rng.random(shape) < 0.05)
+        fg = rng.random(shape) < 0.7
+        out, human = gate_by_components(fg, bits, near)
+        ref, rh = gate_by_components_reference(fg, bits, near)
+        assert out.dtype == np.uint64 and human.dtype == bool
+        np.testing.assert_array_equal(out, ref)
+        np.testing.assert_array_equal(human, rh)
+    assert 0 < human.sum() < (bits != 0).sum()  # some blobs kept, some dropped
+
+
 def test_frame_problems():
     rng = np.random.default_rng(0)
     col = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)

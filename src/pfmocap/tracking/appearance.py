@@ -41,8 +41,8 @@ from pfmocap.observe.appearance import (
     AppearanceConfig,
     AppearanceFrame,
     AppearanceModel,
-    components_touching,
     frame_problem,
+    gate_by_components,
     human_and_part_bits,
     near_part_bits,
 )
@@ -206,10 +206,9 @@ class AppearanceLayer:
             near = near_part_bits(wv, self.body.mesh.part_ranges, cams, self.config.gate_m, bits.shape, **kw)
             if self.config.gate == "parts":
                 bits = bits & near
+                human = bits != 0
             else:
-                keep = components_touching(fg & (bits != 0), (bits & near) != 0)
-                bits = np.where(keep, bits, np.uint64(0))
-            human = bits != 0
+                bits, human = gate_by_components(fg, bits, near)
         fg_used, block_used = fg, block
         if self.observation == "full":
             dynamic, fgp = static.with_human(fg, human)

@@ -756,3 +756,32 @@ def voxel_lut_kernel(hls, lut, bits, human):
             b = lut[v]
             bits[n, y, x] = b
             human[n, y, x] = b != 0
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def gate_masks_kernel(fg, bits, near, mask, seed):
+    """mask = fg & (bits != 0), seed = (bits & near) != 0 per pixel: fg (N, H, W) bool, bits and
+    near (N, H, W) uint64; mask, seed (N, H, W) bool. Parallel over image rows."""
+    N, H, W = bits.shape
+    for k in prange(N * H):
+        n = k // H
+        y = k - n * H
+        for x in range(W):
+            b = bits[n, y, x]
+            mask[n, y, x] = fg[n, y, x] and b != 0
+            seed[n, y, x] = (b & near[n, y, x]) != 0
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def keep_bits_kernel(keep, bits, out, human):
+    """out = bits where keep else 0, human = out != 0: keep (N, H, W) bool, bits, out (N, H, W)
+    uint64, human (N, H, W) bool. Parallel over image rows."""
+    N, H, W = bits.shape
+    zero = np.uint64(0)
+    for k in prange(N * H):
+        n = k // H
+        y = k - n * H
+        for x in range(W):
+            b = bits[n, y, x] if keep[n, y, x] else zero
+            out[n, y, x] = b
+            human[n, y, x] = b != zero

@@ -161,6 +161,40 @@ def near_part_bits(world_vertices, part_ranges, cams, margin_m: float, shape, ne
     return out
 
 
+def gate_by_components(fg, bits, near) -> tuple[np.ndarray, np.ndarray]:
+    """The colour gate ``gate = "components"``: the part bits (C, H, W) uint64 kept only on the
+    foreground blobs of matching colour that touch a pixel whose bits match a near part, and
+    their nonzero pixels: ``keep = components_touching(fg & (bits != 0), (bits & near) != 0)``,
+    ``(where(keep, bits, 0), that != 0)``, the per-pixel passes as numba kernels
+    (:func:`gate_by_components_reference`).
+
+    Parameters
+    ----------
+    fg : (C, H, W) bool; bits, near : (C, H, W) uint64 (:func:`human_and_part_bits`,
+    :func:`near_part_bits`).
+    """
+    from pfmocap.observe.appearance import _kernels
+
+    f = np.ascontiguousarray(check_array("fg", fg, (None, None, None), "bui"), dtype=bool)
+    b = np.ascontiguousarray(check_array("bits", bits, f.shape, "u"), dtype=np.uint64)
+    nr = np.ascontiguousarray(check_array("near", near, f.shape, "u"), dtype=np.uint64)
+    mask = np.empty(f.shape, bool)
+    seed = np.empty(f.shape, bool)
+    _kernels.gate_masks_kernel(f, b, nr, mask, seed)
+    keep = components_touching(mask, seed)
+    out = np.empty(f.shape, np.uint64)
+    human = np.empty(f.shape, bool)
+    _kernels.keep_bits_kernel(np.ascontiguousarray(keep), b, out, human)
+    return out, human
+
+
+def gate_by_components_reference(fg, bits, near) -> tuple[np.ndarray, np.ndarray]:
+    """Plain-numpy :func:`gate_by_components` (its kernels' exact reference)."""
+    keep = components_touching(fg & (bits != 0), (bits & near) != 0)
+    out = np.where(keep, bits, np.uint64(0))
+    return out, out != 0
+
+
 def components_touching(mask, seed) -> np.ndarray:
     """(C, H, W) bool: the 8-connected components of ``mask (C, H, W)`` that contain a ``seed``
     pixel (e.g. the foreground blobs that touch the region of the previous estimate)."""
