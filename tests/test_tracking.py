@@ -46,14 +46,16 @@ def test_outputs_follow_the_session_format(session, tmp_path):
     pose = read_pose_csv(out / "pose.csv")
     assert pose.poses.shape == (6, 38)
     # the resolved config is written beside the output and reads back to the same config (with
-    # likelihood.scale "auto" replaced by the number used)
+    # likelihood.scale and keypoints.weight "auto" replaced by the numbers used: the session's
+    # init_joints.csv gives the start, so the keypoint weight is 0)
     from dataclasses import replace
 
     from pfmocap._config import from_dict
 
     sizes = [session.image_size(c) for c in session.camera_names]
-    used = replace(cfg, likelihood=cfg.likelihood.resolved(sizes))
-    assert used.likelihood.scale in (1, 2, 4)
+    used = replace(cfg, likelihood=cfg.likelihood.resolved(sizes),
+                   keypoints=cfg.keypoints.resolved(detector_start=False))
+    assert used.likelihood.scale in (1, 2, 4) and used.keypoints.weight == 0.0
     assert from_dict(TrackConfig, load_toml(out / "run.toml")["config"]) == used
     np.testing.assert_allclose(res.joints, joints.positions)
 

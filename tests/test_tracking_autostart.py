@@ -502,3 +502,40 @@ def test_a_views_left_right_exchange_is_undone(session, tmp_path):
     np.testing.assert_allclose(got, uv, atol=1e-6)
     raw, _ = tr.source.keypoints(3, reference=None)  # as detected
     assert np.abs(raw[1] - uv[1]).max() > 5.0
+
+
+def test_keypoint_weight_auto_follows_the_start(session, tmp_path):
+    """keypoints.weight = "auto" (the default): AUTO_KEYPOINT_WEIGHT when the person detector gives
+    the start, 0 when init_joints.csv does; resolved when the tracker starts, run.toml records the
+    number, and a resumed run with "auto" again is the same configuration."""
+    from pfmocap._config import from_dict, load_toml
+    from pfmocap.errors import ConfigError
+    from pfmocap.tracking.config import AUTO_KEYPOINT_WEIGHT, KeypointConfig
+    from pfmocap.tracking.scoring import make_score
+
+    assert KeypointConfig().weight == "auto" and AUTO_KEYPOINT_WEIGHT > 0
+    assert KeypointConfig().resolved(detector_start=True).weight == AUTO_KEYPOINT_WEIGHT
+    assert KeypointConfig().resolved(detector_start=False).weight == 0.0
+    assert KeypointConfig(weight=2.5).resolved(detector_start=True).weight == 2.5  # a given number is kept
+    assert KeypointConfig(weight=0).resolved(detector_start=True).weight == 0
+    for bad in (-1.0, "strong", True):
+        with pytest.raises(ConfigError, match="keypoints.weight"):
+            KeypointConfig(weight=bad)
+    assert from_dict(TrackConfig, {"keypoints": {"weight": "auto"}}).keypoints.weight == "auto"
+    assert from_dict(TrackConfig, {"keypoints": {"weight": 10}}).keypoints.weight == 10.0
+
+    cfg = TrackConfig(**SMALL)
+    given = Tracker(session, tmp_path / "given", cfg, frames=(0, 1))
+    assert isinstance(given.initializer.source, InitJointsFile)
+    assert given.config.keypoints.weight == 0.0 and given.detections is None  # silhouettes alone
+    auto = Tracker(without_init_joints(session), tmp_path / "auto", cfg, frames=(0, 1),
+                   joints_source=detected(session))
+    assert auto.config.keypoints.weight == AUTO_KEYPOINT_WEIGHT and auto.detections is not None
+    auto.run(progress=False)
+    assert load_toml(tmp_path / "auto" / "run.toml")["config"]["keypoints"]["weight"] == AUTO_KEYPOINT_WEIGHT
+    more = Tracker(without_init_joints(session), tmp_path / "auto", cfg, frames=(0, 2),
+                   joints_source=detected(session)).run(progress=False)  # resumes: the same config
+    assert more.resumed_from == 1 and more.frames.tolist() == [0, 1]
+    # the score is built from the resolved config only
+    with pytest.raises(ConfigError, match="keypoints.weight"):
+        make_score(auto.body, auto.cams, auto.observation(0), cfg)

@@ -414,7 +414,8 @@ def test_keypoint_term_also_on_the_appearance_score(session, tmp_path):
             assert score.term_weights == (0.7, 0.3, 0.7 * 2.0) and e.shape == (2, 3)
             np.testing.assert_allclose(e[:, :2], base)
             np.testing.assert_allclose(e[:, 2], pen)
-    plain = make_score(full.body, full.cams, obs, TrackConfig(**{**SMALL, "observation": "full"}))
+    plain = make_score(full.body, full.cams, obs, TrackConfig(**{**SMALL, "observation": "full",
+                                                                 "keypoints": KeypointConfig(weight=0.0)}))
     assert isinstance(plain, AppearanceScore)  # weight 0: no keypoint term
 
 

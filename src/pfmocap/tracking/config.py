@@ -16,7 +16,7 @@ The resolved tree is written to ``OUT/run.toml`` by every run.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import ClassVar, Literal
 
 from pfmocap.body.shape import N_SIZE_COEFFS
@@ -179,12 +179,22 @@ class SizeConfig:
             raise ConfigError(f"size.modes must be size coefficients 0..{N_SIZE_COEFFS - 1}, got {self.modes}")
 
 
+#: ``KeypointConfig.weight = "auto"`` with the person detector's start (no init_joints.csv): the
+#: keypoint term's weight (README, "Tracking your own recording": on the Pose2Sim demo's balancing
+#: trial silhouettes only 58.0 / 42.5 mm vs 54.0 / 37.4 with 10 at budget 1500, mean /
+#: offset-corrected; humaneva-walk's automatic start, 20 frames, seeds 0-2: 31.7 / 11.3 mm with 0,
+#: 31.5 / 8.8 with 10). With init_joints.csv "auto" is 0 (on the walk the term cost 1.6 mm there).
+AUTO_KEYPOINT_WEIGHT = 10.0
+
+
 @dataclass(frozen=True)
 class KeypointConfig:
     """The keypoint term of the likelihood (:class:`pfmocap.tracking.scoring.KeypointTerm`).
 
-    ``weight``: 0 = silhouettes alone. ``combine = "add"``: the mean 2D joint distance
-    (relative to the person's image height) costs ``weight`` x the foreground area, added to
+    ``weight``: 0 = silhouettes alone; ``"auto"`` (default): :data:`AUTO_KEYPOINT_WEIGHT` when
+    the person detector gives the start (no ``init_joints.csv``), 0 when ``init_joints.csv``
+    does (:meth:`resolved`, when the tracker starts; run.toml records the number).
+    ``combine = "add"``: the mean 2D joint distance (relative to the person's image height) costs ``weight`` x the foreground area, added to
     the silhouette error; ``combine = "terms"``: the distance is a second error term of the
     paper's eq. 2 weighting (each term min-max normalized over the particle set), with term
     weights ``(1, weight)`` for (silhouettes, keypoints). ``cap``: per-joint distance cap
@@ -195,16 +205,27 @@ class KeypointConfig:
     weighed ``alpha x weight``.
     """
 
-    weight: float = 0.0
+    weight: float | str = "auto"
     cap: float = 0.1
     combine: str = "add"
     head: bool = False
 
     def __post_init__(self):
-        if self.weight < 0 or not self.cap > 0:
-            raise ConfigError("keypoints: weight >= 0 and cap > 0")
+        if self.weight == "auto":
+            pass
+        elif isinstance(self.weight, (bool, str)) or not self.weight >= 0:
+            raise ConfigError(f"keypoints.weight: a number >= 0 or \"auto\", got {self.weight!r}")
+        if not self.cap > 0:
+            raise ConfigError(f"keypoints.cap: must be > 0, got {self.cap!r}")
         if self.combine not in ("add", "terms"):
             raise ConfigError(f"keypoints.combine must be 'add' or 'terms', got {self.combine!r}")
+
+    def resolved(self, detector_start: bool) -> KeypointConfig:
+        """This config with ``weight = "auto"`` replaced by :data:`AUTO_KEYPOINT_WEIGHT` when the
+        detector gives the start (``detector_start``), else by 0."""
+        if self.weight != "auto":
+            return self
+        return replace(self, weight=AUTO_KEYPOINT_WEIGHT if detector_start else 0.0)
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from pfmocap.body.shape import BodySize
 from pfmocap.body.skeleton import Skeleton
 from pfmocap.body.surface import BodyMesh, build_mesh, posed_vertices
 from pfmocap.cameras.arrays import CameraArrays
-from pfmocap.errors import check_array
+from pfmocap.errors import ConfigError, check_array
 from pfmocap.observe.silhouette import (
     BaseCache,
     ObservationFrame,
@@ -726,6 +726,9 @@ def make_score(body: BodyModel, cams: CameraArrays, obs: FrameObservation,
     near = config.likelihood.near
     frame = obs.appearance
     kp = config.keypoints
+    if kp.weight == "auto":
+        raise ConfigError('keypoints.weight "auto" is resolved by the Tracker (KeypointConfig.resolved); '
+                          'make_score needs a number')
     if frame is not None:
         a = config.appearance
         score = AppearanceScore(body, cams, frame, a.alpha, a.beta, config.chunk, near=near, engine=config.engine)

@@ -145,6 +145,12 @@ class Tracker:
         self.score_factory = make_score if score_factory is None else score_factory
         source = joints_source if joints_source is not None else default_joints_source(
             session, self.A, config, frames=self.frames)
+        kp = config.keypoints.resolved(detector_start=isinstance(source, DetectedJoints))
+        if kp is not config.keypoints:
+            log.info("keypoints.weight auto -> %g (start from %s)", kp.weight,
+                     "the person detector" if isinstance(source, DetectedJoints) else "given joints")
+            config = replace(config, keypoints=kp)
+            self.config = config
         self.initializer = Initializer(self.skeleton, self.space, self.strategy, config, source, self._rng,
                                        session.subject, init_pose_offset)
         self.size_session = size_session
