@@ -183,7 +183,8 @@ class SizeConfig:
 #: keypoint term's weight (README, "Tracking your own recording": on the Pose2Sim demo's balancing
 #: trial silhouettes only 58.0 / 42.5 mm vs 54.0 / 37.4 with 10 at budget 1500, mean /
 #: offset-corrected; humaneva-walk's automatic start, 20 frames, seeds 0-2: 31.7 / 11.3 mm with 0,
-#: 31.5 / 8.8 with 10). With init_joints.csv "auto" is 0 (on the walk the term cost 1.6 mm there).
+#: 31.5 / 8.8 with 10). With init_joints.csv "auto" is 0 (on the walk 28.3 / 10.0 with 0, 28.7 / 9.6
+#: with 10: no gain; with a bystander in view the term cost 20 mm, README benchmarks).
 AUTO_KEYPOINT_WEIGHT = 10.0
 
 
