@@ -360,21 +360,29 @@ def appearance_errors_incremental(world_vertices, part_ranges, cams, frame: Appe
     """
     from pfmocap.observe.appearance import _kernels
 
-    obs = frame.obs
-    cs = _check_obs(as_camera_arrays(cams), obs)
-    wv, pr, topo, st, mv, order, work = incremental_plan(world_vertices, part_ranges, moving_parts, groups,
-                                                         topology, triangles, check,
-                                                         "appearance_errors_incremental")
-    if pr.shape[0] != frame.n_parts:
-        raise ShapeError(f"part_ranges: {pr.shape[0]} parts, the appearance frame has {frame.n_parts}")
+    obs, cs, (wv, pr, topo, st, mv, order, work), out = _incremental_setup(
+        world_vertices, part_ranges, cams, frame, moving_parts, groups, topology, triangles, check,
+        "appearance_errors_incremental")
     P = wv.shape[0]
-    out = np.zeros((P, cs.n, 2), np.int64)
     if P == 0:
         return out
     _kernels.appearance_incremental_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size,
                                            float(near), obs.bits, obs.count_fb, frame.mbits, st, mv, order, work,
                                            min(_n_chunks(P), max(1, len(work))), out)
     return out
+
+
+def _incremental_setup(world_vertices, part_ranges, cams, frame: AppearanceFrame, moving_parts, groups,
+                       topology, triangles, check: bool, name: str):
+    """The checked inputs of the incremental and base-cached appearance kernels: (the frame's
+    silhouette observation, the cameras, :func:`incremental_plan`'s tuple, a zeroed (P, C, 2)
+    int64 output)."""
+    obs = frame.obs
+    cs = _check_obs(as_camera_arrays(cams), obs)
+    plan = incremental_plan(world_vertices, part_ranges, moving_parts, groups, topology, triangles, check, name)
+    if plan[1].shape[0] != frame.n_parts:
+        raise ShapeError(f"part_ranges: {plan[1].shape[0]} parts, the appearance frame has {frame.n_parts}")
+    return obs, cs, plan, np.zeros((plan[0].shape[0], cs.n, 2), np.int64)
 
 
 def appearance_errors_based(world_vertices, part_ranges, cams, frame: AppearanceFrame, base_parts, moving_parts,
@@ -403,14 +411,10 @@ def appearance_errors_based(world_vertices, part_ranges, cams, frame: Appearance
     """
     from pfmocap.observe.appearance import _kernels
 
-    obs = frame.obs
-    cs = _check_obs(as_camera_arrays(cams), obs)
-    wv, pr, topo, st, mv, order, work = incremental_plan(world_vertices, part_ranges, moving_parts, groups,
-                                                         topology, triangles, check, "appearance_errors_based")
-    if pr.shape[0] != frame.n_parts:
-        raise ShapeError(f"part_ranges: {pr.shape[0]} parts, the appearance frame has {frame.n_parts}")
+    obs, cs, (wv, pr, topo, st, mv, order, work), out = _incremental_setup(
+        world_vertices, part_ranges, cams, frame, moving_parts, groups, topology, triangles, check,
+        "appearance_errors_based")
     P = wv.shape[0]
-    out = np.zeros((P, cs.n, 2), np.int64)
     if P == 0:
         return out
     plan = based_plan(wv, pr, st, groups, base_parts, base_keys, cache, 2, signature, obs.bits.shape[:3], check)
