@@ -16,22 +16,44 @@ from pfmocap.render._cuda import _pixel_span
 MAX_WORDS = 64  # rows up to 4096 pixels
 
 
+@cuda.jit(device=True)
+def thread_row(i, ext, size):
+    """(p, c, r, W) of thread i over (P, C, Hm) rows of ``ext`` (P, C, Q, 2, Hm); p = -1 when the
+    thread has no row (past the end, or below camera c's image height)."""
+    C = ext.shape[1]
+    Hm = ext.shape[4]
+    if i >= ext.shape[0] * C * Hm:
+        return -1, 0, 0, 0
+    c = (i // Hm) % C
+    r = i % Hm
+    if r >= size[c, 1]:
+        return -1, 0, 0, 0
+    return i // (C * Hm), c, r, size[c, 0]
+
+
+@cuda.jit(device=True)
+def span_words(ext, yr, p, c, q, r, W):
+    """(wa, wb, ma, mb) of part q's pixel span in row r: its first / last bit word and their masks
+    (wa = wb: the word's mask is ma & mb); wa = -1 when the part has no span there."""
+    if r < yr[p, c, q, 0] or r > yr[p, c, q, 1]:
+        return -1, 0, uint64(0), uint64(0)
+    lo = -ext[p, c, q, 0, r]
+    hi = ext[p, c, q, 1, r]
+    if not (lo <= hi):
+        return -1, 0, uint64(0), uint64(0)
+    a, b = _pixel_span(lo, hi, W)
+    if a > b:
+        return -1, 0, uint64(0), uint64(0)
+    full = ~uint64(0)
+    return a >> 6, b >> 6, full << uint64(a & 63), full >> uint64(63 - (b & 63))
+
+
 @cuda.jit
 def count_kernel(ext, yr, size, bits, counts):
     """counts (P, C, 2) int64 += (|P&B|, |P&F&B|) of each row; ext (P, C, Q, 2, Hm), yr (P, C, Q, 2),
     bits (C, Hm, NW, 2) uint64 (``ObservationFrame.bits``)."""
-    i = cuda.grid(1)
-    P = ext.shape[0]
-    C = ext.shape[1]
-    Q = ext.shape[2]
-    Hm = ext.shape[4]
-    if i >= P * C * Hm:
-        return
-    p = i // (C * Hm)
-    c = (i // Hm) % C
-    r = i % Hm
-    W = size[c, 0]
-    if r >= size[c, 1]:
+    p, c, r, W = thread_row(cuda.grid(1), ext, size)
+    if p < 0:
         return
     NW = bits.shape[2]
     words = cuda.local.array(MAX_WORDS, uint64)
@@ -39,20 +61,10 @@ def count_kernel(ext, yr, size, bits, counts):
         words[w] = uint64(0)
     full = ~uint64(0)
     any_bits = False
-    for q in range(Q):
-        if r < yr[p, c, q, 0] or r > yr[p, c, q, 1]:
+    for q in range(ext.shape[2]):
+        wa, wb, ma, mb = span_words(ext, yr, p, c, q, r, W)
+        if wa < 0:
             continue
-        lo = -ext[p, c, q, 0, r]
-        hi = ext[p, c, q, 1, r]
-        if not (lo <= hi):
-            continue
-        a, b = _pixel_span(lo, hi, W)
-        if a > b:
-            continue
-        wa = a >> 6
-        wb = b >> 6
-        ma = full << uint64(a & 63)
-        mb = full >> uint64(63 - (b & 63))
         if wa == wb:
             words[wa] |= ma & mb
         else:

@@ -12,26 +12,15 @@ from __future__ import annotations
 
 from numba import cuda, uint64
 
-from pfmocap.observe._cuda_kernels import MAX_WORDS
-from pfmocap.render._cuda import _pixel_span
+from pfmocap.observe._cuda_kernels import MAX_WORDS, span_words, thread_row
 
 
 @cuda.jit
 def count_match_kernel(ext, yr, size, bits, mbits, counts):
     """counts (P, C, 3) int64 += (|P&B|, |P&F&B|, c_A) of each row; ext (P, C, Q, 2, Hm), yr (P, C, Q, 2),
     bits (C, Hm, NW, 2) uint64 (``ObservationFrame.bits``), mbits (C, Q, Hm, NW) uint64."""
-    i = cuda.grid(1)
-    P = ext.shape[0]
-    C = ext.shape[1]
-    Q = ext.shape[2]
-    Hm = ext.shape[4]
-    if i >= P * C * Hm:
-        return
-    p = i // (C * Hm)
-    c = (i // Hm) % C
-    r = i % Hm
-    W = size[c, 0]
-    if r >= size[c, 1]:
+    p, c, r, W = thread_row(cuda.grid(1), ext, size)
+    if p < 0:
         return
     NW = bits.shape[2]
     words = cuda.local.array(MAX_WORDS, uint64)
@@ -41,20 +30,10 @@ def count_match_kernel(ext, yr, size, bits, mbits, counts):
         awords[w] = uint64(0)
     full = ~uint64(0)
     any_bits = False
-    for q in range(Q):
-        if r < yr[p, c, q, 0] or r > yr[p, c, q, 1]:
+    for q in range(ext.shape[2]):
+        wa, wb, ma, mb = span_words(ext, yr, p, c, q, r, W)
+        if wa < 0:
             continue
-        lo = -ext[p, c, q, 0, r]
-        hi = ext[p, c, q, 1, r]
-        if not (lo <= hi):
-            continue
-        a, b = _pixel_span(lo, hi, W)
-        if a > b:
-            continue
-        wa = a >> 6
-        wb = b >> 6
-        ma = full << uint64(a & 63)
-        mb = full >> uint64(63 - (b & 63))
         if wa == wb:
             m = ma & mb
             words[wa] |= m
