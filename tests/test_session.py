@@ -359,3 +359,53 @@ def test_cli_check_and_info(tiny_session):
     r = runner.invoke(main, ["session", "check", str(tiny_session)])
     assert r.exit_code == 1 and "session.toml: fps must be a number > 0" in r.output
     assert r.exception is None or isinstance(r.exception, SystemExit)
+
+
+# ---- reading ahead (engine.prefetch) ---------------------------------------------------------
+
+def test_prefetch_frame_gives_the_same_images_as_copies(tiny_session):
+    s = load_session(tiny_session)
+    s.prefetch_frame(1)
+    assert {n: f for n, (f, _) in s._ahead.items()} == {"c1": 1, "c2": 1}
+    a = s.read_frame("c2", 1)
+    np.testing.assert_array_equal(a, tiny_frame(1, 1))
+    a[:] = 0  # a copy: the image kept ahead is not changed by the caller
+    np.testing.assert_array_equal(s.read_frame("c2", 1), tiny_frame(1, 1))
+    np.testing.assert_array_equal(s.read_frame("c1", 2), tiny_frame(0, 2))  # other frames as before
+    s2 = pickle.loads(pickle.dumps(s))  # locks and images read ahead are not pickled
+    assert s2._ahead == {} and s2._locks == {}
+    np.testing.assert_array_equal(s2.read_frame("c1", 1), tiny_frame(0, 1))
+
+
+def test_prefetch_frame_skips_unreadable_images(tiny_session):
+    (tiny_session / "frames" / "c1" / "000002.png").write_bytes(b"not a png")
+    s = load_session(tiny_session)
+    s.prefetch_frame(2)
+    assert set(s._ahead) == {"c2"}
+    with pytest.raises(SessionError, match=r"camera c1, frame 2: missing or unreadable image"):
+        s.read_frame("c1", 2)
+
+
+def test_prefetch_video_keeps_the_sequential_reads(tmp_path):
+    """A video is read ahead only where its capture stands at the frame: the same images, and no
+    seek (a capture not opened yet, or standing elsewhere, is left alone)."""
+    root = _video_session(tmp_path / "v", count=5)
+    plain = load_session(root)
+    want = [[plain.read_frame(c, f) for f in range(5)] for c in TINY_CAMERAS]
+    plain.close()
+    s = load_session(root)
+    s.prefetch_frame(1)  # no capture open yet: nothing read
+    assert s._ahead == {} and s._captures == {}
+    got = [[s.read_frame(c, 0)] for c in TINY_CAMERAS]
+    for f in range(1, 5):
+        s.prefetch_frame(f)  # each capture stands at f: read ahead, in order
+        assert all(s._ahead[c][0] == f and s._captures[c][1] == f + 1 for c in TINY_CAMERAS)
+        for i, c in enumerate(TINY_CAMERAS):
+            got[i].append(s.read_frame(c, f))
+    s.prefetch_frame(2)  # the captures stand at 5: reading 2 would seek, so it is skipped
+    assert all(s._ahead[c][0] == 4 for c in TINY_CAMERAS)
+    for i in range(len(TINY_CAMERAS)):
+        for f in range(5):
+            np.testing.assert_array_equal(got[i][f], want[i][f])
+    s.close()
+    assert s._ahead == {}

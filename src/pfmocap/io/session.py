@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import math
 import re
+import threading
 import tomllib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -246,6 +247,8 @@ class Session:
     Build it with :func:`load_session`. ``read_frame`` on a ``videos/`` session keeps one open
     ``cv2.VideoCapture`` per camera and reads sequentially, seeking only when needed; call
     :meth:`close` (or use the session as a context manager) to release them.
+    :meth:`prefetch_frame` decodes a frame's images ahead (from a background thread; a lock per
+    camera serializes the reads of one camera).
     """
 
     root: Path
@@ -265,6 +268,9 @@ class Session:
     cache_dir: Path | None = None
     _captures: dict = field(default_factory=dict, repr=False, compare=False)
     _memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    #: per camera: the read lock, and the (frame, image) decoded ahead by :meth:`prefetch_frame`
+    _locks: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    _ahead: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __repr__(self) -> str:
         return (f"Session(root={str(self.root)!r}, fps={self.fps:g}, up={self.up!r}, first={self.first}, "
@@ -377,10 +383,48 @@ class Session:
         """Path of ``frames/<cam>/NNNNNN.png`` (frames/ sessions)."""
         return self.root / "frames" / self._cam(cam) / frame_name(frame)
 
+    def _lock(self, name: str) -> threading.Lock:
+        lock = self._locks.get(name)
+        return lock if lock is not None else self._locks.setdefault(name, threading.Lock())
+
     def read_frame(self, cam: str | int, frame: int) -> np.ndarray:
-        """The (H, W, 3) uint8 BGR image of camera ``cam`` (name or index) at absolute ``frame``."""
+        """The (H, W, 3) uint8 BGR image of camera ``cam`` (name or index) at absolute ``frame``
+        (a copy of the image :meth:`prefetch_frame` decoded, when it did)."""
         name = self._cam(cam)
         f = self._check_frame(name, frame)
+        with self._lock(name):
+            ahead = self._ahead.get(name)
+            if ahead is not None and ahead[0] == f:
+                return ahead[1].copy()
+            return self._decode(name, f)
+
+    def prefetch_frame(self, frame: int) -> None:
+        """Decode every camera's image of absolute ``frame`` ahead of its :meth:`read_frame` (run
+        from a background thread while the current frame is tracked; the images are the same).
+
+        A video is read only where its open capture stands exactly at ``frame`` (the next frame
+        of a sequential read), so the reads stay in order and no seek is added; a camera whose frame
+        cannot be read is skipped (its ``read_frame`` raises as without prefetching). The image
+        is kept (one frame per camera) until another frame is prefetched.
+        """
+        for name in self.camera_names:
+            f = self._check_frame(name, frame)
+            with self._lock(name):
+                ahead = self._ahead.get(name)
+                if ahead is not None and ahead[0] == f:
+                    continue
+                if self.source == "videos":
+                    entry = self._captures.get(name)
+                    if entry is None or entry[1] != f - self.first:
+                        continue  # not open, or standing elsewhere: reading now would seek
+                try:
+                    img = self._decode(name, f)
+                except SessionError:
+                    continue
+                self._ahead[name] = (f, img)
+
+    def _decode(self, name: str, f: int) -> np.ndarray:
+        """Read and check one image (the caller holds the camera's lock)."""
         if self.source == "videos":
             img = self._read_video_frame(name, f)
             where = self.video_paths[name]
@@ -471,6 +515,8 @@ class Session:
     def __getstate__(self):
         state = dict(self.__dict__)
         state["_captures"] = {}  # open video captures do not pickle; reopened on demand
+        state["_locks"] = {}
+        state["_ahead"] = {}
         return state
 
     def __setstate__(self, state):
@@ -479,9 +525,11 @@ class Session:
 
     def close(self) -> None:
         """Release the open video captures."""
-        for cap, _ in self._captures.values():
-            cap.release()
+        for name, (cap, _) in list(self._captures.items()):
+            with self._lock(name):
+                cap.release()
         self._captures.clear()
+        self._ahead.clear()
 
     def __enter__(self):
         return self

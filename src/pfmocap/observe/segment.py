@@ -358,10 +358,7 @@ class Segmenter:
         self.check_cache()
         p = mask_path(self.session, cam, frame)
         if p.is_file() and not force:
-            m = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-            if m is None:
-                raise SessionError(f"camera {cam}, frame {frame}: unreadable cached mask", p)
-            return m > 127
+            return _read_cached_mask(p, cam, frame)
         m = self.compute(cam, frame)
         try:
             p.parent.mkdir(parents=True, exist_ok=True)
@@ -375,13 +372,38 @@ class Segmenter:
 
     def frame_masks(self, frame: int, force: bool = False) -> np.ndarray:
         """(C, Hmax, Wmax) bool foreground of every camera at ``frame`` (padded with False)."""
-        ms = [self.mask(c, frame, force) for c in self.session.camera_names]
-        Hm = max(m.shape[0] for m in ms)
-        Wm = max(m.shape[1] for m in ms)
-        out = np.zeros((len(ms), Hm, Wm), bool)
-        for i, m in enumerate(ms):
-            out[i, :m.shape[0], :m.shape[1]] = m
-        return out
+        return _stack_masks([self.mask(c, frame, force) for c in self.session.camera_names])
+
+    def cached_frame_masks(self, frame: int) -> np.ndarray | None:
+        """:meth:`frame_masks` of ``frame`` when every camera's mask is in the (already checked)
+        cache, else None; reads files only (computes, writes and checks nothing: safe in a
+        background thread while :meth:`frame_masks` runs on another frame)."""
+        if not self._cache_checked:
+            return None
+        paths = [mask_path(self.session, c, frame) for c in self.session.camera_names]
+        if not all(p.is_file() for p in paths):
+            return None
+        return _stack_masks([_read_cached_mask(p, c, frame) for p, c in zip(paths, self.session.camera_names)])
+
+
+def _read_cached_mask(p: Path, cam: str, frame: int) -> np.ndarray:
+    """(H, W) bool mask of a cached mask file."""
+    import cv2
+
+    m = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+    if m is None:
+        raise SessionError(f"camera {cam}, frame {frame}: unreadable cached mask", p)
+    return m > 127
+
+
+def _stack_masks(ms: list) -> np.ndarray:
+    """(C, Hmax, Wmax) bool of the (H, W) masks ``ms``, padded with False."""
+    Hm = max(m.shape[0] for m in ms)
+    Wm = max(m.shape[1] for m in ms)
+    out = np.zeros((len(ms), Hm, Wm), bool)
+    for i, m in enumerate(ms):
+        out[i, :m.shape[0], :m.shape[1]] = m
+    return out
 
 
 @dataclass(frozen=True)

@@ -276,6 +276,10 @@ class EngineConfig:
     rings' cross-section areas kept; an approximation: changes results). Measured with
     ``torso_scale = 2`` (``bench strategies``, humaneva-walk 40 frames, 3 seeds): 41.4 +- 2.6 vs
     41.0 +- 1.2 mm and no CPU saving per frame (the cost is per part row as much as per edge): off.
+    ``prefetch``: while a frame is tracked, a background thread reads the next frame's masks
+    (from the mask cache or ground truth; masks to be segmented are not) and, when the colour
+    layers need them, its camera images (never changes a result: the same arrays; it pays
+    where the tracker's serial Python leaves a core idle).
     """
 
     device: Literal["cpu", "cuda"] = "cpu"
@@ -284,6 +288,7 @@ class EngineConfig:
     max_group_fraction: float = 0.9
     torso_scale: int = 1
     torso_mesh: Literal["full", "low"] = "full"
+    prefetch: bool = True
 
     def __post_init__(self):
         if self.device not in ("cpu", "cuda"):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -78,6 +79,40 @@ class ObservationSource:
         sizes = np.array([session.image_size(c) for c in session.camera_names])
         regions = [(r.camera, r.polygon) for r in session.occluders]
         self.blocking = BlockingLayer.static(session.camera_names, sizes, regions)
+        self._pool: ThreadPoolExecutor | None = None
+        self._ahead = None  # (frame, Future of the frame's masks or None)
+
+    def prefetch(self, frame: int, images: bool) -> None:
+        """Start reading ``frame``'s foreground masks (when they are read from files: the mask
+        cache or ground truth, never segmented here) and, with ``images``, its camera images
+        (:meth:`pfmocap.io.session.Session.prefetch_frame`) in a background thread, so the
+        next :meth:`foreground` / image read of that frame finds them: the same arrays, read
+        while this frame is tracked (``engine.prefetch``)."""
+        frame = int(frame)
+        if self._ahead is not None and self._ahead[0] == frame:
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pfmocap-prefetch")
+        self._ahead = (frame, self._pool.submit(self._read_ahead, frame, images))
+
+    def _read_ahead(self, frame: int, images: bool):
+        if self.segmenter is not None:
+            fg = self.segmenter.cached_frame_masks(frame)
+        else:
+            fg = self._foreground(frame)
+        if images:
+            try:
+                self.session.prefetch_frame(frame)
+            except SessionError:  # read (and raised) again where the images are needed
+                pass
+        return fg
+
+    def close(self) -> None:
+        """Wait for a read ahead in flight and stop the background thread (if one ran)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        self._ahead = None
 
     def keypoints(self, frame: int, reference=PREVIOUS):
         """The detector's 2D joints of ``frame``, ``(uv (C, 15, 2), confidence (C, 15))``, with
@@ -111,7 +146,13 @@ class ObservationSource:
 
     def foreground(self, frame: int) -> np.ndarray:
         """(C, H, W) bool foreground masks of ``frame`` (padded to the largest camera)."""
-        out = self._foreground(frame)
+        out = None
+        if self._ahead is not None and self._ahead[0] == int(frame):
+            fut = self._ahead[1]
+            self._ahead = None
+            out = fut.result()  # an error of the read is raised here, as without prefetching
+        if out is None:
+            out = self._foreground(frame)
         if not out.any() and getattr(self, "_unobserved", None) != frame:
             self._unobserved = frame  # once per frame (a frame is scored more than once)
             log.warning("frame %d: no foreground in any camera: this frame's pose is not observed "
@@ -254,6 +295,10 @@ class FrameCache:
         self.source = source
         self.scale = int(scale)
         self._current: FrameObservation | None = None
+
+    def prefetch(self, frame: int, images: bool) -> None:
+        """Read ``frame``'s masks (and images) ahead in a background thread (:meth:`ObservationSource.prefetch`)."""
+        self.source.prefetch(frame, images)
 
     def get(self, frame: int) -> FrameObservation:
         """The observation of ``frame``, built on first request."""

@@ -19,6 +19,7 @@ uninterrupted one.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import time
 from dataclasses import dataclass, field, replace
@@ -260,6 +261,7 @@ class Tracker:
                 on_open()
             return self._run(out, saved, progress)
         finally:
+            self.source.close()
             out.close()
 
     def record(self) -> dict:
@@ -311,9 +313,13 @@ class Tracker:
         last_reinit = -10**9
         hc = self.config.health
         bar = progress_bar(todo, progress, desc="track", unit="frame")
+        ahead = dict(itertools.pairwise(todo)) if self.config.engine.prefetch else {}
+        images = uses_appearance(self.config.observation)
         for frame in bar:
             t0 = time.perf_counter()
             score = self.score_fn(frame)
+            if frame in ahead:  # this frame's masks and images are read by now: read the next one's
+                self.observations.prefetch(ahead[frame], images)
             first = state is None
             if first:  # first frame of a fresh run
                 state, info = self.initializer.state(start.pose, frame, score)
