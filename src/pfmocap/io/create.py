@@ -390,6 +390,30 @@ def create_session(out: str | Path, sources: list[VideoSource] | str | Path, rig
     return out
 
 
+def record_import(root: str | Path, key: str, value) -> Path:
+    """Add (or replace) one entry of a session's ``import.toml`` (e.g. a check made after the import).
+
+    Raises
+    ------
+    SessionError
+        When the session has no readable ``import.toml``.
+    """
+    import tomllib
+
+    import tomli_w
+
+    path = Path(root) / "import.toml"
+    try:
+        d = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise SessionError(f"cannot read ({exc.__class__.__name__}: {exc})", path) from None
+    d[str(key)] = value
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(tomli_w.dumps(d))
+    tmp.replace(path)
+    return path
+
+
 __all__ = [
     "IMAGE_SUFFIXES",
     "MAX_PAD_PX",
@@ -405,4 +429,5 @@ __all__ = [
     "probe_image_folder",
     "probe_video",
     "reconcile_size",
+    "record_import",
 ]

@@ -18,17 +18,26 @@ height (``[project] participant_height``, when a number) -> ``subject.toml`` and
 rate (``frame_rate``, when a number). The world of a Pose2Sim calibration is z-up.
 
 Camera matching, image sizes, link / copy: :mod:`pfmocap.io.create`.
+
+The 2D keypoints a trial's Pose2Sim run started from (``pose2d/<cam>_json/<cam>.NNNN.json``,
+OpenPose's json: ``people[].pose_keypoints_2d`` = x, y, confidence per keypoint):
+:func:`find_pose2d`, :func:`pose2d_files`, :func:`read_openpose_people`
+(:mod:`pfmocap.observe.keypoint_sync` checks their numbering against the videos).
 """
 
 from __future__ import annotations
 
+import json
 import logging
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from pfmocap.errors import SessionError
-from pfmocap.io.create import create_session, find_sources
+from pfmocap.io.create import create_session, find_sources, normalize_camera_name
 
 log = logging.getLogger(__name__)
 
@@ -197,4 +206,61 @@ def import_pose2sim(project: str | Path, out: str | Path, mode: str = "link", fp
     return written
 
 
-__all__ = ["Pose2SimTrial", "find_calibration", "find_trials", "import_pose2sim"]
+def find_pose2d(folder: str | Path, cameras) -> dict[str, Path]:
+    """The keypoint folder of each camera in a ``pose2d/`` folder: ``{camera: folder}``.
+
+    A sub-folder ``<name>_json`` (or ``<name>``) belongs to the camera whose normalized name
+    (:func:`pfmocap.io.create.normalize_camera_name`) is ``<name>``'s; cameras without one are
+    left out (an empty dict when ``folder`` is not a folder).
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        return {}
+    by_name = {normalize_camera_name(c): c for c in cameras}
+    out = {}
+    for d in sorted(p for p in folder.iterdir() if p.is_dir()):
+        stem = d.name[:-5] if d.name.lower().endswith("_json") else d.name
+        cam = by_name.get(normalize_camera_name(stem))
+        if cam is not None and cam not in out:
+            out[cam] = d
+    return out
+
+
+_NUMBER = re.compile(r"(\d+)(?!.*\d)")
+
+
+def pose2d_files(folder: str | Path) -> dict[int, Path]:
+    """``{frame number: json file}`` of one camera's keypoint folder (the last number in the name)."""
+    out = {}
+    for p in sorted(Path(folder).glob("*.json")):
+        m = _NUMBER.search(p.stem)
+        if m is not None:
+            out.setdefault(int(m.group(1)), p)
+    return out
+
+
+def read_openpose_people(path: str | Path) -> np.ndarray:
+    """The people of one OpenPose json file: ``(N, K, 3)`` float (x, y, confidence; pixels).
+
+    Raises
+    ------
+    SessionError
+        When the file is not an OpenPose json (no ``people`` list, keypoints not triples).
+    """
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+        people = [np.asarray(p["pose_keypoints_2d"], np.float64) for p in d["people"]]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise SessionError(f"not an OpenPose keypoint file ({exc.__class__.__name__}: {exc})", path) from None
+    if not people:
+        return np.zeros((0, 0, 3))
+    k = {p.size for p in people}
+    if len(k) != 1 or next(iter(k)) % 3:
+        raise SessionError(f"OpenPose keypoints of unequal length or not (x, y, confidence) triples: {sorted(k)}",
+                           path)
+    return np.stack([p.reshape(-1, 3) for p in people])
+
+
+__all__ = ["Pose2SimTrial", "find_calibration", "find_pose2d", "find_trials", "import_pose2sim", "pose2d_files",
+           "read_openpose_people"]
