@@ -139,7 +139,12 @@ class SizeConfig:
     on the humaneva-walk benchmark 3 frames took the mean error from 48 to 33 mm, see README);
     ``span``: the window is spread over the first ``span`` frames (tracked first at
     ``track_budget`` evaluations per frame, without output); ``min_run``: runs of fewer frames
-    keep the joints' size (the search costs about as much as ~10 frames); ``sweeps``: passes
+    keep the joints' size. The joints' size is as wrong in a short run as in a long one, so the
+    search runs wherever its window fits: ``min_run`` = the default ``span`` (24 frames, what the
+    search tracks first); a shorter run (a quick look at a few frames) would cost less than the
+    search. The search's cost does not grow with the run: on the 40-frame kitchens of ``bench
+    layers`` (budget 1,000) 15-17 s on top of 8-9 s of tracking, where it took the full model from
+    46.7 / 55.6 to 42.6 / 49.6 mm (reach / busy, 5 seeds; README); ``sweeps``: passes
     over ``modes`` (a parabola through the cost at the current value and +-``step`` prior stds
     per mode), the step halved after each; ``budget``: evaluations of
     the local pose search per frame and candidate size; ``scale``: mask downsampling of the
@@ -152,7 +157,7 @@ class SizeConfig:
 
     frames: int = 3
     span: int = 24
-    min_run: int = 50
+    min_run: int = 24
     track_budget: int = 2000
     sweeps: int = 2
     step: float = 1.5
