@@ -186,6 +186,48 @@ def test_based_equals_full_across_calls(setup, base, moving):
     assert len(cache.slots) <= 2
 
 
+def _poison_outside(cache):
+    """Set every pool word outside its slot's valid rows (pool_range) and touched words (pool_w)
+    to all ones: stale data the kernel must never read."""
+    full = np.uint64(2**64 - 1)
+    for s in range(len(cache.slots)):
+        for c in range(cache.pool_bits.shape[1]):
+            r0, r1 = cache.pool_range[s, c]
+            for r in range(cache.pool_bits.shape[2]):
+                lo, hi = cache.pool_w[s, c, r] if r0 <= r <= r1 else (cache.pool_bits.shape[3], -1)
+                out = np.ones(cache.pool_bits.shape[3], bool)
+                out[max(lo, 0):hi + 1] = False
+                cache.pool_bits[s, c, r, out] = full
+                cache.pool_abits[s, c, r, out] = full
+
+
+@pytest.mark.parametrize("base, moving", [([0, 1, 2, 4], [3, 5]), (list(range(1, 13)), [0])])
+def test_based_reads_slots_only_within_their_rows_and_words(setup, base, moving):
+    """The work items read the slots in place: with every pool word outside a slot's valid rows
+    and touched words set to all ones, a call that only hits the cache still gives exactly the
+    full render's [e_S, c_A]."""
+    from pfmocap.observe.appearance import appearance_errors_based
+    from pfmocap.observe.silhouette import BaseCache
+    from pfmocap.render.synthetic import random_poses
+
+    v, pr, _tri, cams, fg, topo = setup
+    rng = np.random.default_rng(len(base) + 5)
+    bases = random_poses(rng, v, pr, 2, sigma_root=0.3)
+    frame = _frame(rng, fg, np.ones_like(fg), len(pr))
+    cache = BaseCache(planes=2)
+    for call in range(3):
+        wv, groups, keys = _based_poses(rng, v, pr, bases, 6, 3, base, moving)
+        if call:
+            _poison_outside(cache)
+        n = cache.misses
+        got = appearance_errors_based(wv, pr, cams, frame, base, moving, groups, keys, cache, "sig", topology=topo)
+        np.testing.assert_array_equal(got, appearance_errors(wv, pr, cams, frame, topology=topo))
+        assert got[..., 1].any()
+        if call == 2:
+            assert cache.misses == n  # hits only: every base came from a poisoned slot
+    assert len(cache.slots) == 2
+
+
 def test_based_ties_integer_lattice():
     """Every vertex on an integer pixel, base parts, the group's static parts and the moving parts
     overlapping: based == dense reference (ties included), over two calls (fill, then hits)."""

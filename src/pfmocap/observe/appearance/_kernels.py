@@ -352,42 +352,59 @@ def _store_slot_match(r0, r1, rowbits, abits, wlo, whi, slot_bits, slot_abits, s
 
 
 @njit(cache=True, error_model="numpy")
-def _load_slot_match(r0, r1, slot_bits, slot_abits, slot_w, rowbits, abits, wlo, whi):
-    """Copy rows r0..r1 of a slot (see :func:`_store_slot_match`) into the cleared rowbits, abits."""
-    for r in range(r0, r1 + 1):
-        a = slot_w[r, 0]
-        b = slot_w[r, 1]
-        wlo[r] = a
-        whi[r] = b
-        for w in range(a, b + 1):
-            rowbits[r, w] = slot_bits[r, w]
-            abits[r, w] = slot_abits[r, w]
+def _added_over_slot(rmin, rmax, bits, rowbits, abits, wlo, whi, a0, a1, slot_bits, slot_abits, slot_w):
+    """(|G&~A&B|, |G&~A&F&B|, |A_G&~A_A|): what the rows (rowbits, abits) (H, NW) of G (touched
+    words wlo..whi) add to a pool slot's rows A (see :func:`_store_slot_match`), read in place:
+    only the slot's rows a0..a1 and their words slot_w are valid (the rest is stale). Nothing
+    is cleared."""
+    pb = 0
+    pfb = 0
+    pa = 0
+    for r in range(rmin, rmax + 1):
+        lo = whi[r] + 1
+        hi = -1
+        if a0 <= r <= a1:
+            lo = slot_w[r, 0]
+            hi = slot_w[r, 1]
+        for w in range(wlo[r], whi[r] + 1):
+            m = rowbits[r, w]
+            am = abits[r, w]
+            if lo <= w <= hi:
+                m &= ~slot_bits[r, w]
+                am &= ~slot_abits[r, w]
+            pb += popcount(m & bits[r, w, 0])
+            pfb += popcount(m & bits[r, w, 1])
+            pa += popcount(am)
+    return pb, pfb, pa
 
 
 @njit(cache=True, error_model="numpy")
-def _merge_added_match(rmin, rmax, bits, rowbits, abits, wlo, whi, srow, sab, slo, shi):
-    """(|M&~S&B|, |M&~S&F&B|, |A_M&~A_S|) as :func:`_count_added`, then ORs the rows (rowbits,
-    abits) into (srow, sab) (H, NW), widening slo..shi; clears rowbits and abits rmin..rmax."""
+def _added_over_both(rmin, rmax, bits, rowbits, abits, wlo, whi, srow, sab, a0, a1, slot_bits, slot_abits, slot_w):
+    """(|M&~S&B|, |M&~S&F&B|, |A_M&~A_S|) as :func:`_count_added`, the static rows S = A | G and
+    A_S = A_A | A_G the union of a pool slot's rows (read in place as in :func:`_added_over_slot`)
+    and the group's rows (srow, sab) (H, NW); clears the moving rows rmin..rmax."""
     pb = 0
     pfb = 0
     pa = 0
     NW = rowbits.shape[1]
     for r in range(rmin, rmax + 1):
-        a = wlo[r]
-        b = whi[r]
-        for w in range(a, b + 1):
-            m = rowbits[r, w]
-            add = m & ~srow[r, w]
-            pb += popcount(add & bits[r, w, 0])
-            pfb += popcount(add & bits[r, w, 1])
-            am = abits[r, w]
-            pa += popcount(am & ~sab[r, w])
-            srow[r, w] |= m
-            sab[r, w] |= am
+        lo = whi[r] + 1
+        hi = -1
+        if a0 <= r <= a1:
+            lo = slot_w[r, 0]
+            hi = slot_w[r, 1]
+        for w in range(wlo[r], whi[r] + 1):
+            sm = srow[r, w]
+            sa = sab[r, w]
+            if lo <= w <= hi:
+                sm |= slot_bits[r, w]
+                sa |= slot_abits[r, w]
+            m = rowbits[r, w] & ~sm
+            pb += popcount(m & bits[r, w, 0])
+            pfb += popcount(m & bits[r, w, 1])
+            pa += popcount(abits[r, w] & ~sa)
             rowbits[r, w] = 0
             abits[r, w] = 0
-        slo[r] = min(slo[r], a)
-        shi[r] = max(shi[r], b)
         wlo[r] = NW
         whi[r] = -1
     return pb, pfb, pa
@@ -407,9 +424,11 @@ def appearance_based_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
     ``BaseCache(planes=2)``): pool_bits, pool_abits (S_, C, Hm, NW) uint64 the base parts'
     silhouette and consistent-colour bit rows, pool_w (S_, C, Hm, 2) int64 their touched words
     per row (the same for both), pool_range (S_, C, 2) int64 rows, pool_count (S_, C, 3) int64
-    (|A&B|, |A&F&B|, |A_A|). Per work item the slot's rows are copied, the group's own static
-    parts ORed on top (counting what they add), then the moving parts per pose as in
-    :func:`appearance_incremental_kernel`: the unions and counts of the full render.
+    (|A&B|, |A&F&B|, |A_A|). Per work item the group's own static parts G are rendered into
+    the scratch and counted over the slot's rows A, read in place (no copy: copying and clearing
+    two planes of a slot per work item was ~20 % of this kernel), then the moving parts per pose
+    as in :func:`appearance_incremental_kernel`, over S = A | G: the unions and counts of the
+    full render.
     """
     V = wv.shape[1]
     C = K.shape[0]
@@ -456,18 +475,16 @@ def appearance_based_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
             s = work_slot[j]
             _split_parts(wv[work[j, 2]], static_parts, part_ranges, xyz[k])
             for c in range(C):
-                a0 = pool_range[s, c, 0]
-                a1 = pool_range[s, c, 1]
-                _load_slot_match(a0, a1, pool_bits[s, c], pool_abits[s, c], pool_w[s, c], srow[k, c], sab[k, c],
-                                 swlo[k, c], swhi[k, c])
+                # the group's own static parts G into the scratch, counted over the slot A in place
                 r0, r1 = _render_parts_match(xyz[k], static_parts, part_ranges, tri, part_tris, edges, et0, et1,
                                              eflip, edir, part_edges, K[c], dist[c], R[c], t[c], size[c, 0],
                                              size[c, 1], near, mbits[c], uvz[k], sign[k], prod[k], ext[k],
-                                             mrow[k], mab[k], mwlo[k], mwhi[k])
-                pb, pfb, pa = _merge_added_match(r0, r1, bits[c], mrow[k], mab[k], mwlo[k], mwhi[k], srow[k, c],
-                                                 sab[k, c], swlo[k, c], swhi[k, c])
-                srange[k, c, 0] = min(a0, r0)
-                srange[k, c, 1] = max(a1, r1)
+                                             srow[k, c], sab[k, c], swlo[k, c], swhi[k, c])
+                pb, pfb, pa = _added_over_slot(r0, r1, bits[c], srow[k, c], sab[k, c], swlo[k, c], swhi[k, c],
+                                               pool_range[s, c, 0], pool_range[s, c, 1], pool_bits[s, c],
+                                               pool_abits[s, c], pool_w[s, c])
+                srange[k, c, 0] = r0
+                srange[k, c, 1] = r1
                 scount[k, c, 0] = pool_count[s, c, 0] + pb
                 scount[k, c, 1] = pool_count[s, c, 1] + pfb
                 scount[k, c, 2] = pool_count[s, c, 2] + pa
@@ -479,8 +496,9 @@ def appearance_based_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
                                                  et1, eflip, edir, part_edges, K[c], dist[c], R[c], t[c],
                                                  size[c, 0], size[c, 1], near, mbits[c], uvz[k], sign[k], prod[k],
                                                  ext[k], mrow[k], mab[k], mwlo[k], mwhi[k])
-                    pb, pfb, pa = _count_added(r0, r1, bits[c], mrow[k], mab[k], mwlo[k], mwhi[k], srow[k, c],
-                                               sab[k, c])
+                    pb, pfb, pa = _added_over_both(r0, r1, bits[c], mrow[k], mab[k], mwlo[k], mwhi[k], srow[k, c],
+                                                   sab[k, c], pool_range[s, c, 0], pool_range[s, c, 1],
+                                                   pool_bits[s, c], pool_abits[s, c], pool_w[s, c])
                     out[p, c, 0] = (scount[k, c, 0] + pb) + count_fb[c] - 2 * (scount[k, c, 1] + pfb)
                     out[p, c, 1] = scount[k, c, 2] + pa
             for c in range(C):
