@@ -126,6 +126,45 @@ def test_fk_kernel_paths_match_numpy(full):
         forward_kinematics(full, size, q[:, :38])
 
 
+@pytest.mark.parametrize("n", [300, 20])  # the parallel and the serial kernel
+def test_fk_partial_writes_the_full_transforms_bit_for_bit(full, n):
+    """partial=(whole, bones): every bone of the ``whole`` poses, of the others exactly the bones
+    asked for and their ancestors, each bit for bit the full computation; nothing else written."""
+    from pfmocap.body.kinematics import bones_with_ancestors
+
+    rng = np.random.default_rng(11)
+    size = BodySize.from_height(1.75)
+    q = random_poses(full, n, rng)
+    ref = forward_kinematics(full, size, q)
+    parents = np.asarray(full.parents)
+    shank = full.bone_names.index("l_shank")
+    need = bones_with_ancestors(full, [shank])
+    chain, b = [], shank
+    while b >= 0:  # the ancestors of the left shank, walked by hand
+        chain.append(b)
+        b = int(parents[b])
+    assert np.flatnonzero(need).tolist() == sorted(chain) and len(chain) < full.n_bones
+    whole = rng.random(n) < 0.3
+    from pfmocap.body import _kernels
+
+    out = np.full((n, full.n_bones, 4, 4), np.nan)
+    from pfmocap.body.kinematics import _kernel_tables, _per_variant
+
+    tabs = _per_variant(_kernel_tables, full)
+    kern = _kernels.fk_partial_kernel if n >= 256 else _kernels.fk_partial_kernel_serial
+    kern(np.ascontiguousarray(full.expand(q)), np.ascontiguousarray(size.offsets, dtype=np.float64), *tabs,
+         np.empty((n, 3, 3)), whole, need, out)
+    assert np.array_equal(out[whole], ref[whole])
+    assert np.array_equal(out[~whole][:, need], ref[~whole][:, need])
+    assert np.isnan(out[~whole][:, ~need]).all()  # not written
+    T = forward_kinematics(full, size, q, partial=(whole, [shank]))
+    assert np.array_equal(T[whole], ref[whole]) and np.array_equal(T[~whole][:, need], ref[~whole][:, need])
+    with pytest.raises(ShapeError, match="bone indices"):
+        forward_kinematics(full, size, q, partial=(whole, [full.n_bones]))
+    with pytest.raises(ShapeError):
+        forward_kinematics(full, size, q, partial=(whole[:-1], [shank]))
+
+
 def test_reduced_equals_full_with_frozen_defaults(full, reduced):
     rng = np.random.default_rng(4)
     size = BodySize.from_height(1.8)

@@ -8,11 +8,15 @@ from numba import njit, prange
 
 
 @njit(cache=True, inline="always")
-def _fk_one(p, full, offsets, parents, bone_start, dof_order, dof_axis, dof_sign, dof_is_rot, scratch, out):
-    """Transforms of particle ``p`` (see :func:`fk_kernel`)."""
+def _fk_one(p, full, offsets, parents, bone_start, dof_order, dof_axis, dof_sign, dof_is_rot, scratch, out,
+            need=None):
+    """Transforms of particle ``p`` (see :func:`fk_kernel`); with ``need`` (B,) bool only those
+    bones (closed under parents: a needed bone's parent is needed), the same operations per bone."""
     B = offsets.shape[0]
     M = scratch[p]
     for b in range(B):
+        if need is not None and not need[b]:
+            continue
         for r in range(3):
             for c in range(3):
                 M[r, c] = 1.0 if r == c else 0.0
@@ -78,6 +82,32 @@ def fk_kernel_serial(full, offsets, parents, bone_start, dof_order, dof_axis, do
     """Serial :func:`fk_kernel` (small batches: no thread start-up cost)."""
     for p in range(full.shape[0]):
         _fk_one(p, full, offsets, parents, bone_start, dof_order, dof_axis, dof_sign, dof_is_rot, scratch, out)
+
+
+@njit(cache=True, parallel=True)
+def fk_partial_kernel(full, offsets, parents, bone_start, dof_order, dof_axis, dof_sign, dof_is_rot, scratch,
+                      whole, need, out):
+    """:func:`fk_kernel` for the particles with whole[p]; the others only the bones with need[b]
+    (closed under parents; the same operations per bone, so the same bits); their other bones'
+    rows of out are not written. whole (P,) bool; need (B,) bool."""
+    for p in prange(full.shape[0]):
+        if whole[p]:
+            _fk_one(p, full, offsets, parents, bone_start, dof_order, dof_axis, dof_sign, dof_is_rot, scratch, out)
+        else:
+            _fk_one(p, full, offsets, parents, bone_start, dof_order, dof_axis, dof_sign, dof_is_rot, scratch, out,
+                    need)
+
+
+@njit(cache=True)
+def fk_partial_kernel_serial(full, offsets, parents, bone_start, dof_order, dof_axis, dof_sign, dof_is_rot, scratch,
+                             whole, need, out):
+    """Serial :func:`fk_partial_kernel` (small batches)."""
+    for p in range(full.shape[0]):
+        if whole[p]:
+            _fk_one(p, full, offsets, parents, bone_start, dof_order, dof_axis, dof_sign, dof_is_rot, scratch, out)
+        else:
+            _fk_one(p, full, offsets, parents, bone_start, dof_order, dof_axis, dof_sign, dof_is_rot, scratch, out,
+                    need)
 
 
 @njit(cache=True, inline="always")

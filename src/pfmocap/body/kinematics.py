@@ -11,7 +11,7 @@ import numpy as np
 
 from pfmocap.body.shape import BodySize
 from pfmocap.body.skeleton import N_FULL_DOF, Skeleton
-from pfmocap.errors import check_array
+from pfmocap.errors import ShapeError, check_array
 from pfmocap.io.joints import JOINT_NAMES  # the 15 evaluation joints (re-exported)
 
 __all__ = [
@@ -76,7 +76,7 @@ def _full_poses(skeleton: Skeleton, poses) -> np.ndarray:
 _PARALLEL_MIN = 256  # smaller batches run serially (thread start-up costs more than it saves)
 
 
-def forward_kinematics(skeleton: Skeleton, size: BodySize, poses: np.ndarray) -> np.ndarray:
+def forward_kinematics(skeleton: Skeleton, size: BodySize, poses: np.ndarray, partial=None) -> np.ndarray:
     """World transforms of every bone for a batch of poses (numba kernel, parallel over P).
 
     Parameters
@@ -85,13 +85,24 @@ def forward_kinematics(skeleton: Skeleton, size: BodySize, poses: np.ndarray) ->
     size : BodySize
     poses : (P, D) float
         Active-DOF poses of ``skeleton`` (``D = skeleton.n_dofs``).
+    partial : (whole (P,) bool, bones (k,) int), optional
+        Every bone of the poses with ``whole``; of the others only ``bones`` and their ancestors
+        (their other bones' rows of the result are NOT written: uninitialized); the written rows
+        equal the full computation bit for bit. For the incremental likelihood, which poses only
+        the moving parts of the poses that are not their group's representative
+        (:func:`pfmocap.body.surface.posed_vertices` ``partial=``).
 
     Returns
     -------
     (P, B, 4, 4) float64
         Bone-to-world homogeneous transforms (bone origin = its proximal joint centre).
     """
-    from pfmocap.body._kernels import fk_kernel, fk_kernel_serial
+    from pfmocap.body._kernels import (
+        fk_kernel,
+        fk_kernel_serial,
+        fk_partial_kernel,
+        fk_partial_kernel_serial,
+    )
 
     full = np.ascontiguousarray(_full_poses(skeleton, poses))
     P, B = full.shape[0], skeleton.n_bones
@@ -99,9 +110,31 @@ def forward_kinematics(skeleton: Skeleton, size: BodySize, poses: np.ndarray) ->
     off = np.ascontiguousarray(check_array("size.offsets", size.offsets, (B, 3), "f"), dtype=np.float64)
     out = np.empty((P, B, 4, 4))
     scratch = np.empty((P, 3, 3))
+    if partial is not None:
+        whole = np.ascontiguousarray(check_array("partial[0] (whole)", partial[0], (P,), "b"))
+        need = bones_with_ancestors(skeleton, partial[1])
+        kern = fk_partial_kernel if P >= _PARALLEL_MIN else fk_partial_kernel_serial
+        kern(full, off, parents, start, order, ax, sign, is_rot, scratch, whole, need, out)
+        return out
     kern = fk_kernel if P >= _PARALLEL_MIN else fk_kernel_serial
     kern(full, off, parents, start, order, ax, sign, is_rot, scratch, out)
     return out
+
+
+def bones_with_ancestors(skeleton: Skeleton, bones) -> np.ndarray:
+    """(B,) bool: the bones ``bones (k,)`` (int indices) and every ancestor of them."""
+    b = np.asarray(bones)
+    b = check_array("bones", b if b.size else b.astype(np.int64), (None,), "iu").astype(np.int64)
+    B = skeleton.n_bones
+    if b.size and (b.min() < 0 or b.max() >= B):
+        raise ShapeError(f"bones: bone indices must lie in [0, {B})")
+    need = np.zeros(B, bool)
+    parents = np.asarray(skeleton.parents)
+    for x in b.tolist():
+        while x >= 0 and not need[x]:
+            need[x] = True
+            x = int(parents[x])
+    return need
 
 
 def forward_kinematics_numpy(skeleton: Skeleton, size: BodySize, poses: np.ndarray) -> np.ndarray:

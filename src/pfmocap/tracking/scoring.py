@@ -61,9 +61,14 @@ class BodyModel:
         """The same body with the ``low`` detail mesh (same parts and bones; built once)."""
         return BodyModel.build(self.skeleton, self.size, "low")
 
-    def transforms(self, poses: np.ndarray) -> np.ndarray:
-        """(P, D) poses -> (P, B, 4, 4) world bone transforms."""
-        return forward_kinematics(self.skeleton, self.size, poses)
+    def transforms(self, poses: np.ndarray, partial=None) -> np.ndarray:
+        """(P, D) poses -> (P, B, 4, 4) world bone transforms; ``partial = (whole (P,) bool, parts
+        (M,))``: of the poses without ``whole`` only the bones that pose ``parts`` (and their
+        ancestors; the other rows not written: what ``posed_vertices(partial=)`` reads)."""
+        if partial is None:
+            return forward_kinematics(self.skeleton, self.size, poses)
+        bones = np.asarray(self.mesh.part_bone)[np.asarray(partial[1], np.int64)]
+        return forward_kinematics(self.skeleton, self.size, poses, partial=(partial[0], bones))
 
     def vertices(self, poses: np.ndarray) -> np.ndarray:
         """(P, D) poses -> (P, V, 3) world vertices."""
@@ -117,6 +122,23 @@ class BodyModel:
                 memo[k] = (parts, key)
         return memo[k]
 
+    @cached_property
+    def _bases(self) -> dict:
+        return {}
+
+    def base_split(self, moving) -> tuple[np.ndarray, np.ndarray] | None:
+        """:func:`base_parts` of this body for the DOFs ``moving`` (int indices), memoized per
+        hint (read-only arrays)."""
+        k = np.asarray(moving, np.int64).tobytes()
+        memo = self._bases
+        if k not in memo:
+            bp = base_parts(self, moving)
+            if bp is not None:
+                for a in bp:
+                    a.setflags(write=False)
+            memo[k] = bp
+        return memo[k]
+
     def masks(self, pose: np.ndarray, cams: CameraArrays) -> np.ndarray:
         """(D,) pose -> (C, H, W) bool silhouettes (the fast path's coverage rule)."""
         return render_masks(self.vertices(np.asarray(pose)[None]), self.mesh.part_ranges, cams,
@@ -144,9 +166,10 @@ def incremental_groups(body: BodyModel, engine, poses: np.ndarray, moving) -> tu
 
 
 def _partial_posing(grp, n: int):
-    """``posed_vertices(partial=)`` of an incremental batch (:func:`incremental_groups`' result,
-    None: pose everything): every vertex of each group's first pose (the representative whose
-    static parts the incremental kernels render), only the moving parts of the others."""
+    """``posed_vertices(partial=)`` (and ``BodyModel.transforms(partial=)``) of an incremental batch
+    (:func:`incremental_groups`' result, None: pose everything): every vertex of each group's first
+    pose (the representative whose static parts the incremental kernels render), only the moving
+    parts of the others."""
     if grp is None:
         return None
     full = np.zeros(n, bool)
@@ -180,14 +203,11 @@ def row_labels(values: np.ndarray) -> np.ndarray:
 
 
 def _memo_base(score, moving) -> tuple[np.ndarray, np.ndarray] | None:
-    """:func:`base_parts` of ``score.body`` for this ``moving`` hint, memoized in ``score._bases``;
-    None with ``score.engine.base_cache`` off or no hint."""
+    """:func:`base_parts` of ``score.body`` for this ``moving`` hint (memoized on the body:
+    :meth:`BodyModel.base_split`); None with ``score.engine.base_cache`` off or no hint."""
     if not score.engine.base_cache or moving is None:
         return None
-    k = tuple(np.asarray(moving, np.int64).tolist())
-    if k not in score._bases:
-        score._bases[k] = base_parts(score.body, k)
-    return score._bases[k]
+    return score.body.base_split(moving)
 
 
 def _base_keys(poses: np.ndarray, labels: np.ndarray, key_dofs: np.ndarray) -> list:
@@ -289,7 +309,6 @@ class SilhouetteScore:
         self._gpu = None
         self._buffers: dict[int, np.ndarray] = {}
         self.base_cache = BaseCache()
-        self._bases: dict[tuple, tuple | None] = {}
         self._torso: dict[bytes, bool] = {}
 
     def is_torso_layer(self, moving) -> bool:
@@ -340,8 +359,9 @@ class SilhouetteScore:
                 t0 = time.perf_counter()
                 # into the kept buffer; in incremental batches only the moving parts of the poses
                 # that are not their group's representative (the kernels read no other rows)
-                wv = posed_vertices(body.mesh, body.transforms(p), out=self._buffer(body.mesh.n_vertices, len(p)),
-                                    partial=_partial_posing(grp, len(p)))
+                part = _partial_posing(grp, len(p))
+                wv = posed_vertices(body.mesh, body.transforms(p, part), out=self._buffer(body.mesh.n_vertices, len(p)),
+                                    partial=part)
                 t1 = time.perf_counter()
                 if grp is None:
                     out[s:s + self.chunk] = silhouette_errors(wv, body.mesh.part_ranges, self.cams, obs,
@@ -518,7 +538,6 @@ class AppearanceScore:
         self.seconds = {"fk": 0.0, "render": 0.0, "render_full": 0.0, "render_limbs": 0.0}
         self._buffer_wv: np.ndarray | None = None
         self.base_cache = BaseCache(planes=2)
-        self._bases: dict[tuple, tuple | None] = {}
         self._gpu = None
 
     def observation_for(self, moving) -> ObservationFrame:
@@ -556,8 +575,9 @@ class AppearanceScore:
             p = poses[s:s + self.chunk]
             grp = incremental_groups(self.body, self.engine, p, moving)
             t0 = time.perf_counter()
-            wv = posed_vertices(self.body.mesh, self.body.transforms(p), out=self._buffer(len(p)),
-                                partial=_partial_posing(grp, len(p)))
+            part = _partial_posing(grp, len(p))
+            wv = posed_vertices(self.body.mesh, self.body.transforms(p, part), out=self._buffer(len(p)),
+                                partial=part)
             t1 = time.perf_counter()
             if grp is None:
                 out[s:s + self.chunk] = appearance_errors(wv, pr, self.cams, self.frame, topology=self.body.topology,
