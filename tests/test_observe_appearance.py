@@ -442,6 +442,45 @@ def test_near_part_bits_cover_each_part_grown_by_the_margin(body, cams):
         near_part_bits(v, pr, cams, 0.05, (cams.n + 1, H, W))
 
 
+def test_near_part_bits_equals_the_numpy_reference(body, cams):
+    """The parts' regions ORed in by the kernel == the numpy OR, for random poses (parts partly
+    off the image and behind the cameras included) and margins."""
+    from pfmocap.observe.appearance import near_part_bits
+    from pfmocap.observe.appearance.likelihood import near_part_bits_reference
+
+    v, pr, _tri = body
+    W, H = SIZE
+    rng = np.random.default_rng(4)
+    shape = (cams.n, H, W)
+    seen = 0
+    for k in range(6):
+        wv = v + rng.normal(0.0, 0.05 * k, v.shape)
+        if k == 5:
+            s, e = pr[1]
+            wv[s:e] = -wv[s:e] * 100
+        for margin in (0.0, 0.04, 0.2):
+            got = near_part_bits(wv, pr, cams, margin, shape)
+            np.testing.assert_array_equal(got, near_part_bits_reference(wv, pr, cams, margin, shape))
+            seen |= int(np.bitwise_or.reduce(got, axis=None))
+    assert seen.bit_count() == len(pr)  # every part's bit set somewhere
+
+
+def test_components_touching_equals_the_numpy_reference():
+    """The touched labels and their pixels in numba == the numpy indexing, on random masks."""
+    from pfmocap.observe.appearance import components_touching
+    from pfmocap.observe.appearance.likelihood import components_touching_reference
+
+    rng = np.random.default_rng(8)
+    for shape, p in [((3, 40, 57), 0.45), ((1, 1, 1), 1.0), ((2, 90, 130), 0.55), ((1, 5, 6), 0.0)]:
+        m = rng.random(shape) < p
+        seed = rng.random(shape) < 0.01
+        got = components_touching(m, seed)
+        np.testing.assert_array_equal(got, components_touching_reference(m, seed))
+    m = rng.random((2, 90, 130)) < 0.55
+    got = components_touching(m, rng.random(m.shape) < 0.002)
+    assert 0 < got.sum() < m.sum()  # some blobs kept, some dropped
+
+
 def test_components_touching_keeps_whole_blobs_with_a_seed():
     from pfmocap.observe.appearance import components_touching
 

@@ -195,8 +195,8 @@ class AppearanceLayer:
                 use[c] = False
                 self._fallback(cam, frame, f"{problem} image")
                 continue
-            n_fg = int(fg[c].sum())
-            if n_fg >= 50 and int((fg[c] & human[c]).sum()) < self.config.min_human_fraction * n_fg:
+            n_fg = int(np.count_nonzero(fg[c]))
+            if n_fg >= 50 and int(np.count_nonzero(fg[c] & human[c])) < self.config.min_human_fraction * n_fg:
                 use[c] = False
                 self._fallback(cam, frame, f"under {100 * self.config.min_human_fraction:.0f} % of the "
                                            "foreground looks like the person")
@@ -212,8 +212,11 @@ class AppearanceLayer:
         fg_used, block_used = fg, block
         if self.observation == "full":
             dynamic, fgp = static.with_human(fg, human)
-            fg_used = np.where(use[:, None, None], fgp, fg)
-            block_used = np.where(use[:, None, None], dynamic.mask, block)
+            if use.all():  # the arrays np.where would copy (nothing writes them)
+                fg_used, block_used = fgp, dynamic.mask
+            else:
+                fg_used = np.where(use[:, None, None], fgp, fg)
+                block_used = np.where(use[:, None, None], dynamic.mask, block)
         aframe = AppearanceFrame.build(fg_used, block_used, bits, self.model.n_parts, 1, use)
         if sc > 1:
             aframe = dataclasses.replace(aframe, obs=dataclasses.replace(aframe.obs, scale=sc))

@@ -803,3 +803,38 @@ def keep_bits_kernel(keep, bits, out, human):
             b = bits[n, y, x] if keep[n, y, x] else zero
             out[n, y, x] = b
             human[n, y, x] = b != zero
+
+
+@njit(cache=True, error_model="numpy")
+def or_bit_kernel(out, tile, y0, x0, h, w, q):
+    """out[y0 + y, x0 + x] |= 1 << q where tile[y, x] != 0, y < h, x < w: out (H, W) uint64 and
+    tile (>= h, >= w) uint8 C-contiguous (a part's near region ORed into the per-pixel part bits,
+    ``likelihood.near_part_bits``); branch-free, contiguous rows (vectorizable)."""
+    bit = np.uint64(1) << np.uint64(q)
+    zero = np.uint64(0)
+    for y in range(h):
+        orow = out[y0 + y]
+        trow = tile[y]
+        for x in range(w):
+            orow[x0 + x] |= bit if trow[x] != 0 else zero
+
+
+@njit(cache=True, error_model="numpy")
+def touched_labels_kernel(labels, mask, seed, hit):
+    """hit (n,) bool (zeroed by the caller) |= the labels (H, W) int32 of the pixels where mask
+    and seed (H, W) bool are both set; label 0 (the background) is never hit."""
+    H, W = labels.shape
+    for y in range(H):
+        for x in range(W):
+            if seed[y, x] and mask[y, x]:
+                hit[labels[y, x]] = True
+    hit[0] = False
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def hit_labels_kernel(labels, hit, out):
+    """out (H, W) bool = hit[labels] (labels (H, W) int32, hit (n,) bool). Parallel over rows."""
+    H, W = labels.shape
+    for y in prange(H):
+        for x in range(W):
+            out[y, x] = hit[labels[y, x]]

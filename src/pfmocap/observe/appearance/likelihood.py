@@ -122,6 +122,23 @@ def near_part_bits(world_vertices, part_ranges, cams, margin_m: float, shape, ne
     margin_m : float >= 0.
     shape : (C, H, W) of the masks.
     """
+    from pfmocap.observe.appearance import _kernels
+
+    return _near_part_bits(world_vertices, part_ranges, cams, margin_m, shape, near, _kernels.or_bit_kernel)
+
+
+def near_part_bits_reference(world_vertices, part_ranges, cams, margin_m: float, shape, near: float = DEFAULT_NEAR
+                             ) -> np.ndarray:
+    """Plain-numpy :func:`near_part_bits` (each part's region ORed in with numpy: its kernel's
+    exact reference)."""
+    return _near_part_bits(world_vertices, part_ranges, cams, margin_m, shape, near, _or_bit_numpy)
+
+
+def _or_bit_numpy(out, tile, y0, x0, h, w, q) -> None:
+    out[y0:y0 + h, x0:x0 + w] |= tile[:h, :w].astype(np.uint64) << np.uint64(q)
+
+
+def _near_part_bits(world_vertices, part_ranges, cams, margin_m, shape, near, or_bit) -> np.ndarray:
     import cv2
 
     cs = as_camera_arrays(cams)
@@ -157,7 +174,7 @@ def near_part_bits(world_vertices, part_ranges, cams, margin_m: float, shape, ne
             roi[:] = 0
             cv2.fillConvexPoly(roi, hull, 1)
             cv2.polylines(roi, [hull], True, 1, thickness=2 * r + 1)
-            out[c, y0:y1, x0:x1] |= roi.astype(np.uint64) << np.uint64(q)
+            or_bit(out[c], tile, y0, x0, y1 - y0, x1 - x0, q)
     return out
 
 
@@ -197,7 +214,28 @@ def gate_by_components_reference(fg, bits, near) -> tuple[np.ndarray, np.ndarray
 
 def components_touching(mask, seed) -> np.ndarray:
     """(C, H, W) bool: the 8-connected components of ``mask (C, H, W)`` that contain a ``seed``
-    pixel (e.g. the foreground blobs that touch the region of the previous estimate)."""
+    pixel (e.g. the foreground blobs that touch the region of the previous estimate). The
+    labels by ``cv2.connectedComponents``, the touched labels and their pixels in numba
+    (:func:`components_touching_reference`)."""
+    import cv2
+
+    from pfmocap.observe.appearance import _kernels
+
+    m = np.ascontiguousarray(check_array("mask", mask, (None, None, None), "bui"), dtype=bool)
+    sd = np.ascontiguousarray(check_array("seed", seed, m.shape, "bui"), dtype=bool)
+    out = np.zeros(m.shape, bool)
+    for c in range(m.shape[0]):
+        n, labels = cv2.connectedComponents(m[c].view(np.uint8), connectivity=8)
+        if n <= 1:
+            continue
+        hit = np.zeros(n, bool)
+        _kernels.touched_labels_kernel(labels, m[c], sd[c], hit)
+        _kernels.hit_labels_kernel(labels, hit, out[c])
+    return out
+
+
+def components_touching_reference(mask, seed) -> np.ndarray:
+    """Plain-numpy :func:`components_touching` (its kernels' exact reference)."""
     import cv2
 
     m = check_array("mask", mask, (None, None, None), "bui").astype(bool)
@@ -270,9 +308,9 @@ class AppearanceFrame:
         use : (C,) bool cameras with appearance (default all); the others get no match bits.
         """
         obs = ObservationFrame.build(fg, block, scale)
-        f = check_array("fg", fg, (None, None, None), "bui").astype(bool)
-        b = check_array("block", block, f.shape, "bui").astype(bool)
-        pb = check_array("partbits", partbits, f.shape, "u").astype(np.uint64)
+        f = np.asarray(check_array("fg", fg, (None, None, None), "bui"), dtype=bool)  # no copies: only read
+        b = np.asarray(check_array("block", block, f.shape, "bui"), dtype=bool)
+        pb = np.asarray(check_array("partbits", partbits, f.shape, "u"), dtype=np.uint64)
         C = f.shape[0]
         use = np.ones(C, bool) if use is None else check_array("use", use, (C,), "b").astype(bool)
         valid = f & b & use[:, None, None]
