@@ -178,3 +178,28 @@ def test_frame_offset_compares_shifted_frames(tmp_path):
     assert r.exit_code == 0, r.output
     d = json.loads(r.output)
     assert d["matched_frames"] == 7 and d["mean_mm"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_eval_notes_the_frame_shift_recorded_at_import(tmp_path):
+    """An OUT whose session's import.toml records a pose2d frame shift (pfmocap import pose2sim):
+    eval against a .trc says which --frame-offset compares in step; not with that offset given, not
+    without the record."""
+    from pfmocap.io.joints import JointTable
+    from pfmocap.io.trc import joints_to_trc, write_trc
+
+    gt = _gt(6)
+    write_trc(tmp_path / "ref.trc", joints_to_trc(JointTable(np.arange(6), gt), fps=60.0))
+    session, out = tmp_path / "S", tmp_path / "OUT"
+    session.mkdir()
+    out.mkdir()
+    write_joints_csv(out / "joints.csv", np.arange(6), gt)
+    (out / "run.toml").write_text(f'[pfmocap]\nsession = "{session}"\n')
+    args = ["eval", str(out), str(tmp_path / "ref.trc")]
+    for record, offset, noted in ((None, 0, False), (1, 0, True), (1, 1, False), (0, 0, False)):
+        text = 'importer = "pose2sim"\n' + ("" if record is None else f"[pose2d]\nframe_shift = {record}\n")
+        (session / "import.toml").write_text(text)
+        r = CliRunner().invoke(main, [*args, "--frame-offset", str(offset)])
+        assert r.exit_code == 0, r.output
+        assert ("compares in step with --frame-offset 1" in r.output) == noted, (record, offset, r.output)
+        d = json.loads(CliRunner().invoke(main, [*args, "--frame-offset", str(offset), "--json"]).output)
+        assert d.get("recorded_pose2d_frame_shift") == (1 if noted else None)

@@ -70,15 +70,40 @@ def evaluate(pred: str, gt: str, as_json: bool, plot: str | None, lost_mm: float
         plot_error_per_frame(plot, {"error": (res.frames, res.per_frame),
                                     "offset-corrected": (res.frames, res.per_frame_corrected)},
                              lost_mm=lost_mm)
+    shift = _recorded_shift(pred, gt) if frame_offset == 0 else None
     if as_json:
         d = res.as_dict()
         if plot:
             d["plot"] = str(plot)
+        if shift:
+            d["recorded_pose2d_frame_shift"] = shift
         click.echo(json.dumps(d))
     else:
         click.echo(format_table(res))
+        if shift:
+            click.echo(f"note               the tracked session's import.toml records that this trial's Pose2Sim "
+                       f"2D keypoints are numbered {shift:+d} frame(s) off the videos ([pose2d] frame_shift); "
+                       f"a Pose2Sim reference of it compares in step with --frame-offset {shift}")
         if plot:
             click.echo(f"plot written to {plot}")
+
+
+def _recorded_shift(pred: str, gt: str) -> int | None:
+    """A non-zero ``[pose2d] frame_shift`` of PRED's session (PRED an OUT folder, GT a .trc), else None."""
+    import tomllib
+    from pathlib import Path
+
+    from pfmocap.io.pose2sim import recorded_frame_shift
+
+    run = Path(pred) / "run.toml"
+    if not str(gt).lower().endswith(".trc") or not run.is_file():
+        return None
+    try:
+        session = tomllib.loads(run.read_text(encoding="utf-8")).get("pfmocap", {}).get("session")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return None
+    shift = recorded_frame_shift(session) if isinstance(session, str) else None
+    return shift or None
 
 
 __all__ = ["evaluate"]

@@ -262,5 +262,17 @@ def read_openpose_people(path: str | Path) -> np.ndarray:
     return np.stack([p.reshape(-1, 3) for p in people])
 
 
+def recorded_frame_shift(session_root: str | Path) -> int | None:
+    """The ``[pose2d] frame_shift`` that ``pfmocap import pose2sim`` recorded in a session's
+    ``import.toml`` (:mod:`pfmocap.observe.keypoint_sync`), or None (no file, no check, undecided)."""
+    path = Path(session_root) / "import.toml"
+    try:
+        d = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return None
+    v = d.get("pose2d", {}).get("frame_shift") if isinstance(d.get("pose2d"), dict) else None
+    return int(v) if isinstance(v, int) and not isinstance(v, bool) else None
+
+
 __all__ = ["Pose2SimTrial", "find_calibration", "find_pose2d", "find_trials", "import_pose2sim", "pose2d_files",
-           "read_openpose_people"]
+           "read_openpose_people", "recorded_frame_shift"]
