@@ -459,8 +459,11 @@ def appearance_errors_based(world_vertices, part_ranges, cams, frame: Appearance
     if plan is None:  # more distinct bases than the cache holds
         return appearance_errors_incremental(wv, pr, cams, frame, mv, groups, near, topology=topo)
     base, work_slot, fill_rep, fill_slot = plan
+    own = np.zeros(pr.shape[0], bool)  # the static parts outside the base, rendered per work item
+    own[st] = True
+    own[base] = False
     _kernels.appearance_based_kernel(wv, pr, *topo.kernel_args(), cs.K, cs.dist, cs.R, cs.t, cs.size, float(near),
-                                     obs.bits, obs.count_fb, frame.mbits, base, np.setdiff1d(st, base), mv, order,
+                                     obs.bits, obs.count_fb, frame.mbits, base, np.flatnonzero(own), mv, order,
                                      work, work_slot[work[:, 2]], fill_rep, fill_slot, cache.pool_bits,
                                      cache.pool_abits, cache.pool_w, cache.pool_range, cache.pool_count,
                                      min(_n_chunks(P), max(1, len(work))), out)
