@@ -40,9 +40,12 @@ def main() -> int:
         cpu = SilhouetteScore(body, cams, obs).per_camera(poses)
         g = CudaLikelihood(body, cams.scaled(scale), 0.05)
         g.set_observation(obs)
+        first = g.errors(poses[:1])  # device buffers for one pose, then grown, then reused (stale)
         gpu = g.errors(poses)
-        report[f"scale{scale}"] = {"cpu": cpu.tolist(), "gpu": gpu.tolist()}
-        if not np.array_equal(cpu, gpu):
+        again = g.errors(poses[::-1][:2])
+        reuse = bool(np.array_equal(first, cpu[:1]) and np.array_equal(again, cpu[::-1][:2]))
+        report[f"scale{scale}"] = {"cpu": cpu.tolist(), "gpu": gpu.tolist(), "reuse": reuse}
+        if not np.array_equal(cpu, gpu) or not reuse:
             print(json.dumps(report))
             return 1
     # the colour score's terms [e_S, c_A] (AppearanceScore with engine.device = "cuda")
@@ -57,8 +60,10 @@ def main() -> int:
         cpu = AppearanceScore(body, cams, frame).terms_per_camera(poses)
         score = AppearanceScore(body, cams, frame, engine=EngineConfig(device="cuda"))
         gpu = score.terms_per_camera(poses, moving=np.arange(3))
-        report[f"appearance{scale}"] = {"cpu": cpu.tolist(), "gpu": gpu.tolist()}
-        if not np.array_equal(cpu, gpu) or score.incremental_calls:
+        again = score.terms_per_camera(poses[1:], moving=np.arange(3))  # the kept device buffers again
+        reuse = bool(np.array_equal(again, cpu[1:]))
+        report[f"appearance{scale}"] = {"cpu": cpu.tolist(), "gpu": gpu.tolist(), "reuse": reuse}
+        if not np.array_equal(cpu, gpu) or score.incremental_calls or not reuse:
             print(json.dumps(report))
             return 1
     # the stages themselves, bit for bit: transforms and posed vertices

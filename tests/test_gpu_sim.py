@@ -33,9 +33,11 @@ def test_cuda_backend_on_simulator_equals_cpu():
     assert rep["fk_bitwise"] and rep["vertices_bitwise"]
     for s in ("scale1", "scale2"):
         assert rep[s]["cpu"] == rep[s]["gpu"]
+        assert rep[s]["reuse"]  # smaller and larger batches on the kept device buffers
         assert min(min(row) for row in rep[s]["cpu"]) > 0  # a real comparison: non-trivial errors
     for s in ("appearance1", "appearance2"):  # the colour score's [e_S, c_A]
         assert rep[s]["cpu"] == rep[s]["gpu"]
+        assert rep[s]["reuse"]
         terms = np.array(rep[s]["cpu"])
         assert terms[..., 0].min() > 0 and terms[..., 1].max() > 0
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pfmocap.body.skeleton import N_FULL_DOF
 from pfmocap.errors import ConfigError
 
 THREADS = 128
@@ -84,6 +85,7 @@ class CudaLikelihood:
         self.near = float(near)
         self._obs = None
         self._frame = None
+        self._buf = None
 
     def set_observation(self, obs) -> None:
         """Upload one frame's bit rows and |F & B| (once per frame; a no-op for the same frame)."""
@@ -108,32 +110,49 @@ class CudaLikelihood:
         self.mbits = self.cuda.to_device(np.ascontiguousarray(frame.mbits))
         self._frame = frame
 
+    def _scratch(self, P: int) -> dict:
+        """The chain's device arrays for P poses: views of buffers kept between calls, grown (to
+        at least twice their size) when P exceeds them. Allocating them (~200 MB for 571 poses of
+        4 cameras) and uploading the (P, C, T + 1) zeros of the triangle signs on every call moved
+        more data than the poses; ``sign[..., T]`` is never written by the kernels (the parts'
+        triangle rows are < T), so the zeros are uploaded once per buffer."""
+        cuda = self.cuda
+        buf = self._buf
+        if buf is None or buf["cap"] < P:
+            cap = max(P, 2 * buf["cap"]) if buf is not None else P
+            C, V, Q, B = self.C, self.V, self.Q, self.n_bones
+            buf = self._buf = {
+                "cap": cap,
+                "full": cuda.device_array((cap, N_FULL_DOF)), "cs": cuda.device_array((cap, N_FULL_DOF)),
+                "sn": cuda.device_array((cap, N_FULL_DOF)), "T": cuda.device_array((cap, B, 4, 4)),
+                "scratch": cuda.device_array((cap, 3, 3)), "wv": cuda.device_array((cap, V, 3)),
+                "uvz": cuda.device_array((cap, C, 3, V)), "sign": cuda.to_device(np.zeros((cap, C, self.T + 1))),
+                "ext": cuda.device_array((cap, C, Q, 2, self.Hm)), "yr": cuda.device_array((cap, C, Q, 2), np.int64),
+            }
+        return {k: (v if k == "cap" else v[:P]) for k, v in buf.items()}
+
     def _spans(self, poses: np.ndarray):
         """The chain up to the row spans on the device: (P, ext (P, C, Q, 2, Hm), yr (P, C, Q, 2))."""
         from pfmocap.body._cuda_kernels import fk_kernel, posed_kernel, trig
         from pfmocap.render._cuda import extents_kernel, project_kernel
 
-        cuda = self.cuda
         full = np.ascontiguousarray(self.body.skeleton.expand(np.asarray(poses, np.float64)))
         P = full.shape[0]
-        C, V, Q, B = self.C, self.V, self.Q, self.n_bones
         cs = np.empty_like(full)
         sn = np.empty_like(full)
         trig(full, cs, sn)
-        d_full, d_cs, d_sn = cuda.to_device(full), cuda.to_device(cs), cuda.to_device(sn)
-        T_ = cuda.device_array((P, B, 4, 4))
-        scratch = cuda.device_array((P, 3, 3))
-        fk_kernel[_blocks(P), THREADS](d_full, d_cs, d_sn, *self.fk_tables, scratch, T_)
-        wv = cuda.device_array((P, V, 3))
-        posed_kernel[_blocks(P * V), THREADS](T_, self.verts, self.vbone, wv)
+        b = self._scratch(P)
+        b["full"].copy_to_device(full)
+        b["cs"].copy_to_device(cs)
+        b["sn"].copy_to_device(sn)
+        fk_kernel[_blocks(P), THREADS](b["full"], b["cs"], b["sn"], *self.fk_tables, b["scratch"], b["T"])
+        V = self.V
+        posed_kernel[_blocks(P * V), THREADS](b["T"], self.verts, self.vbone, b["wv"])
         K, dist, R, t, size = self.cam_arrays
-        uvz = cuda.device_array((P, C, 3, V))
-        project_kernel[_blocks(P * V), THREADS](wv, K, dist, R, t, uvz)
-        sign = cuda.to_device(np.zeros((P, C, self.T + 1)))
-        ext = cuda.device_array((P, C, Q, 2, self.Hm))
-        yr = cuda.device_array((P, C, Q, 2), np.int64)
-        extents_kernel[_blocks(P * C * Q), THREADS](uvz, self.part_ranges, *self.topo, size, self.near, sign, ext, yr)
-        return P, ext, yr
+        project_kernel[_blocks(P * V), THREADS](b["wv"], K, dist, R, t, b["uvz"])
+        extents_kernel[_blocks(P * self.C * self.Q), THREADS](b["uvz"], self.part_ranges, *self.topo, size, self.near,
+                                                               b["sign"], b["ext"], b["yr"])
+        return P, b["ext"], b["yr"]
 
     def errors(self, poses: np.ndarray) -> np.ndarray:
         """(P, D) poses -> (P, C) int64 errors against the observation of :meth:`set_observation`."""
