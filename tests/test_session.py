@@ -363,15 +363,18 @@ def test_cli_check_and_info(tiny_session):
 
 # ---- reading ahead (engine.prefetch) ---------------------------------------------------------
 
-def test_prefetch_frame_gives_the_same_images_as_copies(tiny_session):
+def test_prefetch_frame_hands_over_the_same_images(tiny_session):
     s = load_session(tiny_session)
     s.prefetch_frame(1)
     assert {n: f for n, (f, _) in s._ahead.items()} == {"c1": 1, "c2": 1}
+    kept = s._ahead["c2"][1]
     a = s.read_frame("c2", 1)
+    assert a is kept and "c2" not in s._ahead  # handed over (no copy), no longer kept
     np.testing.assert_array_equal(a, tiny_frame(1, 1))
-    a[:] = 0  # a copy: the image kept ahead is not changed by the caller
+    a[:] = 0  # the caller's array: a second read decodes the frame again
     np.testing.assert_array_equal(s.read_frame("c2", 1), tiny_frame(1, 1))
     np.testing.assert_array_equal(s.read_frame("c1", 2), tiny_frame(0, 2))  # other frames as before
+    assert set(s._ahead) == {"c1"}
     s2 = pickle.loads(pickle.dumps(s))  # locks and images read ahead are not pickled
     assert s2._ahead == {} and s2._locks == {}
     np.testing.assert_array_equal(s2.read_frame("c1", 1), tiny_frame(0, 1))
@@ -402,8 +405,9 @@ def test_prefetch_video_keeps_the_sequential_reads(tmp_path):
         assert all(s._ahead[c][0] == f and s._captures[c][1] == f + 1 for c in TINY_CAMERAS)
         for i, c in enumerate(TINY_CAMERAS):
             got[i].append(s.read_frame(c, f))
+    assert s._ahead == {}  # every image read ahead was taken
     s.prefetch_frame(2)  # the captures stand at 5: reading 2 would seek, so it is skipped
-    assert all(s._ahead[c][0] == 4 for c in TINY_CAMERAS)
+    assert s._ahead == {}
     for i in range(len(TINY_CAMERAS)):
         for f in range(5):
             np.testing.assert_array_equal(got[i][f], want[i][f])

@@ -34,6 +34,7 @@ def test_ground_truth_masks_read_ahead_are_the_masks(session):
     assert {n: f for n, (f, _) in session._ahead.items()} == {n: 2 for n in session.camera_names}
     for c in session.camera_names:
         np.testing.assert_array_equal(session.read_frame(c, 2), session._decode(c, 2))
+    assert session._ahead == {}
     src.close()
     assert src._pool is None
 

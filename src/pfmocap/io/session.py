@@ -389,13 +389,15 @@ class Session:
 
     def read_frame(self, cam: str | int, frame: int) -> np.ndarray:
         """The (H, W, 3) uint8 BGR image of camera ``cam`` (name or index) at absolute ``frame``
-        (a copy of the image :meth:`prefetch_frame` decoded, when it did)."""
+        (the image :meth:`prefetch_frame` decoded, when it did: handed over, not copied, so a
+        second read of that frame decodes it again, as without prefetching)."""
         name = self._cam(cam)
         f = self._check_frame(name, frame)
         with self._lock(name):
             ahead = self._ahead.get(name)
             if ahead is not None and ahead[0] == f:
-                return ahead[1].copy()
+                del self._ahead[name]
+                return ahead[1]
             return self._decode(name, f)
 
     def prefetch_frame(self, frame: int) -> None:
@@ -405,7 +407,7 @@ class Session:
         A video is read only where its open capture stands exactly at ``frame`` (the next frame
         of a sequential read), so the reads stay in order and no seek is added; a camera whose frame
         cannot be read is skipped (its ``read_frame`` raises as without prefetching). The image
-        is kept (one frame per camera) until another frame is prefetched.
+        is kept (one frame per camera) until it is read or another frame is prefetched.
         """
         for name in self.camera_names:
             f = self._check_frame(name, frame)
