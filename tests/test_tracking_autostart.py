@@ -264,6 +264,21 @@ def test_real_recording_automatic_joints(demo_sessions):
         assert np.median(err) < 0.06 and err.max() < 0.15, (f, err.round(3))
 
 
+def test_real_recording_people_search_finds_the_one_person_once(demo_sessions):
+    """detect_people paints the found person out and searches again: on the real trial's cam01
+    (one person near the cameras) it finds that person once, where the tracking detector sees it."""
+    from pfmocap.observe.person import detect_people
+
+    s = demo_sessions["balancing"]
+    found = detect_people(s.read_frame("cam01", 0))
+    assert len(found) == 1
+    d = DetectedJoints(s, world_to_model(s.up), frames=[0])
+    uv, vis = d._landmarks(0)
+    ok = (vis[0] > 0.8) & (found[0].visibility > 0.8)
+    assert ok.sum() >= 10
+    assert np.median(np.linalg.norm(found[0].landmarks[ok] - uv[0][ok], axis=1)) < 15.0  # pixels of 1080 x 1920
+
+
 def test_real_recording_size_from_the_static_trial(demo_sessions, tmp_path):
     """The T-pose trial's limb lengths agree with Pose2Sim's triangulation of it."""
     from pfmocap.body.sizing import estimate_size, segment_lengths
@@ -539,3 +554,48 @@ def test_keypoint_weight_auto_follows_the_start(session, tmp_path):
     # the score is built from the resolved config only
     with pytest.raises(ConfigError, match="keypoints.weight"):
         make_score(auto.body, auto.cams, auto.observation(0), cfg)
+
+
+def test_the_start_chooses_the_subject_among_several_people(session, caplog):
+    """The tracking detector follows a bystander in two of four views from the first frame on:
+    the start frame's people (every camera's candidates) are associated across the views, the
+    one nearest the cameras' view centre is the subject, and the size frames leave out the
+    views that still show the bystander."""
+    gt = session.groundtruth.positions
+    rig = session.rig
+    shift = np.array([1.6, -1.2, 0.0])  # the bystander stands 2 m from the subject
+
+    def people(frame, max_people):
+        uv = np.full((len(rig), 2, 15, 2), np.nan)
+        vis = np.zeros((len(rig), 2, 15))
+        for c, cam in enumerate(rig):
+            order = [gt[frame] + shift, gt[frame]] if c in (1, 2) else [gt[frame]]
+            for k, X in enumerate(order):
+                uv[c, k], vis[c, k] = cam.project(X), 0.9
+        return uv, vis
+
+    class Following(FakeDetector):  # views 1 and 2 on the bystander in every frame
+        def __call__(self, frames):
+            uv, vis = super().__call__(frames)
+            for k, f in enumerate(frames):
+                for c in (1, 2):
+                    uv[c, k] = rig[c].project(gt[int(f)] + shift)
+            return uv, vis
+
+    def source(with_people):
+        return DetectedJoints(session, world_to_model(session.up), detect=Following(session, noise_px=0.0),
+                              layout=HUMANEVA_JOINTS, people=people if with_people else None)
+
+    plain = source(False)
+    assert plain.choose_subject(0) == []  # another detector and no people: nothing changes
+    wrong = plain.triangulated(0).joints
+    assert np.linalg.norm(wrong[0] - gt[0]) > 0.5  # views 1+2 agree on the bystander
+    chosen = source(True)
+    with caplog.at_level("INFO", logger="pfmocap.tracking.initialize"):
+        found = chosen.choose_subject(0)
+    assert len(found) == 2 and np.linalg.norm(found[0].joints[0] - gt[0, 0]) < 0.01
+    assert any("2 people in view" in r.getMessage() for r in caplog.records)
+    np.testing.assert_allclose(chosen.triangulated(0).joints, gt[0], atol=0.01)
+    np.testing.assert_allclose(chosen.subject_world, gt[0], atol=0.01)
+    many = chosen.joints_many([0, 2, 4]) @ world_to_model(session.up)  # model -> world
+    np.testing.assert_allclose(many, gt[[0, 2, 4]], atol=0.01)

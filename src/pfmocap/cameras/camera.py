@@ -510,6 +510,24 @@ class CameraRig:
         """Camera centres (C, 3)."""
         return np.stack([c.center for c in self.cameras])
 
+    def view_centre(self) -> np.ndarray:
+        """(3,) the world point nearest every camera's optical axis (least squares): where the
+        cameras look together, the middle of the capture volume a rig is set up around.
+
+        Axes that are all parallel have no such point: the mean of the camera centres is
+        returned then (one camera included).
+        """
+        A = np.zeros((3, 3))
+        b = np.zeros(3)
+        for c in self.cameras:
+            d = c.R[2]  # the optical axis in world coordinates (R^T e_z)
+            M = np.eye(3) - np.outer(d, d)  # projects onto the plane normal to the axis
+            A += M
+            b += M @ c.center
+        if np.linalg.cond(A) > 1e8:
+            return self.centers.mean(axis=0)
+        return np.linalg.solve(A, b)
+
     def project(self, X) -> np.ndarray:
         """Project world points into every camera.
 

@@ -25,7 +25,7 @@ import logging
 import os
 import sys
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Self
 
@@ -498,6 +498,70 @@ def detect_session(session, config: PersonConfig = PersonConfig(), cameras=None,
     return SessionLandmarks(cams, idx, lms, vis)
 
 
+def detect_people(image_bgr, max_people: int = 3, config: PersonConfig = PersonConfig(),
+                  detector: PersonDetector | None = None) -> list[PersonObservation]:
+    """Up to ``max_people`` people in one image, most salient first (a single-person model run
+    again with each person found painted out).
+
+    The detector finds one person; its segmentation (dilated by 2 % of the image height) is
+    filled with mid grey and the image searched again, until no person is found, the one found
+    is one already found (landmarks within 10 % of its image height, median), or
+    ``max_people`` are found. Overlapping people may be found as one. Every image is detected
+    alone (``static_image_mode``).
+
+    Parameters
+    ----------
+    image_bgr : (H, W, 3) uint8 BGR
+    max_people : int >= 1
+    config : the detector's settings (``static_image_mode`` is set)
+    detector : a static-image :class:`PersonDetector` to reuse (else one is made and closed)
+
+    Returns
+    -------
+    list of :class:`PersonObservation` (found ones only, with masks)
+    """
+    import cv2
+
+    img = check_array("image_bgr", image_bgr, (None, None, 3), "u")
+    if int(max_people) < 1:
+        raise ValueError(f"detect_people: max_people must be >= 1, got {max_people}")
+    own = detector is None
+    det = PersonDetector(replace(config, static_image_mode=True)) if own else detector
+    try:
+        work = np.array(img, np.uint8, copy=True)
+        H = work.shape[0]
+        r = max(1, round(0.02 * H))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        found: list[PersonObservation] = []
+        while len(found) < int(max_people):
+            obs = det.detect(work)
+            if not obs.found:
+                break
+            if any(_same_person(obs, o) for o in found):
+                break
+            found.append(obs)
+            if obs.mask is None:
+                break
+            region = cv2.dilate((obs.mask > 0.5).astype(np.uint8), kernel) > 0
+            if not region.any():
+                break
+            work[region] = 128
+        return found
+    finally:
+        if own:
+            det.close()
+
+
+def _same_person(a: PersonObservation, b: PersonObservation, min_visibility: float = 0.5) -> bool:
+    """Landmarks within 10 % of the person's image height (median over the visible ones)."""
+    ok = (a.visibility >= min_visibility) & (b.visibility >= min_visibility)
+    if ok.sum() < 4:
+        return False
+    v = b.landmarks[ok, 1]
+    h = max(float(v.max() - v.min()), 1.0)
+    return float(np.median(np.linalg.norm(a.landmarks[ok] - b.landmarks[ok], axis=1))) < 0.1 * h
+
+
 def read_person_observation(session, cam: str, frame: int, config: PersonConfig = PersonConfig(),
                             compute: bool = True) -> PersonObservation:
     """One camera-frame's observation with its mask: from the cache, else detected and cached.
@@ -526,6 +590,7 @@ __all__ = [
     "PersonObservation",
     "PersonObserver",
     "SessionLandmarks",
+    "detect_people",
     "detect_session",
     "landmarks_to_joints",
     "person_cache_dir",

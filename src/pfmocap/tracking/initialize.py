@@ -100,10 +100,18 @@ class DetectedJoints:
     detect : ``detect(frames) -> (uv (C, F, N, 2), visibility (C, F, N))`` in the session's
         camera order, replacing the MediaPipe detector (another detector, tests)
     layout : the landmarks' :class:`pfmocap.body.landmarks.LandmarkLayout` (MediaPipe's 33)
+    people : ``people(frame) -> (uv (C, K, N, 2), visibility (C, K, N))``, every camera's up to K
+        people of one frame (:meth:`choose_subject`; default MediaPipe's
+        :func:`pfmocap.observe.person.detect_people` with the MediaPipe detector, none with
+        another ``detect``)
+    other_person_ratio : after :meth:`choose_subject`, :meth:`joints_many` leaves out a view
+        whose detection lies farther than this fraction of the person's image height from the
+        subject (:func:`pfmocap.tracking.health.other_person_views`)
     """
 
     def __init__(self, session, A: np.ndarray, frames=None, person=None, threshold_px: float = 20.0,
-                 min_confidence: float = 0.5, progress: bool = False, detect=None, layout=MEDIAPIPE_POSE):
+                 min_confidence: float = 0.5, progress: bool = False, detect=None, layout=MEDIAPIPE_POSE,
+                 people=None, other_person_ratio: float = 0.25):
         self.session = session
         self.A = np.asarray(A, float)
         self.frames = np.asarray(session.frame_indices if frames is None else frames, np.int64)
@@ -113,9 +121,16 @@ class DetectedJoints:
         self.progress = progress
         self.layout = layout
         self._detect = self._mediapipe if detect is None else detect
+        # every person of one frame (choose_subject): MediaPipe with the MediaPipe detector; none
+        # with another detector unless given
+        self._people = people if people is not None else (self._mediapipe_people if detect is None else None)
+        self.other_person_ratio = float(other_person_ratio)
         self._lm = None
         self._pos: dict[int, int] = {}
         self._tri: dict[int, LandmarkJoints] = {}
+        self._override: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # frame -> the subject's (uv, vis)
+        #: (15, 3) world joints of the subject chosen among several people (:meth:`choose_subject`)
+        self.subject_world: np.ndarray | None = None
 
     def _mediapipe(self, frames):
         from pfmocap.observe.person import PersonConfig, detect_session
@@ -123,8 +138,69 @@ class DetectedJoints:
         lm = detect_session(self.session, self.person or PersonConfig(), frames=frames, progress=self.progress)
         return lm.landmarks, lm.visibility
 
+    def choose_subject(self, frame: int, max_people: int = 3):
+        """Make sure ``frame``'s landmarks are the subject's when several people are in view.
+
+        Every camera's image of ``frame`` is searched for up to ``max_people`` people
+        (:func:`pfmocap.observe.person.detect_people`), the detections are associated across
+        the views (:func:`pfmocap.body.people.associate_people`) and the person nearest the
+        rig's view centre is the subject (:func:`pfmocap.body.people.central_person`). With
+        more than one person, ``frame``'s landmarks become the subject's (a camera that does
+        not show the subject has none) and :attr:`subject_world` its (15, 3) world joints; with
+        one person or none nothing changes (the tracking detector's landmarks stay). Returns
+        the people found (:class:`pfmocap.body.people.Person`, the subject first).
+        """
+        from pfmocap.body.people import associate_people, central_person
+
+        frame = int(frame)
+        if self._people is None:
+            return []
+        C, N = len(self.session.camera_names), self.layout.n
+        uv, vis = self._people(frame, max_people)
+        people = associate_people(self.session.rig, uv, vis, self.layout, threshold_px=self.threshold_px,
+                                  min_confidence=self.min_confidence)
+        if len(people) < 2:
+            return people
+        i = central_person(self.session.rig, people)
+        people = [people[i]] + people[:i] + people[i + 1:]
+        subject = people[0]
+        sel_uv = np.full((C, N, 2), np.nan)
+        sel_vis = np.zeros((C, N), np.float32)
+        for c in np.flatnonzero(subject.picks >= 0):
+            sel_uv[c], sel_vis[c] = uv[c, subject.picks[c]], vis[c, subject.picks[c]]
+        self._override[frame] = (sel_uv, sel_vis)
+        self._tri.pop(frame, None)
+        self.subject_world = np.asarray(subject.joints)
+        names = self.session.camera_names
+        log.info("frame %d: %d people in view; the subject is the one nearest the cameras' common view "
+                 "centre (seen by %s; pelvis at %s m); other people: %s", frame, len(people),
+                 [names[c] for c in np.flatnonzero(subject.picks >= 0)],
+                 np.round(subject.joints[0], 2).tolist(),
+                 "; ".join(f"pelvis at {np.round(p.joints[0], 2).tolist()} m" for p in people[1:]))
+        return people
+
+    def _mediapipe_people(self, frame: int, max_people: int):
+        """(C, K, N, 2) landmarks and (C, K, N) visibilities of every camera's people in ``frame``."""
+        from pfmocap.observe.person import PersonConfig, PersonDetector, detect_people
+
+        cfg = dataclasses.replace(self.person or PersonConfig(), static_image_mode=True)
+        cands = []
+        with PersonDetector(cfg) as det:
+            for cam in self.session.camera_names:
+                cands.append(detect_people(self.session.read_frame(cam, frame), max_people, cfg, det))
+        C, N = len(cands), self.layout.n
+        K = max(1, max(len(c) for c in cands))
+        uv = np.full((C, K, N, 2), np.nan)
+        vis = np.zeros((C, K, N))
+        for c, found in enumerate(cands):
+            for k, o in enumerate(found):
+                uv[c, k], vis[c, k] = o.landmarks, o.visibility
+        return uv, vis
+
     def _landmarks(self, frame: int):
         """(C, N, 2) pixels and (C, N) visibility of ``frame``."""
+        if int(frame) in self._override:
+            return self._override[int(frame)]
         if self._lm is None:
             self._lm = self._detect(self.frames)
             self._pos = {int(f): i for i, f in enumerate(self.frames)}
@@ -166,13 +242,28 @@ class DetectedJoints:
     def joints_many(self, frames) -> np.ndarray:
         """(F, 15, 3) model-frame joints of several frames; a frame seen by < 2 cameras is NaN
         (logged). Raises SessionError when no frame has joints."""
+        from pfmocap.tracking.health import view_residuals
+
         out = np.full((len(frames), 15, 3), np.nan)
         failed = []
+        ref = self.subject_world  # after choose_subject: views of other people are left out
         for k, f in enumerate(frames):
+            f = int(f)
             try:
-                out[k] = self.joints(int(f))
+                if ref is None or f in self._override:
+                    tri = self.triangulated(f)
+                else:
+                    uv, conf = self.joints_2d(f)
+                    rel = view_residuals(self.session.rig, ref, uv, conf, self.min_confidence)
+                    near = np.isfinite(rel) & (rel <= self.other_person_ratio)  # unjudged views left out
+                    if near.sum() < 2:
+                        raise SessionError(f"frame {f}: fewer than 2 cameras show the chosen subject")
+                    tri = self.triangulated(f, views=near)
+                out[k] = np.asarray(tri.joints) @ self.A.T
+                if ref is not None:
+                    ref = np.asarray(tri.joints)
             except SessionError as exc:
-                failed.append(int(f))
+                failed.append(f)
                 last = exc
         if failed:
             log.info("%d of %d frames without triangulated joints (e.g. frame %d)", len(failed), len(frames),
@@ -205,7 +296,7 @@ def joints_source(session, A: np.ndarray, config: TrackConfig, frames=None, prog
     segment = getattr(config, "segment", None)
     return DetectedJoints(session, A, frames=frames, person=getattr(segment, "person", None),
                           threshold_px=config.init.threshold_px, min_confidence=config.init.min_confidence,
-                          progress=progress)
+                          progress=progress, other_person_ratio=config.health.other_person_ratio)
 
 
 def spread_frames(frames, n: int) -> np.ndarray:

@@ -183,8 +183,10 @@ class Tracker:
             s = self.size_session
             static = DetectedJoints(s, world_to_model(s.up), person=getattr(self.config.segment, "person", None),
                                     threshold_px=self.config.init.threshold_px,
-                                    min_confidence=self.config.init.min_confidence)
+                                    min_confidence=self.config.init.min_confidence,
+                                    other_person_ratio=self.config.health.other_person_ratio)
             log.info("body size from the static trial %s (%d frames)", s.root, len(s.frame_indices))
+            static.choose_subject(int(s.frame_indices[0]))
             return static.joints_many(s.frame_indices)
         source = self.initializer.source
         if isinstance(source, DetectedJoints):
@@ -296,6 +298,9 @@ class Tracker:
             if isinstance(self.initializer.source, DetectedJoints):
                 self.initializer.source.progress = progress
             try:
+                if isinstance(self.initializer.source, DetectedJoints):  # a bystander is not the subject
+                    self.initializer.source.choose_subject(int(todo[0]))
+                    self.source.subject_joints = self.initializer.source.subject_world
                 size_joints = self.size_joints()
                 start = self.initializer.body(int(todo[0]), size_joints)
             except SessionError as exc:
