@@ -69,3 +69,37 @@ def test_prefetch_changes_no_pose(session, tmp_path, monkeypatch, masks, observa
     assert reads == [(f, observation == "full") for f in (1, 2, 3)]
     np.testing.assert_array_equal(poses[True], poses[False])
     assert (tmp_path / "True" / "pose.csv").read_bytes() == (tmp_path / "False" / "pose.csv").read_bytes()
+
+
+def test_images_read_ahead_again_once_the_capture_is_there(tmp_path):
+    """A video capture not yet at the frame is left alone; ``prefetch_images`` tries again after
+    the current frame's images were read (a fresh run's first frame reads them when it learns)."""
+    import shutil
+
+    import cv2
+    from conftest import TINY_CAMERAS, TINY_SIZE, make_tiny_session, tiny_frame
+
+    root = tmp_path / "v"
+    make_tiny_session(root, count=3)
+    shutil.rmtree(root / "frames")
+    (root / "videos").mkdir()
+    for c, n in enumerate(TINY_CAMERAS):
+        vw = cv2.VideoWriter(str(root / "videos" / f"{n}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, TINY_SIZE)
+        for f in range(3):
+            vw.write(tiny_frame(c, f))
+        vw.release()
+    s = load_session(root)
+    want = load_session(root)
+    src = ObservationSource(s, "segment")
+    src.prefetch(1, images=True)
+    src._ahead[1].result()
+    assert s._ahead == {}  # no capture open yet: nothing read
+    first = [s.read_frame(c, 0) for c in s.camera_names]
+    src.prefetch_images(1).result()
+    src.close()
+    assert {n: f for n, (f, _) in s._ahead.items()} == {n: 1 for n in s.camera_names}
+    for c, img in zip(s.camera_names, first):
+        np.testing.assert_array_equal(img, want.read_frame(c, 0))
+        np.testing.assert_array_equal(s.read_frame(c, 1), want.read_frame(c, 1))
+    s.close()
+    want.close()

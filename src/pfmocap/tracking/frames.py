@@ -101,11 +101,22 @@ class ObservationSource:
         else:
             fg = self._foreground(frame)
         if images:
-            try:
-                self.session.prefetch_frame(frame)
-            except SessionError:  # read (and raised) again where the images are needed
-                pass
+            self._images_ahead(frame)
         return fg
+
+    def prefetch_images(self, frame: int):
+        """Try reading ``frame``'s images ahead again (after a :meth:`prefetch` that found a video
+        capture not yet at that frame, e.g. before the current frame's images were read); returns
+        the background job's Future."""
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pfmocap-prefetch")
+        return self._pool.submit(self._images_ahead, int(frame))
+
+    def _images_ahead(self, frame: int) -> None:
+        try:
+            self.session.prefetch_frame(frame)
+        except SessionError:  # read (and raised) again where the images are needed
+            pass
 
     def close(self) -> None:
         """Wait for a read ahead in flight and stop the background thread (if one ran)."""

@@ -360,6 +360,8 @@ class Tracker:
             healthy = health.silhouette_ratio <= hc.max_silhouette_ratio
             self.source.subject_joints = joints_w if healthy else None  # the next frame's reference
             self.learn_appearance(frame, est, initial=first)
+            if first and images and frame in ahead:  # the first frame's images were read only now
+                self.source.prefetch_images(ahead[frame])
             dt = time.perf_counter() - t0
             times.append(dt)
             self._account(stages, dt, self.observation(frame), score)
