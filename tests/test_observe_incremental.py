@@ -205,6 +205,40 @@ def test_based_equals_full_across_calls(setup, base, moving):
     assert len(cache.slots) <= 2
 
 
+@pytest.mark.parametrize("base, moving", [([0, 1, 2, 4], [3, 5]), (list(range(1, 13)), [0])])
+def test_based_reads_slots_only_within_their_rows_and_words(setup, base, moving):
+    """The work items read the slots in place: with every pool word outside a slot's valid rows
+    and touched words set to all ones (stale data), a call that only hits the cache still gives
+    exactly the full render's errors."""
+    from pfmocap.observe.silhouette import BaseCache, silhouette_errors_based
+    from pfmocap.render.synthetic import random_poses
+
+    v, pr, _tri, cams, fg, topo = setup
+    rng = np.random.default_rng(len(base) + 3)
+    bases = random_poses(rng, v, pr, 2, sigma_root=0.3)
+    obs = ObservationFrame.build(fg)
+    cache = BaseCache()
+    full = np.uint64(2**64 - 1)
+    for call in range(3):
+        wv, groups, keys = _based_poses(rng, v, pr, bases, 6, 3, base, moving)
+        if call:  # poison every word no slot holds
+            NW = cache.pool_bits.shape[3]
+            for sl in range(len(cache.slots)):
+                for c in range(cache.pool_bits.shape[1]):
+                    r0, r1 = cache.pool_range[sl, c]
+                    for r in range(cache.pool_bits.shape[2]):
+                        lo, hi = cache.pool_w[sl, c, r] if r0 <= r <= r1 else (NW, -1)
+                        out = np.ones(NW, bool)
+                        out[max(lo, 0):hi + 1] = False
+                        cache.pool_bits[sl, c, r, out] = full
+        n = cache.misses
+        got = silhouette_errors_based(wv, pr, cams, obs, base, moving, groups, keys, cache, "sig", topology=topo)
+        np.testing.assert_array_equal(got, silhouette_errors(wv, pr, cams, obs, topology=topo))
+        if call == 2:
+            assert cache.misses == n  # hits only: every base came from a poisoned slot
+    assert len(cache.slots) == 2
+
+
 def test_based_checks(setup):
     from pfmocap.observe.silhouette import BaseCache, silhouette_errors_based
     from pfmocap.render.synthetic import random_poses

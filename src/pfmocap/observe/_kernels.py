@@ -579,9 +579,10 @@ def silhouette_incremental_kernel(wv, part_ranges, tri, part_tris, edges, et0, e
 # While the hierarchical sampler searches one limb group, the torso and the other limb groups
 # keep their DOFs through every layer of the group's pipelines, so their bit rows depend only on
 # those DOFs' values (the "base key"). They are rendered once per distinct key into a slot of a
-# pool kept by the caller across calls; a work item then copies its slot's rows, renders the
-# group's own static parts on top (counting the pixels they add) and the poses' moving parts as
-# in the incremental kernel. The union and the counts are those of the full render.
+# pool kept by the caller across calls; a work item then renders the group's own static parts
+# and counts the pixels they add to its slot's rows, read in place (no copy and clear of the
+# slot per work item), and the poses' moving parts over both, as in the incremental kernel. The
+# union and the counts are those of the full render.
 
 
 @njit(cache=True, error_model="numpy")
@@ -602,36 +603,49 @@ def _store_slot(r0, r1, rowbits, wlo, whi, slot_bits, slot_w):
 
 
 @njit(cache=True, error_model="numpy")
-def _load_slot(r0, r1, slot_bits, slot_w, rowbits, wlo, whi):
-    """Copy rows r0..r1 of a slot (see :func:`_store_slot`) into the cleared rowbits (H, NW)."""
-    for r in range(_U(r0), _U(r1 + 1)):
-        a = slot_w[r, 0]
-        b = slot_w[r, 1]
-        wlo[r] = a
-        whi[r] = b
-        for w in range(_U(a), _U(b + 1)):
-            rowbits[r, w] = slot_bits[r, w]
+def _added_over_slot_bits(rmin, rmax, bits, rowbits, wlo, whi, a0, a1, slot_bits, slot_w):
+    """(|G&~A&B|, |G&~A&F&B|): what the bit rows rowbits (H, NW) of G (touched words wlo..whi)
+    add to a pool slot's rows A (see :func:`_store_slot`), read in place: only the slot's rows
+    a0..a1 and their words slot_w are valid (the rest is stale). Nothing is cleared."""
+    pb = 0
+    pfb = 0
+    for r in range(_U(rmin), _U(rmax + 1)):
+        lo = whi[r] + 1
+        hi = -1
+        if a0 <= r <= a1:
+            lo = slot_w[r, 0]
+            hi = slot_w[r, 1]
+        for w in range(_U(wlo[r]), _U(whi[r] + 1)):
+            m = rowbits[r, w]
+            if lo <= w <= hi:
+                m &= ~slot_bits[r, w]
+            pb += popcount(m & bits[r, w, 0])
+            pfb += popcount(m & bits[r, w, 1])
+    return pb, pfb
 
 
 @njit(cache=True, error_model="numpy")
-def _merge_added_bits(rmin, rmax, bits, rowbits, wlo, whi, base, blo, bhi):
-    """(|M&~S&B|, |M&~S&F&B|) of the bit rows rowbits over base (H, NW) as
-    :func:`_count_added_bits`, then ORs them into base (widening blo..bhi); clears rowbits."""
+def _added_over_both_bits(rmin, rmax, bits, rowbits, wlo, whi, base, a0, a1, slot_bits, slot_w):
+    """(|M&~S&B|, |M&~S&F&B|) as :func:`_count_added_bits`, the static rows S = A | G the union of
+    a pool slot's rows (read in place as in :func:`_added_over_slot_bits`) and the group's rows
+    base (H, NW); clears the moving rows rowbits rmin..rmax."""
     pb = 0
     pfb = 0
     NW = rowbits.shape[1]
     for r in range(_U(rmin), _U(rmax + 1)):
-        a = wlo[r]
-        b = whi[r]
-        for w in range(_U(a), _U(b + 1)):
-            m = rowbits[r, w]
-            add = m & ~base[r, w]
-            pb += popcount(add & bits[r, w, 0])
-            pfb += popcount(add & bits[r, w, 1])
-            base[r, w] |= m
+        lo = whi[r] + 1
+        hi = -1
+        if a0 <= r <= a1:
+            lo = slot_w[r, 0]
+            hi = slot_w[r, 1]
+        for w in range(_U(wlo[r]), _U(whi[r] + 1)):
+            sm = base[r, w]
+            if lo <= w <= hi:
+                sm |= slot_bits[r, w]
+            m = rowbits[r, w] & ~sm
+            pb += popcount(m & bits[r, w, 0])
+            pfb += popcount(m & bits[r, w, 1])
             rowbits[r, w] = 0
-        blo[r] = min(blo[r], a)
-        bhi[r] = max(bhi[r], b)
         wlo[r] = NW
         whi[r] = -1
     return pb, pfb
@@ -687,17 +701,16 @@ def silhouette_based_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
             s = work_slot[j]
             _split_parts(wv[work[j, 2]], static_parts, part_ranges, xyz[k])
             for c in range(C):
-                a0 = pool_range[s, c, 0]
-                a1 = pool_range[s, c, 1]
-                _load_slot(a0, a1, pool_bits[s, c], pool_w[s, c], sbits[k, c], swlo[k, c], swhi[k, c])
+                # the group's own static parts G into the scratch, counted over the slot A in place
                 r0, r1 = _render_parts_into(xyz[k], static_parts, part_ranges, tri, part_tris, edges, et0, et1,
                                             eflip, edir, part_edges, K[c], dist[c], R[c], t[c], size[c, 0],
-                                            size[c, 1], near, uvz[k], sign[k], prod[k], ext[k], mbits[k],
-                                            mwlo[k], mwhi[k])
-                pb, pfb = _merge_added_bits(r0, r1, bits[c], mbits[k], mwlo[k], mwhi[k], sbits[k, c],
+                                            size[c, 1], near, uvz[k], sign[k], prod[k], ext[k], sbits[k, c],
                                             swlo[k, c], swhi[k, c])
-                srange[k, c, 0] = min(a0, r0)
-                srange[k, c, 1] = max(a1, r1)
+                pb, pfb = _added_over_slot_bits(r0, r1, bits[c], sbits[k, c], swlo[k, c], swhi[k, c],
+                                                pool_range[s, c, 0], pool_range[s, c, 1], pool_bits[s, c],
+                                                pool_w[s, c])
+                srange[k, c, 0] = r0
+                srange[k, c, 1] = r1
                 scount[k, c, 0] = pool_count[s, c, 0] + pb
                 scount[k, c, 1] = pool_count[s, c, 1] + pfb
             for i in range(a, b):
@@ -708,7 +721,9 @@ def silhouette_based_kernel(wv, part_ranges, tri, part_tris, edges, et0, et1, ef
                                                 et1, eflip, edir, part_edges, K[c], dist[c], R[c], t[c],
                                                 size[c, 0], size[c, 1], near, uvz[k], sign[k], prod[k], ext[k],
                                                 mbits[k], mwlo[k], mwhi[k])
-                    pb, pfb = _count_added_bits(r0, r1, bits[c], mbits[k], mwlo[k], mwhi[k], sbits[k, c])
+                    pb, pfb = _added_over_both_bits(r0, r1, bits[c], mbits[k], mwlo[k], mwhi[k], sbits[k, c],
+                                                    pool_range[s, c, 0], pool_range[s, c, 1], pool_bits[s, c],
+                                                    pool_w[s, c])
                     out[p, c] = (scount[k, c, 0] + pb) + count_fb[c] - 2 * (scount[k, c, 1] + pfb)
             for c in range(C):
                 _clear_bits(srange[k, c, 0], srange[k, c, 1], sbits[k, c], swlo[k, c], swhi[k, c])
