@@ -73,10 +73,15 @@ def test_a_short_run_keeps_the_joints_size_and_a_long_one_records_its_window(mod
     assert new.meta["coeffs"][SHANK] > first.meta["coeffs"][SHANK]  # towards the masks' long shank
     assert new.size.segment_length("l_foot") > first.size.segment_length("l_foot")
     assert new.pose.shape == (tr.skeleton.n_dofs,)
-    # a size measured on several frames of joints keeps it, unless the config says always
-    assert refine_start(tr2, first, [0, 1, 2, 3], measured=True) is first
+    # a size measured on several frames of joints is searched too (when = "always", the
+    # default), kept with when = "one_frame"
+    tr1 = Tracker(session, tmp_path / "o1", dataclasses.replace(cfg, size=dataclasses.replace(
+        cfg.size, min_run=4, when="one_frame")))
+    kept = tr1.initializer.body(0)
+    assert refine_start(tr1, kept, [0, 1, 2, 3], measured=True) is kept
+    assert cfg.size.when == "always"
     tr3 = Tracker(session, tmp_path / "o3", dataclasses.replace(cfg, size=dataclasses.replace(
-        cfg.size, min_run=4, when="always")))
+        cfg.size, min_run=4)))
     again = refine_start(tr3, tr3.initializer.body(0), [0, 1, 2, 3], measured=True)
     assert again.meta["coeffs"] == new.meta["coeffs"]  # the same search as without the measurement
 

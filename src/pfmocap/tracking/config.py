@@ -149,10 +149,15 @@ class SizeConfig:
     per mode), the step halved after each; ``budget``: evaluations of
     the local pose search per frame and candidate size; ``scale``: mask downsampling of the
     search (1, 2, 4); ``prior_weight``: the anthropometric prior's pixels per unit coefficient
-    squared, as a fraction of the window's foreground pixels |F & B|. ``when``: ``one_frame``
-    searches only when the joints' size came from one frame (``init_joints.csv``: 3 cm noise
-    leaves the proportions at the population mean); joints of several frames (the detector's
-    start, a static trial) measure them, and ``always`` searches after those too.
+    squared, as a fraction of the window's foreground pixels |F & B|. ``when``: ``always``
+    (default) searches after any joints' size; ``one_frame`` only when it came from one frame
+    (``init_joints.csv``: 3 cm noise leaves the proportions at the population mean), keeping a
+    size measured on several frames of the detector's joints (the automatic start, a static
+    trial). Those are measured with the detector's joint definitions, which differ from the
+    model's systematically (its hips), so the silhouettes still correct them: humaneva-walk 30
+    frames, automatic start, seeds 0-2: 33.4 mm with ``one_frame``, 31.2 with ``always``
+    (init_joints.csv 26.2); the Pose2Sim demo's balancing trial (static-trial size) unchanged
+    within a seed (README, "Tracking your own recording").
     """
 
     frames: int = 3
@@ -165,7 +170,7 @@ class SizeConfig:
     scale: int = 2
     prior_weight: float = 0.0005
     modes: tuple[int, ...] = SILHOUETTE_MODES
-    when: Literal["one_frame", "always"] = "one_frame"
+    when: Literal["one_frame", "always"] = "always"
 
     def __post_init__(self):
         object.__setattr__(self, "modes", tuple(int(m) for m in self.modes))
