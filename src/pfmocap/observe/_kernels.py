@@ -602,6 +602,15 @@ def _store_slot(r0, r1, rowbits, wlo, whi, slot_bits, slot_w):
         whi[r] = -1
 
 
+@njit(cache=True, inline="always")
+def _slot_words(r, a0, a1, slot_w, empty_lo):
+    """(lo, hi): the valid bit words of row r of a pool slot (its rows a0..a1, their words
+    slot_w (H, 2)); outside those rows the empty range (empty_lo, -1)."""
+    if a0 <= r <= a1:
+        return np.int64(slot_w[r, 0]), np.int64(slot_w[r, 1])
+    return np.int64(empty_lo), np.int64(-1)
+
+
 @njit(cache=True, error_model="numpy")
 def _added_over_slot_bits(rmin, rmax, bits, rowbits, wlo, whi, a0, a1, slot_bits, slot_w):
     """(|G&~A&B|, |G&~A&F&B|): what the bit rows rowbits (H, NW) of G (touched words wlo..whi)
@@ -610,11 +619,7 @@ def _added_over_slot_bits(rmin, rmax, bits, rowbits, wlo, whi, a0, a1, slot_bits
     pb = 0
     pfb = 0
     for r in range(_U(rmin), _U(rmax + 1)):
-        lo = whi[r] + 1
-        hi = -1
-        if a0 <= r <= a1:
-            lo = slot_w[r, 0]
-            hi = slot_w[r, 1]
+        lo, hi = _slot_words(r, a0, a1, slot_w, whi[r] + 1)
         for w in range(_U(wlo[r]), _U(whi[r] + 1)):
             m = rowbits[r, w]
             if lo <= w <= hi:
@@ -633,11 +638,7 @@ def _added_over_both_bits(rmin, rmax, bits, rowbits, wlo, whi, base, a0, a1, slo
     pfb = 0
     NW = rowbits.shape[1]
     for r in range(_U(rmin), _U(rmax + 1)):
-        lo = whi[r] + 1
-        hi = -1
-        if a0 <= r <= a1:
-            lo = slot_w[r, 0]
-            hi = slot_w[r, 1]
+        lo, hi = _slot_words(r, a0, a1, slot_w, whi[r] + 1)
         for w in range(_U(wlo[r]), _U(whi[r] + 1)):
             sm = base[r, w]
             if lo <= w <= hi:

@@ -27,7 +27,13 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from pfmocap.observe._kernels import _edge_scratch, _split_parts, part_row_extents, popcount
+from pfmocap.observe._kernels import (
+    _edge_scratch,
+    _slot_words,
+    _split_parts,
+    part_row_extents,
+    popcount,
+)
 from pfmocap.render._kernels import _pixel_span, project_into, split_xyz
 
 
@@ -361,11 +367,7 @@ def _added_over_slot(rmin, rmax, bits, rowbits, abits, wlo, whi, a0, a1, slot_bi
     pfb = 0
     pa = 0
     for r in range(rmin, rmax + 1):
-        lo = whi[r] + 1
-        hi = -1
-        if a0 <= r <= a1:
-            lo = slot_w[r, 0]
-            hi = slot_w[r, 1]
+        lo, hi = _slot_words(r, a0, a1, slot_w, whi[r] + 1)
         for w in range(wlo[r], whi[r] + 1):
             m = rowbits[r, w]
             am = abits[r, w]
@@ -388,11 +390,7 @@ def _added_over_both(rmin, rmax, bits, rowbits, abits, wlo, whi, srow, sab, a0, 
     pa = 0
     NW = rowbits.shape[1]
     for r in range(rmin, rmax + 1):
-        lo = whi[r] + 1
-        hi = -1
-        if a0 <= r <= a1:
-            lo = slot_w[r, 0]
-            hi = slot_w[r, 1]
+        lo, hi = _slot_words(r, a0, a1, slot_w, whi[r] + 1)
         for w in range(wlo[r], whi[r] + 1):
             sm = srow[r, w]
             sa = sab[r, w]
