@@ -32,12 +32,16 @@ def test_threads_must_be_positive():
     assert res.exit_code == 2 and "threads" in res.output.lower()
 
 
-def test_wait_policy_passive_unless_the_user_chose(monkeypatch):
+def test_wait_policy_short_spin_unless_the_user_chose(monkeypatch):
     from pfmocap._threads import default_wait_policy
 
     monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
-    assert default_wait_policy() == "PASSIVE"
-    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
-    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")  # the user's choice is kept
+    monkeypatch.delenv("GOMP_SPINCOUNT", raising=False)
+    assert default_wait_policy() == "GOMP_SPINCOUNT=10000"
+    assert os.environ["GOMP_SPINCOUNT"] == "10000" and "OMP_WAIT_POLICY" not in os.environ
+    monkeypatch.setenv("GOMP_SPINCOUNT", "500")  # the user's spin count is kept
+    assert default_wait_policy() is None and os.environ["GOMP_SPINCOUNT"] == "500"
+    monkeypatch.delenv("GOMP_SPINCOUNT")
+    monkeypatch.setenv("OMP_WAIT_POLICY", "PASSIVE")  # the user's policy is kept
     assert default_wait_policy() is None
-    assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE" and "GOMP_SPINCOUNT" not in os.environ
