@@ -34,7 +34,7 @@ def default_wait_policy() -> str | None:
     the load came back. Passive waiting (no spin) costs a thread wake-up per parallel region.
     A short spin measured best of both (humaneva-walk frames 1-7, 2 threads, same poses): on the
     nearly idle machine 0.514 s per frame (median of 11 alternated rounds) vs 0.535 passive (faster
-    in 9 of 11 paired rounds), and under load 5-7 not slower than passive (5 pairs); ``ACTIVE``
+    in 9 of 11 paired rounds), and under load 5-7 as fast or faster in 4 of 5 pairs (+9 % in one); ``ACTIVE``
     0.507 and libgomp's default 0.495 idle but 2-4x slower under load. Must run before numba starts
     its threads; an ``OMP_WAIT_POLICY`` (e.g. ``PASSIVE``, ``ACTIVE``) or ``GOMP_SPINCOUNT`` set by
     the user is kept.
