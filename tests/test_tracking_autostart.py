@@ -385,7 +385,7 @@ def test_keypoint_term_costs_distance_to_the_detected_joints(session, tmp_path):
     assert humaneva_error(res.joints, gt.positions, res.frames, gt.frames).mean < 60.0
 
 
-def test_eval_compares_pose2sims_neck_with_the_models_neck_top(session, tmp_path):
+def test_eval_compares_pose2sims_neck_with_the_models_neck_top(session, tmp_path, caplog):
     """Pose2Sim's Neck (BODY_25B's upper neck) is compared with the tracked model's neck top
     (the head bone's origin, read back from OUT), not with its thorax (the neck base)."""
     from pfmocap.body.skeleton import make_skeleton
@@ -418,6 +418,20 @@ def test_eval_compares_pose2sims_neck_with_the_models_neck_top(session, tmp_path
                            30.0))
     res = evaluate_files(out, trc)
     assert res.mean == pytest.approx(0.0, abs=1.0) and "neck_top" in res.joint_names and "Neck" in res.note
+
+    # a run.toml of another pfmocap version (a key this one does not know): the neck top needs only
+    # its body model; a warning says so, the result is the same (joints.csv is still reproduced)
+    run = out / "run.toml"
+    run.write_text(run.read_text().replace("[config]\n", "[config]\nfuture_option = 1\n", 1))
+    with caplog.at_level("WARNING", logger="pfmocap.tracking.output"):
+        again = evaluate_files(out, trc)
+    assert again.mean == pytest.approx(res.mean)
+    assert any("future_option" in r.getMessage() and "only its body model" in r.getMessage() for r in caplog.records)
+    from pfmocap.errors import ConfigError
+    from pfmocap.tracking.output import read_tracked_run
+
+    with pytest.raises(ConfigError, match="future_option"):
+        read_tracked_run(out)  # a reader that needs the whole configuration still refuses it
     old = evaluate_files(out, trc, neck="thorax")
     assert old.joint_names == tuple(JOINT_NAMES) and old.note == ""
     assert old.mean == pytest.approx(1e3 * neck_len / 15, abs=1.0)

@@ -15,6 +15,7 @@ are written from pose.csv / joints.csv when the run finishes.
 from __future__ import annotations
 
 import csv
+import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +33,8 @@ from pfmocap.io.trc import joints_to_trc, write_trc
 from pfmocap.sampling.state import ParticleSet
 from pfmocap.tracking.config import TrackConfig
 from pfmocap.tracking.health import HEALTH_COLUMNS
+
+log = logging.getLogger(__name__)
 
 
 def _config_diff(old: dict, new: dict, prefix: str = "") -> str:
@@ -304,20 +307,33 @@ class TrackedRun:
     rows: np.ndarray
 
 
-def read_tracked_run(out_dir, need_joints: bool = True) -> TrackedRun:
+def read_tracked_run(out_dir, need_joints: bool = True, body_only: bool = False) -> TrackedRun:
     """Read a ``pfmocap track`` output (run.toml, state.npz, pose.csv and joints.csv).
+
+    ``body_only``: a reader that needs only the body model from run.toml (``dof``) reads a
+    run.toml this version does not fully know (another pfmocap version's keys) with a logged
+    warning: ``config`` is then the defaults with run.toml's ``dof``.
 
     Raises
     ------
     OutputError
         When a file is missing ("not a pfmocap track output") or no frame is in both files.
+    ConfigError
+        When run.toml's configuration is invalid (without ``body_only``, or its ``dof`` is).
     """
     out = Path(out_dir)
     names = ("run.toml", "state.npz", "pose.csv") + (("joints.csv",) if need_joints else ())
     if not all((out / n).is_file() for n in names):
         raise OutputError(f"{out}: not a pfmocap track output ({', '.join(names[:-1])} and {names[-1]} needed)")
     run = out / "run.toml"
-    cfg = from_dict(TrackConfig, load_toml(run).get("config", {}), where=str(run))
+    table = load_toml(run).get("config", {})
+    try:
+        cfg = from_dict(TrackConfig, table, where=str(run))
+    except ConfigError as exc:
+        if not body_only:
+            raise
+        cfg = from_dict(TrackConfig, {"dof": table["dof"]} if "dof" in table else {}, where=str(run))
+        log.warning("%s; only its body model (dof = %r) is read", exc, cfg.dof)
     folder = OutputFolder(out, cfg, {})
     size = folder.read_state().size()
     table, joints = folder.read_rows()
@@ -352,7 +368,7 @@ def read_neck_top(out_dir) -> tuple[np.ndarray, np.ndarray]:
     from pfmocap.tracking.frames import _UP, world_to_model
 
     out = Path(out_dir)
-    tracked = read_tracked_run(out)
+    tracked = read_tracked_run(out, body_only=True)
     cfg, size, table, joints = tracked.config, tracked.size, tracked.poses, tracked.joints
     ip, ij = tracked.rows[:, 0], tracked.rows[:, 1]
     skeleton = make_skeleton(cfg.dof)
