@@ -48,6 +48,30 @@ def span_words(ext, yr, p, c, q, r, W):
     return a >> 6, b >> 6, full << uint64(a & 63), full >> uint64(63 - (b & 63))
 
 
+@cuda.jit(device=True)
+def add_counts(counts, p, c, pb, pfb):
+    """counts[p, c, :2] += (|P&B|, |P&F&B|) of one row, atomically (skipped when 0)."""
+    if pb:
+        cuda.atomic.add(counts, (p, c, 0), pb)
+    if pfb:
+        cuda.atomic.add(counts, (p, c, 1), pfb)
+
+
+@cuda.jit(device=True)
+def pose_camera(i, counts):
+    """(p, c) of thread i over the (P, C) pairs of ``counts`` (P, C, K); p = -1 past the end."""
+    C = counts.shape[1]
+    if i >= counts.shape[0] * C:
+        return -1, 0
+    return i // C, i % C
+
+
+@cuda.jit(device=True)
+def xor_error(counts, count_fb, p, c):
+    """e_S = |P&B| + |F&B| - 2 |P&F&B| of (pose p, camera c) from its counts (P, C, K) and count_fb (C,)."""
+    return counts[p, c, 0] + count_fb[c] - 2 * counts[p, c, 1]
+
+
 @cuda.jit
 def count_kernel(ext, yr, size, bits, counts):
     """counts (P, C, 2) int64 += (|P&B|, |P&F&B|) of each row; ext (P, C, Q, 2, Hm), yr (P, C, Q, 2),
@@ -81,23 +105,16 @@ def count_kernel(ext, yr, size, bits, counts):
         m = words[w]
         pb += cuda.popc(m & bits[c, r, w, 0])
         pfb += cuda.popc(m & bits[c, r, w, 1])
-    if pb:
-        cuda.atomic.add(counts, (p, c, 0), pb)
-    if pfb:
-        cuda.atomic.add(counts, (p, c, 1), pfb)
+    add_counts(counts, p, c, pb, pfb)
 
 
 @cuda.jit
 def errors_kernel(counts, count_fb, out):
     """out (P, C) int64 = |P&B| + |F&B| - 2 |P&F&B|."""
-    i = cuda.grid(1)
-    P = counts.shape[0]
-    C = counts.shape[1]
-    if i >= P * C:
+    p, c = pose_camera(cuda.grid(1), counts)
+    if p < 0:
         return
-    p = i // C
-    c = i % C
-    out[p, c] = counts[p, c, 0] + count_fb[c] - 2 * counts[p, c, 1]
+    out[p, c] = xor_error(counts, count_fb, p, c)
 
 
 def zeros_counts(P: int, C: int):

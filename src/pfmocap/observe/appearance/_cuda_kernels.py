@@ -12,7 +12,14 @@ from __future__ import annotations
 
 from numba import cuda, uint64
 
-from pfmocap.observe._cuda_kernels import MAX_WORDS, span_words, thread_row
+from pfmocap.observe._cuda_kernels import (
+    MAX_WORDS,
+    add_counts,
+    pose_camera,
+    span_words,
+    thread_row,
+    xor_error,
+)
 
 
 @cuda.jit
@@ -57,10 +64,7 @@ def count_match_kernel(ext, yr, size, bits, mbits, counts):
         pb += cuda.popc(m & bits[c, r, w, 0])
         pfb += cuda.popc(m & bits[c, r, w, 1])
         pa += cuda.popc(awords[w])
-    if pb:
-        cuda.atomic.add(counts, (p, c, 0), pb)
-    if pfb:
-        cuda.atomic.add(counts, (p, c, 1), pfb)
+    add_counts(counts, p, c, pb, pfb)
     if pa:
         cuda.atomic.add(counts, (p, c, 2), pa)
 
@@ -68,12 +72,8 @@ def count_match_kernel(ext, yr, size, bits, mbits, counts):
 @cuda.jit
 def terms_kernel(counts, count_fb, out):
     """out (P, C, 2) int64 = [|P&B| + |F&B| - 2 |P&F&B|, c_A]."""
-    i = cuda.grid(1)
-    P = counts.shape[0]
-    C = counts.shape[1]
-    if i >= P * C:
+    p, c = pose_camera(cuda.grid(1), counts)
+    if p < 0:
         return
-    p = i // C
-    c = i % C
-    out[p, c, 0] = counts[p, c, 0] + count_fb[c] - 2 * counts[p, c, 1]
+    out[p, c, 0] = xor_error(counts, count_fb, p, c)
     out[p, c, 1] = counts[p, c, 2]
