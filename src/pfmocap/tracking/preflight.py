@@ -219,8 +219,7 @@ def automatic_start_views(session, config, frame: int) -> list[str]:
     src = joints_source(session, world_to_model(session.up),
                         dataclasses.replace(config, init=dataclasses.replace(config.init, source="detector")),
                         frames=[frame])
-    src.choose_subject(frame)
-    tri = src.triangulated(frame)
+    tri = src.triangulated(frame)  # the subject among several people is chosen once, by the tracker
     return [n for n, v in zip(session.camera_names, tri.views) if v]
 
 
